@@ -1,0 +1,415 @@
+//! Every knob of a scene in one place, with documented defaults. The defaults are the write-up's
+//! stack (PyDrake manipulation-station bin and camera, YCB 005 soup can), so results compare
+//! directly. Units: metres, kilograms, seconds, radians; colours are linear RGB in [0, 1].
+//!
+//! A config file (TOML or JSON) may set any subset of fields; the rest keep their defaults.
+//! Unknown fields are rejected so typos do not pass silently.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, Intrinsics};
+use crate::{Error, Result};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneConfig {
+    pub bin: BinConfig,
+    pub camera: CameraConfig,
+    pub lights: LightConfig,
+    pub object: ObjectConfig,
+    pub spawn: SpawnConfig,
+    pub physics: PhysicsConfig,
+}
+
+/// The open box the can lies in. The floor's top face and the inner faces of the walls are what
+/// the can touches; thicknesses only matter for rendering and to stop tunnelling.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BinConfig {
+    /// Height of the floor's top face (default 0.015 m).
+    pub floor_top: f64,
+    /// Inner walls at x = +-inner_half_x (default 0.195 m).
+    pub inner_half_x: f64,
+    /// Inner walls at y = +-inner_half_y (default 0.265 m).
+    pub inner_half_y: f64,
+    /// Wall height above the floor top (default 0.21 m).
+    pub wall_height: f64,
+    /// Wall thickness (default 0.02 m).
+    pub wall_thickness: f64,
+    /// Floor slab thickness (default 0.05 m; thick so the can cannot tunnel through it).
+    pub floor_thickness: f64,
+    /// Floor colour (default a light grey-blue).
+    pub floor_color: [f64; 3],
+    /// Wall colour (default a darker grey-blue).
+    pub wall_color: [f64; 3],
+}
+
+impl Default for BinConfig {
+    fn default() -> Self {
+        BinConfig {
+            floor_top: 0.015,
+            inner_half_x: 0.195,
+            inner_half_y: 0.265,
+            wall_height: 0.21,
+            wall_thickness: 0.02,
+            floor_thickness: 0.05,
+            floor_color: [0.55, 0.58, 0.62],
+            wall_color: [0.35, 0.38, 0.44],
+        }
+    }
+}
+
+/// The observing camera. Default: the write-up's, at (0, 0, 0.65) looking straight down, image
+/// right = +y world, image down = +x world, 320x240, vertical field of view pi/4
+/// (fx = fy = 289.7 px), principal point at the image centre.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraConfig {
+    pub position: [f64; 3],
+    /// World direction of image +u (right).
+    pub right: [f64; 3],
+    /// World direction of image +v (down).
+    pub down: [f64; 3],
+    pub width: u32,
+    pub height: u32,
+    /// Vertical field of view, used when `fx` is not given.
+    pub fov_y: f64,
+    /// Optional explicit intrinsics in pixels; each overrides the value derived from `fov_y`.
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+    /// Depth range of the raster renderer (default 0.05 m to 2 m).
+    pub near: f64,
+    pub far: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            position: [0.0, 0.0, 0.65],
+            right: [0.0, 1.0, 0.0],
+            down: [1.0, 0.0, 0.0],
+            width: 320,
+            height: 240,
+            fov_y: std::f64::consts::FRAC_PI_4,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+            near: 0.05,
+            far: 2.0,
+        }
+    }
+}
+
+/// Ambient plus one directional light (Lambertian shading).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LightConfig {
+    /// Ambient intensity (default 0.45).
+    pub ambient: f64,
+    /// Directional intensity (default 0.6).
+    pub directional: f64,
+    /// World direction *towards* the light (default from above, slightly off-axis so the can's
+    /// curved side is shaded).
+    pub direction: [f64; 3],
+    /// Colour outside the bin, where the camera sees no geometry (default black).
+    pub background: [f64; 3],
+}
+
+impl Default for LightConfig {
+    fn default() -> Self {
+        LightConfig {
+            ambient: 0.45,
+            directional: 0.6,
+            direction: [0.3, -0.4, 1.0],
+            background: [0.0, 0.0, 0.0],
+        }
+    }
+}
+
+/// The object. Default: the YCB 005 tomato soup can's size and mass, rendered with the embedded
+/// look-alike asset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObjectConfig {
+    /// Cylinder radius for physics (default 0.0339 m).
+    pub radius: f64,
+    /// Cylinder height for physics (default 0.1013 m).
+    pub height: f64,
+    /// Mass (default 0.349 kg).
+    pub mass: f64,
+    /// Coulomb friction (default 0.6).
+    pub friction: f64,
+    /// Restitution (default 0: no bounce).
+    pub restitution: f64,
+    /// Mesh to render (glTF or OBJ with a PNG texture); `None` uses the embedded default can.
+    pub mesh: Option<PathBuf>,
+}
+
+impl Default for ObjectConfig {
+    fn default() -> Self {
+        ObjectConfig {
+            radius: 0.0339,
+            height: 0.1013,
+            mass: 0.349,
+            friction: 0.6,
+            restitution: 0.0,
+            mesh: None,
+        }
+    }
+}
+
+/// Where the scene generator drops the can: uniform x, y in the given ranges, uniform yaw in
+/// [0, 2 pi), lying on its side, its lowest point `drop_height` above the floor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SpawnConfig {
+    /// Default [-0.12, 0.05] m (the write-up's).
+    pub x_range: [f64; 2],
+    /// Default [-0.20, 0.20] m (the write-up's).
+    pub y_range: [f64; 2],
+    /// Default 0.01 m.
+    pub drop_height: f64,
+}
+
+impl Default for SpawnConfig {
+    fn default() -> Self {
+        SpawnConfig {
+            x_range: [-0.12, 0.05],
+            y_range: [-0.20, 0.20],
+            drop_height: 0.01,
+        }
+    }
+}
+
+/// Physics settling (rapier3d).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PhysicsConfig {
+    /// Time step (default 1/240 s).
+    pub dt: f64,
+    /// Simulated time per settle (default 1 s, the write-up's).
+    pub duration: f64,
+    /// Stop early once the can sleeps (default true; a resting can does not move again).
+    pub stop_when_asleep: bool,
+    /// Gravity along -z (default 9.81 m/s^2).
+    pub gravity: f64,
+    /// Continuous collision detection on the can (default true).
+    pub ccd: bool,
+    /// Solver iterations per step (default 4, rapier's).
+    pub solver_iterations: usize,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        PhysicsConfig {
+            dt: 1.0 / 240.0,
+            duration: 1.0,
+            stop_when_asleep: true,
+            gravity: 9.81,
+            ccd: true,
+            solver_iterations: 4,
+        }
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("{name} must be a positive number, got {v}")))
+    }
+}
+
+fn finite<const N: usize>(name: &str, v: &[f64; N]) -> Result<()> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("{name} must be finite, got {v:?}")))
+    }
+}
+
+impl SceneConfig {
+    /// Reads a `.toml` or `.json` file; fields not given keep their defaults.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        let cfg: SceneConfig = match ext {
+            "toml" => toml::from_str(&text)
+                .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?,
+            "json" => serde_json::from_str(&text)
+                .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?,
+            _ => {
+                return Err(Error::Config(format!(
+                    "{}: unknown config format; use a .toml or .json file",
+                    path.display()
+                )));
+            }
+        };
+        cfg.validate()
+            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let b = &self.bin;
+        finite("bin.floor_top", &[b.floor_top])?;
+        positive("bin.inner_half_x", b.inner_half_x)?;
+        positive("bin.inner_half_y", b.inner_half_y)?;
+        positive("bin.wall_height", b.wall_height)?;
+        positive("bin.wall_thickness", b.wall_thickness)?;
+        positive("bin.floor_thickness", b.floor_thickness)?;
+        let o = &self.object;
+        positive("object.radius", o.radius)?;
+        positive("object.height", o.height)?;
+        positive("object.mass", o.mass)?;
+        if !(o.friction.is_finite() && o.friction >= 0.0) {
+            return Err(Error::Config(format!(
+                "object.friction must be >= 0, got {}",
+                o.friction
+            )));
+        }
+        if !(0.0..=1.0).contains(&o.restitution) {
+            return Err(Error::Config(format!(
+                "object.restitution must be in [0, 1], got {}",
+                o.restitution
+            )));
+        }
+        let p = &self.physics;
+        positive("physics.dt", p.dt)?;
+        positive("physics.duration", p.duration)?;
+        positive("physics.gravity", p.gravity)?;
+        if p.solver_iterations == 0 {
+            return Err(Error::Config("physics.solver_iterations must be >= 1".into()));
+        }
+        let c = &self.camera;
+        finite("camera.position", &c.position)?;
+        finite("camera.right", &c.right)?;
+        finite("camera.down", &c.down)?;
+        positive("camera.fov_y", c.fov_y)?;
+        if c.fov_y >= std::f64::consts::PI {
+            return Err(Error::Config(format!("camera.fov_y must be below pi, got {}", c.fov_y)));
+        }
+        positive("camera.near", c.near)?;
+        if !(c.far > c.near) {
+            return Err(Error::Config(format!(
+                "camera.far ({}) must exceed camera.near ({})",
+                c.far, c.near
+            )));
+        }
+        self.camera()?;
+        let l = &self.lights;
+        finite("lights.direction", &l.direction)?;
+        if l.ambient < 0.0 || l.directional < 0.0 {
+            return Err(Error::Config("lights.ambient and lights.directional must be >= 0".into()));
+        }
+        let s = &self.spawn;
+        for (name, r, half) in [
+            ("spawn.x_range", s.x_range, b.inner_half_x),
+            ("spawn.y_range", s.y_range, b.inner_half_y),
+        ] {
+            finite(name, &r)?;
+            // A lying can reaches half its height from its centre in any horizontal direction.
+            let clear = half - 0.5 * o.height.hypot(2.0 * o.radius);
+            if r[0] > r[1] || r[0] < -clear || r[1] > clear {
+                return Err(Error::Config(format!(
+                    "{name} = {r:?} must be an ordered range inside the bin, clear of the walls \
+                     by the can's half-diagonal: within [{:.4}, {:.4}]",
+                    -clear, clear
+                )));
+            }
+        }
+        if !(s.drop_height.is_finite() && s.drop_height >= 0.0) {
+            return Err(Error::Config(format!(
+                "spawn.drop_height must be >= 0, got {}",
+                s.drop_height
+            )));
+        }
+        Ok(())
+    }
+
+    /// The observing camera.
+    pub fn camera(&self) -> Result<Camera> {
+        let c = &self.camera;
+        let base = Intrinsics::from_fov_y(c.width, c.height, c.fov_y);
+        let k = Intrinsics {
+            fx: c.fx.unwrap_or(base.fx),
+            fy: c.fy.unwrap_or(base.fy),
+            cx: c.cx.unwrap_or(base.cx),
+            cy: c.cy.unwrap_or(base.cy),
+            ..base
+        };
+        Camera::looking(
+            k,
+            Vector3::from(c.position),
+            Vector3::from(c.right),
+            Vector3::from(c.down),
+        )
+    }
+
+    /// Height of a lying can's centre when it rests on the floor.
+    pub fn resting_height(&self) -> f64 {
+        self.bin.floor_top + self.object.radius
+    }
+
+    /// Whether a world point (the can's centre) is inside the bin's inner volume.
+    pub fn inside_bin(&self, p: &Vector3<f64>) -> bool {
+        let b = &self.bin;
+        p.x.abs() < b.inner_half_x
+            && p.y.abs() < b.inner_half_y
+            && p.z > b.floor_top
+            && p.z < b.floor_top + b.wall_height
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_the_write_ups() {
+        let c = SceneConfig::default();
+        c.validate().unwrap();
+        let cam = c.camera().unwrap();
+        assert!((cam.intrinsics.fx - 289.7).abs() < 0.05);
+        assert_eq!((cam.intrinsics.width, cam.intrinsics.height), (320, 240));
+        assert!((c.resting_height() - 0.0489).abs() < 1e-12);
+    }
+
+    #[test]
+    fn partial_toml_keeps_defaults_and_rejects_typos() {
+        let dir = std::env::temp_dir().join(format!("softpose-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.toml");
+        std::fs::write(&p, "[camera]\nwidth = 160\nheight = 120\n").unwrap();
+        let c = SceneConfig::load(&p).unwrap();
+        assert_eq!(c.camera.width, 160);
+        assert_eq!(c.bin, BinConfig::default());
+
+        std::fs::write(&p, "[camera]\nwidht = 160\n").unwrap();
+        let e = SceneConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("widht"), "{e}");
+
+        std::fs::write(&p, "[object]\nmass = -1.0\n").unwrap();
+        let e = SceneConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("object.mass"), "{e}");
+
+        let j = dir.join("b.json");
+        std::fs::write(&j, r#"{"spawn": {"x_range": [-0.5, 0.0]}}"#).unwrap();
+        let e = SceneConfig::load(&j).unwrap_err().to_string();
+        assert!(e.contains("spawn.x_range"), "{e}");
+
+        let y = dir.join("c.yaml");
+        std::fs::write(&y, "").unwrap();
+        assert!(SceneConfig::load(&y).unwrap_err().to_string().contains(".toml"));
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

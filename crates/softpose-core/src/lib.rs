@@ -1,0 +1,15 @@
+//! The shared vocabulary of softpose: poses, cameras, images, scene configuration, errors and
+//! seeded randomness. Every other crate speaks in these types.
+
+pub mod camera;
+pub mod config;
+pub mod error;
+pub mod image;
+pub mod pose;
+pub mod rng;
+
+pub use camera::{Camera, Intrinsics};
+pub use config::SceneConfig;
+pub use error::{Error, Result};
+pub use image::RgbaImage;
+pub use pose::Pose;

@@ -1,0 +1,122 @@
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use softpose_core::{Error, Result, RgbaImage};
+
+/// An indexed triangle mesh in the object frame (metres), one texture, per-vertex normals and
+/// texture coordinates. UV (0, 0) is the top-left of the texture image (glTF's convention).
+#[derive(Clone, Debug)]
+pub struct Mesh {
+    pub name: String,
+    pub positions: Vec<[f32; 3]>,
+    pub normals: Vec<[f32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub triangles: Vec<[u32; 3]>,
+    pub texture: RgbaImage,
+    /// Multiplies the texture (glTF baseColorFactor, OBJ Kd when a texture is given).
+    pub base_color: [f32; 4],
+}
+
+impl Mesh {
+    /// Loads a `.gltf`, `.glb` or `.obj` file (with its `.mtl` and texture).
+    pub fn load(path: &Path) -> Result<Mesh> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
+        let mesh = match ext.as_deref() {
+            Some("gltf") | Some("glb") => crate::gltf_load::load(path)?,
+            Some("obj") => crate::obj_load::load(path)?,
+            _ => {
+                return Err(mesh_err(
+                    path,
+                    "unknown mesh format; use a glTF (.gltf, .glb) or OBJ (.obj + .mtl) file",
+                ));
+            }
+        };
+        mesh.validate().map_err(|msg| mesh_err(path, &msg))?;
+        Ok(mesh)
+    }
+
+    /// Checks what the renderers rely on; the message says what is wrong.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let n = self.positions.len();
+        if n == 0 || self.triangles.is_empty() {
+            return Err("the mesh has no triangles".into());
+        }
+        if self.normals.len() != n {
+            return Err(format!("{} normals for {n} vertices", self.normals.len()));
+        }
+        if self.uvs.len() != n {
+            return Err(format!(
+                "the mesh has no texture coordinates ({} for {n} vertices); export it with UVs",
+                self.uvs.len()
+            ));
+        }
+        if let Some(t) = self.triangles.iter().find(|t| t.iter().any(|&i| i as usize >= n)) {
+            return Err(format!("triangle {t:?} indexes past the {n} vertices"));
+        }
+        let all_finite = self
+            .positions
+            .iter()
+            .chain(&self.normals)
+            .flatten()
+            .chain(self.uvs.iter().flatten())
+            .all(|c| c.is_finite());
+        if !all_finite {
+            return Err("the mesh has NaN or infinite coordinates".into());
+        }
+        if self.texture.width == 0 || self.texture.height == 0 {
+            return Err("the mesh's texture is empty".into());
+        }
+        Ok(())
+    }
+
+    /// The mesh moved by `object_from_mesh` (positions and normals).
+    pub fn transformed(mut self, object_from_mesh: &Isometry3<f64>) -> Mesh {
+        for p in &mut self.positions {
+            let q = object_from_mesh * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            *p = [q.x as f32, q.y as f32, q.z as f32];
+        }
+        for nrm in &mut self.normals {
+            let m = object_from_mesh.rotation * Vector3::new(nrm[0] as f64, nrm[1] as f64, nrm[2] as f64);
+            *nrm = [m.x as f32, m.y as f32, m.z as f32];
+        }
+        self
+    }
+
+    /// Axis-aligned bounds in the object frame.
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in &self.positions {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// Area-weighted vertex normals, for files that carry none.
+    pub(crate) fn computed_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<[f32; 3]> {
+        let mut acc = vec![Vector3::<f32>::zeros(); positions.len()];
+        for t in triangles {
+            let [a, b, c] = t.map(|i| Vector3::from(positions[i as usize]));
+            let n = (b - a).cross(&(c - a));
+            for &i in t {
+                acc[i as usize] += n;
+            }
+        }
+        acc.into_iter()
+            .map(|n| n.try_normalize(1e-20).unwrap_or(Vector3::z()).into())
+            .collect()
+    }
+}
+
+pub(crate) fn mesh_err(path: &Path, msg: &str) -> Error {
+    Error::Mesh {
+        path: path.to_owned(),
+        msg: msg.to_owned(),
+    }
+}

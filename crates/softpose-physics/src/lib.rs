@@ -3,6 +3,8 @@
 //! `settle` builds a fresh world for every call, so it is a pure function of its input: the same
 //! pose gives a bit-identical result.
 
+pub mod scene;
+
 use std::f32::consts::FRAC_PI_2;
 
 use nalgebra::{Quaternion, Unit, Vector3};

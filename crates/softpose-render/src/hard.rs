@@ -1,0 +1,451 @@
+//! The camera: a raster pipeline (depth test, mip-mapped texture sampling, ambient + one
+//! directional light) drawing the bin and, optionally, the object, into an RGBA8 image.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+use nalgebra::{Matrix4, Vector3};
+use softpose_assets::{bin_mesh, Mesh};
+use softpose_core::config::SceneConfig;
+use softpose_core::{Camera, Error, Pose, Result, RgbaImage};
+use wgpu::util::DeviceExt;
+
+use crate::gpu::Gpu;
+use crate::shaders;
+
+const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Vertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+    uv: [f32; 2],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DrawUniform {
+    clip_from_object: [[f32; 4]; 4],
+    world_from_object: [[f32; 4]; 4],
+    light_dir: [f32; 4],
+    light: [f32; 4],
+    base_color: [f32; 4],
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+    uniform: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    base_color: [f32; 4],
+}
+
+struct Targets {
+    width: u32,
+    height: u32,
+    color: wgpu::Texture,
+    depth: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+}
+
+/// Renders the scene of a [`SceneConfig`] as its camera sees it.
+pub struct HardRenderer {
+    gpu: Arc<Gpu>,
+    pipeline: wgpu::RenderPipeline,
+    bin: GpuMesh,
+    object: GpuMesh,
+    camera: Camera,
+    near: f64,
+    far: f64,
+    light_dir: [f32; 4],
+    light: [f32; 4],
+    background: wgpu::Color,
+    targets: Targets,
+}
+
+impl HardRenderer {
+    pub fn new(gpu: Arc<Gpu>, scene: &SceneConfig, object: &Mesh) -> Result<Self> {
+        scene.validate()?;
+        object
+            .validate()
+            .map_err(|msg| Error::Other(format!("mesh {:?}: {msg}", object.name)))?;
+        let device = &gpu.device;
+        let module = gpu.shader("raster.wgsl", shaders::RASTER)?;
+        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("raster"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("raster"),
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
+        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("raster"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &attributes,
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: COLOR_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("albedo"),
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Linear,
+            ..Default::default()
+        });
+        let upload = |mesh: &Mesh| upload_mesh(&gpu, &bgl, &sampler, mesh);
+        let bin = upload(&bin_mesh(&scene.bin))?;
+        let object = upload(object)?;
+        let camera = scene.camera()?;
+        let l = &scene.lights;
+        let d = Vector3::from(l.direction)
+            .try_normalize(1e-12)
+            .ok_or_else(|| Error::Config("lights.direction must be non-zero".into()))?;
+        let bg = l.background;
+        let targets = Targets::new(&gpu, camera.intrinsics.width, camera.intrinsics.height);
+        Ok(HardRenderer {
+            pipeline,
+            bin,
+            object,
+            camera,
+            near: scene.camera.near,
+            far: scene.camera.far,
+            light_dir: [d.x as f32, d.y as f32, d.z as f32, 0.0],
+            light: [l.ambient as f32, l.directional as f32, 0.0, 0.0],
+            background: wgpu::Color { r: bg[0], g: bg[1], b: bg[2], a: 1.0 },
+            targets,
+            gpu,
+        })
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The scene with the object at `pose`, or the empty bin for `None`.
+    pub fn render(&mut self, pose: Option<&Pose>) -> Result<RgbaImage> {
+        if let Some(p) = pose {
+            p.check_finite()?;
+        }
+        let (w, h) = (self.camera.intrinsics.width, self.camera.intrinsics.height);
+        if (self.targets.width, self.targets.height) != (w, h) {
+            self.targets = Targets::new(&self.gpu, w, h);
+        }
+        let clip_from_world = self.camera.clip_from_world(self.near, self.far);
+        let write = |m: &GpuMesh, world_from_object: Matrix4<f64>| {
+            let u = DrawUniform {
+                clip_from_object: to_cols(&(clip_from_world * world_from_object)),
+                world_from_object: to_cols(&world_from_object),
+                light_dir: self.light_dir,
+                light: self.light,
+                base_color: m.base_color,
+            };
+            self.gpu.queue.write_buffer(&m.uniform, 0, bytemuck::bytes_of(&u));
+        };
+        write(&self.bin, Matrix4::identity());
+        if let Some(p) = pose {
+            write(&self.object, p.0.to_homogeneous());
+        }
+        let t = &self.targets;
+        let color_view = t.color.create_view(&Default::default());
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("camera"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &color_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(self.background),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &t.depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            let meshes: &[&GpuMesh] = if pose.is_some() { &[&self.bin, &self.object] } else { &[&self.bin] };
+            for m in meshes {
+                pass.set_bind_group(0, &m.bind_group, &[]);
+                pass.set_vertex_buffer(0, m.vertices.slice(..));
+                pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..m.index_count, 0, 0..1);
+            }
+        }
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &t.color,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &t.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(t.padded_row),
+                    rows_per_image: Some(h),
+                },
+            },
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        self.gpu.queue.submit([enc.finish()]);
+        let data = read_buffer(&self.gpu, &t.readback)?;
+        let mut out = Vec::with_capacity((w * h * 4) as usize);
+        for row in data.chunks_exact(t.padded_row as usize) {
+            out.extend_from_slice(&row[..(w * 4) as usize]);
+        }
+        RgbaImage::new(w, h, out)
+    }
+}
+
+impl Targets {
+    fn new(gpu: &Gpu, width: u32, height: u32) -> Targets {
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        let tex = |format, usage| {
+            gpu.device.create_texture(&wgpu::TextureDescriptor {
+                label: None,
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let color = tex(
+            COLOR_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let depth = tex(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT)
+            .create_view(&Default::default());
+        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: (padded_row * height) as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        Targets { width, height, color, depth, readback, padded_row }
+    }
+}
+
+/// Maps a buffer, copies it out and unmaps it.
+pub(crate) fn read_buffer(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    let slice = buffer.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.wait()?;
+    rx.recv()
+        .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
+        .map_err(|e| Error::Gpu(format!("mapping a readback buffer failed: {e}")))?;
+    let data = slice
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("reading a mapped buffer failed: {e}")))?
+        .to_vec();
+    buffer.unmap();
+    Ok(data)
+}
+
+fn to_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
+    let mut c = [[0.0f32; 4]; 4];
+    for (j, col) in c.iter_mut().enumerate() {
+        for (i, v) in col.iter_mut().enumerate() {
+            *v = m[(i, j)] as f32;
+        }
+    }
+    c
+}
+
+fn upload_mesh(
+    gpu: &Gpu,
+    bgl: &wgpu::BindGroupLayout,
+    sampler: &wgpu::Sampler,
+    mesh: &Mesh,
+) -> Result<GpuMesh> {
+    let device = &gpu.device;
+    let max = device.limits().max_texture_dimension_2d;
+    if mesh.texture.width > max || mesh.texture.height > max {
+        return Err(Error::Gpu(format!(
+            "texture of {:?} is {}x{}, above this adapter's limit of {max}; downscale it",
+            mesh.name, mesh.texture.width, mesh.texture.height
+        )));
+    }
+    let vertices: Vec<Vertex> = (0..mesh.positions.len())
+        .map(|i| Vertex { position: mesh.positions[i], normal: mesh.normals[i], uv: mesh.uvs[i] })
+        .collect();
+    let vbuf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vertices"),
+        contents: bytemuck::cast_slice(&vertices),
+        usage: wgpu::BufferUsages::VERTEX,
+    });
+    let ibuf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("indices"),
+        contents: bytemuck::cast_slice(&mesh.triangles),
+        usage: wgpu::BufferUsages::INDEX,
+    });
+    let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("draw"),
+        size: std::mem::size_of::<DrawUniform>() as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let levels = mip_chain(&mesh.texture);
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("albedo"),
+        size: wgpu::Extent3d {
+            width: mesh.texture.width,
+            height: mesh.texture.height,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: levels.len() as u32,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (level, img) in levels.iter().enumerate() {
+        gpu.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: level as u32,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            &img.data,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(img.width * 4),
+                rows_per_image: Some(img.height),
+            },
+            wgpu::Extent3d { width: img.width, height: img.height, depth_or_array_layers: 1 },
+        );
+    }
+    let view = texture.create_view(&Default::default());
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("raster"),
+        layout: bgl,
+        entries: &[
+            wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() },
+            wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&view) },
+            wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::Sampler(sampler) },
+        ],
+    });
+    Ok(GpuMesh {
+        vertices: vbuf,
+        indices: ibuf,
+        index_count: 3 * mesh.triangles.len() as u32,
+        uniform,
+        bind_group,
+        base_color: mesh.base_color,
+    })
+}
+
+/// Box-filtered mip levels down to 1x1, so a 4096-pixel label seen 50 pixels wide does not alias.
+fn mip_chain(base: &RgbaImage) -> Vec<RgbaImage> {
+    let mut levels = vec![base.clone()];
+    while let Some(prev) = levels.last() {
+        if prev.width == 1 && prev.height == 1 {
+            break;
+        }
+        let (w, h) = ((prev.width / 2).max(1), (prev.height / 2).max(1));
+        let mut data = vec![0u8; (w * h * 4) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                for c in 0..4 {
+                    let mut sum = 0u32;
+                    for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let sx = (2 * x + dx).min(prev.width - 1);
+                        let sy = (2 * y + dy).min(prev.height - 1);
+                        sum += prev.data[((sy * prev.width + sx) * 4 + c) as usize] as u32;
+                    }
+                    data[((y * w + x) * 4 + c) as usize] = ((sum + 2) / 4) as u8;
+                }
+            }
+        }
+        levels.push(RgbaImage { width: w, height: h, data });
+    }
+    levels
+}

@@ -1,0 +1,45 @@
+// The "real camera": a textured, lit triangle raster with a depth test.
+// Lighting is Lambertian: colour = texture * base_color * (ambient + directional * max(n.l, 0)).
+
+struct Draw {
+    clip_from_object: mat4x4<f32>,
+    world_from_object: mat4x4<f32>,
+    // xyz: unit world direction towards the light.
+    light_dir: vec4<f32>,
+    // x: ambient intensity, y: directional intensity.
+    light: vec4<f32>,
+    base_color: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> draw: Draw;
+@group(0) @binding(1) var albedo: texture_2d<f32>;
+@group(0) @binding(2) var albedo_sampler: sampler;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+}
+
+struct VertexOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) normal: vec3<f32>,
+    @location(1) uv: vec2<f32>,
+}
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    var out: VertexOut;
+    out.clip = draw.clip_from_object * vec4<f32>(v.position, 1.0);
+    out.normal = (draw.world_from_object * vec4<f32>(v.normal, 0.0)).xyz;
+    out.uv = v.uv;
+    return out;
+}
+
+@fragment
+fn fs_main(f: VertexOut) -> @location(0) vec4<f32> {
+    let n = normalize(f.normal);
+    let shade = draw.light.x + draw.light.y * max(dot(n, draw.light_dir.xyz), 0.0);
+    let texel = textureSample(albedo, albedo_sampler, f.uv) * draw.base_color;
+    return vec4<f32>(clamp(texel.rgb * shade, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
+}

@@ -1,7 +1,7 @@
 //! The bin as a textured mesh for the raster camera: floor top, inner wall faces and wall tops.
 
-use softpose_core::config::BinConfig;
 use softpose_core::RgbaImage;
+use softpose_core::config::BinConfig;
 
 use crate::mesh::Mesh;
 
@@ -25,7 +25,10 @@ pub fn bin_mesh(bin: &BinConfig) -> Mesh {
         base_color: [1.0; 4],
     };
     let (hx, hy) = (bin.inner_half_x as f32, bin.inner_half_y as f32);
-    let (z0, z1) = (bin.floor_top as f32, (bin.floor_top + bin.wall_height) as f32);
+    let (z0, z1) = (
+        bin.floor_top as f32,
+        (bin.floor_top + bin.wall_height) as f32,
+    );
     let t = bin.wall_thickness as f32;
     let floor_uv = [0.25, 0.5];
     let wall_uv = [0.75, 0.5];
@@ -39,17 +42,53 @@ pub fn bin_mesh(bin: &BinConfig) -> Mesh {
         m.triangles.push([base, base + 1, base + 2]);
         m.triangles.push([base, base + 2, base + 3]);
     };
-    quad([[-hx, -hy, z0], [hx, -hy, z0], [hx, hy, z0], [-hx, hy, z0]], [0.0, 0.0, 1.0], floor_uv);
+    quad(
+        [[-hx, -hy, z0], [hx, -hy, z0], [hx, hy, z0], [-hx, hy, z0]],
+        [0.0, 0.0, 1.0],
+        floor_uv,
+    );
     // Inner faces, normals pointing into the bin.
-    quad([[hx, -hy, z0], [hx, -hy, z1], [hx, hy, z1], [hx, hy, z0]], [-1.0, 0.0, 0.0], wall_uv);
-    quad([[-hx, hy, z0], [-hx, hy, z1], [-hx, -hy, z1], [-hx, -hy, z0]], [1.0, 0.0, 0.0], wall_uv);
-    quad([[-hx, hy, z0], [hx, hy, z0], [hx, hy, z1], [-hx, hy, z1]], [0.0, -1.0, 0.0], wall_uv);
-    quad([[hx, -hy, z0], [-hx, -hy, z0], [-hx, -hy, z1], [hx, -hy, z1]], [0.0, 1.0, 0.0], wall_uv);
+    quad(
+        [[hx, -hy, z0], [hx, -hy, z1], [hx, hy, z1], [hx, hy, z0]],
+        [-1.0, 0.0, 0.0],
+        wall_uv,
+    );
+    quad(
+        [[-hx, hy, z0], [-hx, hy, z1], [-hx, -hy, z1], [-hx, -hy, z0]],
+        [1.0, 0.0, 0.0],
+        wall_uv,
+    );
+    quad(
+        [[-hx, hy, z0], [hx, hy, z0], [hx, hy, z1], [-hx, hy, z1]],
+        [0.0, -1.0, 0.0],
+        wall_uv,
+    );
+    quad(
+        [[hx, -hy, z0], [-hx, -hy, z0], [-hx, -hy, z1], [hx, -hy, z1]],
+        [0.0, 1.0, 0.0],
+        wall_uv,
+    );
     // Wall tops (rims).
     let (ox, oy) = (hx + t, hy + t);
-    quad([[hx, -oy, z1], [ox, -oy, z1], [ox, oy, z1], [hx, oy, z1]], [0.0, 0.0, 1.0], wall_uv);
-    quad([[-ox, -oy, z1], [-hx, -oy, z1], [-hx, oy, z1], [-ox, oy, z1]], [0.0, 0.0, 1.0], wall_uv);
-    quad([[-hx, hy, z1], [hx, hy, z1], [hx, oy, z1], [-hx, oy, z1]], [0.0, 0.0, 1.0], wall_uv);
-    quad([[-hx, -oy, z1], [hx, -oy, z1], [hx, -hy, z1], [-hx, -hy, z1]], [0.0, 0.0, 1.0], wall_uv);
+    quad(
+        [[hx, -oy, z1], [ox, -oy, z1], [ox, oy, z1], [hx, oy, z1]],
+        [0.0, 0.0, 1.0],
+        wall_uv,
+    );
+    quad(
+        [[-ox, -oy, z1], [-hx, -oy, z1], [-hx, oy, z1], [-ox, oy, z1]],
+        [0.0, 0.0, 1.0],
+        wall_uv,
+    );
+    quad(
+        [[-hx, hy, z1], [hx, hy, z1], [hx, oy, z1], [-hx, oy, z1]],
+        [0.0, 0.0, 1.0],
+        wall_uv,
+    );
+    quad(
+        [[-hx, -oy, z1], [hx, -oy, z1], [hx, -hy, z1], [-hx, -hy, z1]],
+        [0.0, 0.0, 1.0],
+        wall_uv,
+    );
     m
 }

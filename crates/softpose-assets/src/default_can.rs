@@ -59,7 +59,12 @@ pub fn obj_text() -> String {
     let mut vn = String::new();
     let mut f = String::new();
     let mut n_vertices = 0usize;
-    let mut vertex = |p: [f64; 3], uv: [f64; 2], nrm: [f64; 3], v: &mut String, vt: &mut String, vn: &mut String| {
+    let mut vertex = |p: [f64; 3],
+                      uv: [f64; 2],
+                      nrm: [f64; 3],
+                      v: &mut String,
+                      vt: &mut String,
+                      vn: &mut String| {
         v.push_str(&format!("v {:.6} {:.6} {:.6}\n", p[0], p[1], p[2]));
         vt.push_str(&format!("vt {:.6} {:.6}\n", uv[0], 1.0 - uv[1]));
         vn.push_str(&format!("vn {:.6} {:.6} {:.6}\n", nrm[0], nrm[1], nrm[2]));
@@ -72,8 +77,22 @@ pub fn obj_text() -> String {
         let t = TAU * i as f64 / SEGMENTS as f64;
         let (c, s) = (t.cos(), t.sin());
         let u = i as f64 / SEGMENTS as f64;
-        let top = vertex([r * c, r * s, h2], [u, 0.0], [c, s, 0.0], &mut v, &mut vt, &mut vn);
-        let bot = vertex([r * c, r * s, -h2], [u, LABEL_V], [c, s, 0.0], &mut v, &mut vt, &mut vn);
+        let top = vertex(
+            [r * c, r * s, h2],
+            [u, 0.0],
+            [c, s, 0.0],
+            &mut v,
+            &mut vt,
+            &mut vn,
+        );
+        let bot = vertex(
+            [r * c, r * s, -h2],
+            [u, LABEL_V],
+            [c, s, 0.0],
+            &mut v,
+            &mut vt,
+            &mut vn,
+        );
         side.push((top, bot));
     }
     for i in 0..SEGMENTS {
@@ -90,14 +109,26 @@ pub fn obj_text() -> String {
             .map(|i| {
                 let t = TAU * i as f64 / SEGMENTS as f64;
                 let (c, s) = (t.cos(), t.sin());
-                let uv = [cuv[0] + ruv * c, cuv[1] - ruv * s * TEX_W as f64 / TEX_H as f64];
-                vertex([r * c, r * s, z], uv, [0.0, 0.0, nz], &mut v, &mut vt, &mut vn)
+                let uv = [
+                    cuv[0] + ruv * c,
+                    cuv[1] - ruv * s * TEX_W as f64 / TEX_H as f64,
+                ];
+                vertex(
+                    [r * c, r * s, z],
+                    uv,
+                    [0.0, 0.0, nz],
+                    &mut v,
+                    &mut vt,
+                    &mut vn,
+                )
             })
             .collect();
         for i in 0..SEGMENTS {
             let (a, b) = (ring[i], ring[(i + 1) % SEGMENTS]);
             let (a, b) = if top { (a, b) } else { (b, a) };
-            f.push_str(&format!("f {centre}/{centre}/{centre} {a}/{a}/{a} {b}/{b}/{b}\n"));
+            f.push_str(&format!(
+                "f {centre}/{centre}/{centre} {a}/{a}/{a} {b}/{b}/{b}\n"
+            ));
         }
     }
     format!(
@@ -108,7 +139,9 @@ pub fn obj_text() -> String {
 }
 
 pub fn mtl_text() -> String {
-    format!("# softpose default soup can\nnewmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {PNG_NAME}\n")
+    format!(
+        "# softpose default soup can\nnewmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {PNG_NAME}\n"
+    )
 }
 
 /// The label and cap texture.
@@ -134,7 +167,10 @@ pub fn texture() -> RgbaImage {
                     rim
                 } else if dx.hypot(dy) < 0.011 {
                     gold
-                } else if (0.55..0.85).contains(&u) && (0.16..0.36).contains(&t) && ((u * 60.0) as u32 % 3 != 2) {
+                } else if (0.55..0.85).contains(&u)
+                    && (0.16..0.36).contains(&t)
+                    && ((u * 60.0) as u32 % 3 != 2)
+                {
                     ink
                 } else if t < 0.5 {
                     red
@@ -157,7 +193,11 @@ pub fn texture() -> RgbaImage {
                         let ring = (0.72..0.80).contains(&d) || d > 0.93;
                         // A notch on the top lid marks its orientation too.
                         let notch = top && du > 0.2 && du < 0.5 && dv.abs() < 0.08;
-                        out = if ring || notch { base.map(|c| c - 40) } else { base };
+                        out = if ring || notch {
+                            base.map(|c| c - 40)
+                        } else {
+                            base
+                        };
                     }
                 }
                 out
@@ -218,7 +258,15 @@ mod tests {
             }
         }
         let n = (label_rows * TEX_W * 3) as f64;
-        assert!(half_turn as f64 / n > 5.0, "half-turn difference {}", half_turn as f64 / n);
-        assert!(flip as f64 / n > 20.0, "flip difference {}", flip as f64 / n);
+        assert!(
+            half_turn as f64 / n > 5.0,
+            "half-turn difference {}",
+            half_turn as f64 / n
+        );
+        assert!(
+            flip as f64 / n > 20.0,
+            "flip difference {}",
+            flip as f64 / n
+        );
     }
 }

@@ -3,7 +3,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use softpose_core::{Result, RgbaImage};
 
-use crate::mesh::{mesh_err, Mesh};
+use crate::mesh::{Mesh, mesh_err};
 
 /// Loads every triangle primitive of the default scene (node transforms applied) and the base
 /// colour texture of the first textured material. Images are decoded by us rather than by
@@ -15,7 +15,11 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
     let buffers = gltf::import_buffers(&gltf.document, Some(dir), gltf.blob.clone())
         .map_err(|e| err(format!("its buffers could not be read ({e})")))?;
     let mut m = Mesh {
-        name: path.file_stem().and_then(|s| s.to_str()).unwrap_or("mesh").to_owned(),
+        name: path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("mesh")
+            .to_owned(),
         positions: vec![],
         normals: vec![],
         uvs: vec![],
@@ -56,7 +60,8 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
                 Some(t) => t.into_f32().collect(),
                 None => {
                     return Err(err(
-                        "the mesh has no texture coordinates (TEXCOORD_0); export it with UVs".into(),
+                        "the mesh has no texture coordinates (TEXCOORD_0); export it with UVs"
+                            .into(),
                     ));
                 }
             };
@@ -64,8 +69,10 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
                 Some(i) => i.into_u32().collect(),
                 None => (0..n as u32).collect(),
             };
-            let local_tris: Vec<[u32; 3]> =
-                indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
+            let local_tris: Vec<[u32; 3]> = indices
+                .chunks_exact(3)
+                .map(|t| [t[0], t[1], t[2]])
+                .collect();
             let normals: Vec<[f32; 3]> = match reader.read_normals() {
                 Some(nr) => nr.collect(),
                 None => Mesh::computed_normals(&positions, &local_tris),
@@ -76,12 +83,17 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
                 [q.x, q.y, q.z]
             }));
             m.normals.extend(normals.iter().map(|v| {
-                let q = (normal_m * Vector3::from(*v)).try_normalize(1e-20).unwrap_or(Vector3::z());
+                let q = (normal_m * Vector3::from(*v))
+                    .try_normalize(1e-20)
+                    .unwrap_or(Vector3::z());
                 [q.x, q.y, q.z]
             }));
             m.uvs.extend(uvs);
-            m.triangles
-                .extend(local_tris.iter().map(|t| [base + t[0], base + t[1], base + t[2]]));
+            m.triangles.extend(
+                local_tris
+                    .iter()
+                    .map(|t| [base + t[0], base + t[1], base + t[2]]),
+            );
             if texture.is_none() {
                 let pbr = prim.material().pbr_metallic_roughness();
                 if let Some(info) = pbr.base_color_texture() {
@@ -100,8 +112,7 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
                 return Err(err("embedded data-URI textures are not supported; save the texture as a PNG file beside the glTF".into()));
             }
             let p = dir.join(uri.replace("%20", " "));
-            std::fs::read(&p)
-                .map_err(|e| err(format!("missing texture {}: {e}", p.display())))?
+            std::fs::read(&p).map_err(|e| err(format!("missing texture {}: {e}", p.display())))?
         }
         gltf::image::Source::View { view, .. } => {
             let data = &buffers[view.buffer().index()].0;

@@ -53,7 +53,11 @@ impl Mesh {
                 self.uvs.len()
             ));
         }
-        if let Some(t) = self.triangles.iter().find(|t| t.iter().any(|&i| i as usize >= n)) {
+        if let Some(t) = self
+            .triangles
+            .iter()
+            .find(|t| t.iter().any(|&i| i as usize >= n))
+        {
             return Err(format!("triangle {t:?} indexes past the {n} vertices"));
         }
         let all_finite = self
@@ -79,7 +83,8 @@ impl Mesh {
             *p = [q.x as f32, q.y as f32, q.z as f32];
         }
         for nrm in &mut self.normals {
-            let m = object_from_mesh.rotation * Vector3::new(nrm[0] as f64, nrm[1] as f64, nrm[2] as f64);
+            let m = object_from_mesh.rotation
+                * Vector3::new(nrm[0] as f64, nrm[1] as f64, nrm[2] as f64);
             *nrm = [m.x as f32, m.y as f32, m.z as f32];
         }
         self
@@ -99,7 +104,10 @@ impl Mesh {
     }
 
     /// Area-weighted vertex normals, for files that carry none.
-    pub(crate) fn computed_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<[f32; 3]> {
+    pub(crate) fn computed_normals(
+        positions: &[[f32; 3]],
+        triangles: &[[u32; 3]],
+    ) -> Vec<[f32; 3]> {
         let mut acc = vec![Vector3::<f32>::zeros(); positions.len()];
         for t in triangles {
             let [a, b, c] = t.map(|i| Vector3::from(positions[i as usize]));

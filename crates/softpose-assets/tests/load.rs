@@ -1,6 +1,6 @@
 use std::path::{Path, PathBuf};
 
-use softpose_assets::{default_can, Mesh};
+use softpose_assets::{Mesh, default_can};
 
 fn write_default_can(dir: &Path) -> PathBuf {
     std::fs::write(dir.join(default_can::OBJ_NAME), default_can::obj_text()).unwrap();
@@ -15,7 +15,10 @@ pub fn ycb_gltf() -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        eprintln!("skipping: YCB mesh not found at {} (../shared/ycb is optional)", p.display());
+        eprintln!(
+            "skipping: YCB mesh not found at {} (../shared/ycb is optional)",
+            p.display()
+        );
         None
     }
 }
@@ -34,7 +37,11 @@ fn obj_file_loads_like_the_embedded_can() {
 fn ycb_gltf_loads_with_its_png_texture() {
     let Some(p) = ycb_gltf() else { return };
     let m = Mesh::load(&p).unwrap();
-    assert_eq!(m.triangles.len(), 16_384, "the YCB can has 16,384 triangles");
+    assert_eq!(
+        m.triangles.len(),
+        16_384,
+        "the YCB can has 16,384 triangles"
+    );
     assert_eq!((m.texture.width, m.texture.height), (4096, 4096));
     let (lo, hi) = m.bounds();
     let ext: Vec<f32> = (0..3).map(|k| hi[k] - lo[k]).collect();
@@ -59,7 +66,11 @@ fn malformed_and_incomplete_meshes_give_clear_errors() {
     assert!(e.contains("texture") && e.contains("soup_can.png"), "{e}");
 
     let no_uv = d.join("no_uv.obj");
-    std::fs::write(&no_uv, "mtllib soup_can.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl label\nf 1 2 3\n").unwrap();
+    std::fs::write(
+        &no_uv,
+        "mtllib soup_can.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl label\nf 1 2 3\n",
+    )
+    .unwrap();
     let e = Mesh::load(&no_uv).unwrap_err().to_string();
     assert!(e.contains("texture coordinates"), "{e}");
 

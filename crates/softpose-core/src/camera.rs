@@ -1,7 +1,9 @@
 //! Pinhole cameras in the OpenCV convention: camera +x is image right, +y image down, +z forward.
 //! Pixel (i, j) covers [i, i+1) x [j, j+1); its centre is at (i + 0.5, j + 0.5).
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
@@ -126,10 +128,22 @@ impl Camera {
         let (w, h) = (k.width as f64, k.height as f64);
         let a = far / (far - near);
         Matrix4::new(
-            2.0 * k.fx / w, 0.0, 2.0 * k.cx / w - 1.0, 0.0,
-            0.0, -2.0 * k.fy / h, 1.0 - 2.0 * k.cy / h, 0.0,
-            0.0, 0.0, a, -a * near,
-            0.0, 0.0, 1.0, 0.0,
+            2.0 * k.fx / w,
+            0.0,
+            2.0 * k.cx / w - 1.0,
+            0.0,
+            0.0,
+            -2.0 * k.fy / h,
+            1.0 - 2.0 * k.cy / h,
+            0.0,
+            0.0,
+            0.0,
+            a,
+            -a * near,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
         )
     }
 
@@ -174,9 +188,15 @@ mod tests {
         assert!((u0 - 160.0).abs() < 1e-9 && (v0 - 120.0).abs() < 1e-9);
         assert!((d0 - 0.635).abs() < 1e-12);
         let (u1, v1, _) = c.project(&Point3::new(0.0, 0.1, 0.015)).unwrap();
-        assert!(u1 > u0 + 10.0 && (v1 - v0).abs() < 1e-9, "+y world is image right");
+        assert!(
+            u1 > u0 + 10.0 && (v1 - v0).abs() < 1e-9,
+            "+y world is image right"
+        );
         let (u2, v2, _) = c.project(&Point3::new(0.1, 0.0, 0.015)).unwrap();
-        assert!(v2 > v0 + 10.0 && (u2 - u0).abs() < 1e-9, "+x world is image down");
+        assert!(
+            v2 > v0 + 10.0 && (u2 - u0).abs() < 1e-9,
+            "+x world is image down"
+        );
         assert!(c.project(&Point3::new(0.0, 0.0, 1.0)).is_none());
     }
 

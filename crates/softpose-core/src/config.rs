@@ -148,7 +148,11 @@ pub struct ObjectConfig {
     /// Restitution (default 0: no bounce).
     pub restitution: f64,
     /// Mesh to render (glTF or OBJ with a PNG texture); `None` uses the embedded default can.
+    /// A relative path in a config file is relative to that file's folder.
     pub mesh: Option<PathBuf>,
+    /// Pose of the mesh in the object frame `[x, y, z, qw, qx, qy, qz]`, for meshes whose axis is
+    /// not +z or whose centre is not the origin; `None` is the identity.
+    pub mesh_pose: Option<crate::Pose>,
 }
 
 impl Default for ObjectConfig {
@@ -160,6 +164,7 @@ impl Default for ObjectConfig {
             friction: 0.6,
             restitution: 0.0,
             mesh: None,
+            mesh_pose: None,
         }
     }
 }
@@ -222,7 +227,9 @@ fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::Config(format!("{name} must be a positive number, got {v}")))
+        Err(Error::Config(format!(
+            "{name} must be a positive number, got {v}"
+        )))
     }
 }
 
@@ -242,7 +249,7 @@ impl SceneConfig {
             source,
         })?;
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-        let cfg: SceneConfig = match ext {
+        let mut cfg: SceneConfig = match ext {
             "toml" => toml::from_str(&text)
                 .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?,
             "json" => serde_json::from_str(&text)
@@ -256,6 +263,11 @@ impl SceneConfig {
         };
         cfg.validate()
             .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        if let (Some(mesh), Some(dir)) = (&cfg.object.mesh, path.parent()) {
+            if mesh.is_relative() {
+                cfg.object.mesh = Some(dir.join(mesh));
+            }
+        }
         Ok(cfg)
     }
 
@@ -288,7 +300,9 @@ impl SceneConfig {
         positive("physics.duration", p.duration)?;
         positive("physics.gravity", p.gravity)?;
         if p.solver_iterations == 0 {
-            return Err(Error::Config("physics.solver_iterations must be >= 1".into()));
+            return Err(Error::Config(
+                "physics.solver_iterations must be >= 1".into(),
+            ));
         }
         let c = &self.camera;
         finite("camera.position", &c.position)?;
@@ -296,7 +310,10 @@ impl SceneConfig {
         finite("camera.down", &c.down)?;
         positive("camera.fov_y", c.fov_y)?;
         if c.fov_y >= std::f64::consts::PI {
-            return Err(Error::Config(format!("camera.fov_y must be below pi, got {}", c.fov_y)));
+            return Err(Error::Config(format!(
+                "camera.fov_y must be below pi, got {}",
+                c.fov_y
+            )));
         }
         positive("camera.near", c.near)?;
         if !(c.far > c.near) {
@@ -309,7 +326,9 @@ impl SceneConfig {
         let l = &self.lights;
         finite("lights.direction", &l.direction)?;
         if l.ambient < 0.0 || l.directional < 0.0 {
-            return Err(Error::Config("lights.ambient and lights.directional must be >= 0".into()));
+            return Err(Error::Config(
+                "lights.ambient and lights.directional must be >= 0".into(),
+            ));
         }
         let s = &self.spawn;
         for (name, r, half) in [
@@ -409,7 +428,12 @@ mod tests {
 
         let y = dir.join("c.yaml");
         std::fs::write(&y, "").unwrap();
-        assert!(SceneConfig::load(&y).unwrap_err().to_string().contains(".toml"));
+        assert!(
+            SceneConfig::load(&y)
+                .unwrap_err()
+                .to_string()
+                .contains(".toml")
+        );
         std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -21,7 +21,11 @@ impl RgbaImage {
                 data.len()
             )));
         }
-        Ok(RgbaImage { width, height, data })
+        Ok(RgbaImage {
+            width,
+            height,
+            data,
+        })
     }
 
     pub fn filled(width: u32, height: u32, rgba: [u8; 4]) -> Self {
@@ -31,12 +35,21 @@ impl RgbaImage {
             .cycle()
             .take(width as usize * height as usize * 4)
             .collect();
-        RgbaImage { width, height, data }
+        RgbaImage {
+            width,
+            height,
+            data,
+        }
     }
 
     pub fn pixel(&self, x: u32, y: u32) -> [u8; 4] {
         let i = 4 * (y as usize * self.width as usize + x as usize);
-        [self.data[i], self.data[i + 1], self.data[i + 2], self.data[i + 3]]
+        [
+            self.data[i],
+            self.data[i + 1],
+            self.data[i + 2],
+            self.data[i + 3],
+        ]
     }
 
     pub fn check_size(&self, width: u32, height: u32) -> Result<()> {
@@ -102,7 +115,9 @@ impl RgbaImage {
 
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let buf = image::RgbaImage::from_raw(self.width, self.height, self.data.clone())
-            .ok_or_else(|| Error::Other("image buffer size does not match its dimensions".into()))?;
+            .ok_or_else(|| {
+                Error::Other("image buffer size does not match its dimensions".into())
+            })?;
         buf.save_with_format(path, image::ImageFormat::Png)
             .map_err(|e| Error::Write {
                 path: path.to_owned(),
@@ -151,7 +166,9 @@ mod tests {
         a.save_png(&p).unwrap();
         assert_eq!(RgbaImage::load_png(&p).unwrap(), a);
         std::fs::write(dir.join("bad.png"), b"not a png").unwrap();
-        let e = RgbaImage::load_png(&dir.join("bad.png")).unwrap_err().to_string();
+        let e = RgbaImage::load_png(&dir.join("bad.png"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bad.png") && e.contains("PNG"), "{e}");
         std::fs::remove_dir_all(dir).ok();
     }

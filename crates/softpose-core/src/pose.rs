@@ -23,7 +23,10 @@ impl Pose {
     }
 
     pub fn from_parts(translation: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Result<Self> {
-        let p = Pose(Isometry3::from_parts(Translation3::from(translation), rotation));
+        let p = Pose(Isometry3::from_parts(
+            Translation3::from(translation),
+            rotation,
+        ));
         p.check_finite()?;
         Ok(p)
     }
@@ -114,7 +117,9 @@ impl Pose {
         if v.iter().all(|c| c.is_finite()) {
             Ok(())
         } else {
-            Err(Error::InvalidPose(format!("pose {v:?} contains NaN or infinity")))
+            Err(Error::InvalidPose(format!(
+                "pose {v:?} contains NaN or infinity"
+            )))
         }
     }
 
@@ -173,7 +178,11 @@ mod tests {
             let q = Pose::from_vec7(&v).unwrap();
             assert!((p.0.translation.vector - q.0.translation.vector).norm() < 1e-12);
             assert!(p.0.rotation.angle_to(&q.0.rotation) < 1e-9);
-            assert!(angle_distance(q.yaw(), yaw) < 1e-9, "yaw {yaw} -> {}", q.yaw());
+            assert!(
+                angle_distance(q.yaw(), yaw) < 1e-9,
+                "yaw {yaw} -> {}",
+                q.yaw()
+            );
             assert!(q.tilt() < 1e-9);
         }
     }

@@ -105,7 +105,12 @@ impl Physics {
         let (tr, rot) = (b.translation(), *b.rotation());
         let pose = Pose::from_parts(
             Vector3::new(tr.x as f64, tr.y as f64, tr.z as f64),
-            Unit::new_normalize(Quaternion::new(rot.w as f64, rot.x as f64, rot.y as f64, rot.z as f64)),
+            Unit::new_normalize(Quaternion::new(
+                rot.w as f64,
+                rot.x as f64,
+                rot.y as f64,
+                rot.z as f64,
+            )),
         )
         .map_err(|e| Error::Physics(format!("the simulation diverged: {e}")))?;
         if !self.cfg.inside_bin(&pose.translation()) {
@@ -116,7 +121,11 @@ impl Physics {
                 pose.translation().z
             )));
         }
-        Ok(Settled { pose, steps, asleep })
+        Ok(Settled {
+            pose,
+            steps,
+            asleep,
+        })
     }
 
     fn add_bin(&self, world: &mut PhysicsWorld) {
@@ -167,7 +176,11 @@ mod tests {
             assert_eq!(a.pose.to_vec7(), b.pose.to_vec7(), "bit-identical");
             let z = a.pose.translation().z;
             assert!((z - cfg.resting_height()).abs() < 1e-3, "z = {z}");
-            assert!(a.pose.tilt().to_degrees() < 2.0, "tilt {}", a.pose.tilt().to_degrees());
+            assert!(
+                a.pose.tilt().to_degrees() < 2.0,
+                "tilt {}",
+                a.pose.tilt().to_degrees()
+            );
             assert!(cfg.inside_bin(&a.pose.translation()));
             assert!(a.asleep, "a dropped can comes to rest within 1 s");
             assert!(a.steps < 240);

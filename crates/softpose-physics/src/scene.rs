@@ -2,7 +2,7 @@
 //! little above the floor, then settled.
 
 use rand::Rng;
-use softpose_core::{rng, Pose, Result};
+use softpose_core::{Pose, Result, rng};
 
 use crate::{Physics, Settled};
 
@@ -32,7 +32,12 @@ impl Physics {
         let mut r = rng::seeded(seed, index);
         let spawn = self.spawn_pose(&mut r)?;
         let settled = self.settle(&spawn)?;
-        Ok(Scene { seed, index, spawn, settled })
+        Ok(Scene {
+            seed,
+            index,
+            spawn,
+            settled,
+        })
     }
 }
 
@@ -59,7 +64,12 @@ mod tests {
             let rest = sc.settled.pose.translation();
             assert!((rest.z - ph.config().resting_height()).abs() < 1e-3);
             // Settling rolls the can a little but does not carry it far.
-            assert!((rest.xy() - t.xy()).norm() < 0.05, "moved {:?} -> {:?}", t, rest);
+            assert!(
+                (rest.xy() - t.xy()).norm() < 0.05,
+                "moved {:?} -> {:?}",
+                t,
+                rest
+            );
         }
     }
 }

@@ -16,7 +16,8 @@ pub const NO_ADAPTER_HINT: &str = "no GPU adapter was found. On a machine withou
 
 impl Gpu {
     pub fn new() -> Result<Gpu> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(
             &instance, None,
         ))
@@ -29,21 +30,30 @@ impl Gpu {
             ..Default::default()
         }))
         .map_err(|e| Error::Gpu(format!("the adapter {:?} refused a device: {e}", info.name)))?;
-        Ok(Gpu { device, queue, info })
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+        })
     }
 
     /// One line for logs and reports, e.g. "llvmpipe (LLVM 15.0.6, 256 bits), Vulkan, Cpu".
     pub fn describe(&self) -> String {
-        format!("{}, {:?}, {:?}", self.info.name, self.info.backend, self.info.device_type)
+        format!(
+            "{}, {:?}, {:?}",
+            self.info.name, self.info.backend, self.info.device_type
+        )
     }
 
     /// Creates a shader module, turning WGSL errors into an error naming the file.
     pub fn shader(&self, name: &str, source: &str) -> Result<wgpu::ShaderModule> {
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(name),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("shader {name}: {e}")));
         }

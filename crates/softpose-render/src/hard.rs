@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 use nalgebra::{Matrix4, Vector3};
-use softpose_assets::{bin_mesh, Mesh};
+use softpose_assets::{Mesh, bin_mesh};
 use softpose_core::config::SceneConfig;
 use softpose_core::{Camera, Error, Pose, Result, RgbaImage};
 use wgpu::util::DeviceExt;
@@ -179,7 +179,12 @@ impl HardRenderer {
             far: scene.camera.far,
             light_dir: [d.x as f32, d.y as f32, d.z as f32, 0.0],
             light: [l.ambient as f32, l.directional as f32, 0.0, 0.0],
-            background: wgpu::Color { r: bg[0], g: bg[1], b: bg[2], a: 1.0 },
+            background: wgpu::Color {
+                r: bg[0],
+                g: bg[1],
+                b: bg[2],
+                a: 1.0,
+            },
             targets,
             gpu,
         })
@@ -207,7 +212,9 @@ impl HardRenderer {
                 light: self.light,
                 base_color: m.base_color,
             };
-            self.gpu.queue.write_buffer(&m.uniform, 0, bytemuck::bytes_of(&u));
+            self.gpu
+                .queue
+                .write_buffer(&m.uniform, 0, bytemuck::bytes_of(&u));
         };
         write(&self.bin, Matrix4::identity());
         if let Some(p) = pose {
@@ -241,7 +248,11 @@ impl HardRenderer {
                 multiview_mask: None,
             });
             pass.set_pipeline(&self.pipeline);
-            let meshes: &[&GpuMesh] = if pose.is_some() { &[&self.bin, &self.object] } else { &[&self.bin] };
+            let meshes: &[&GpuMesh] = if pose.is_some() {
+                &[&self.bin, &self.object]
+            } else {
+                &[&self.bin]
+            };
             for m in meshes {
                 pass.set_bind_group(0, &m.bind_group, &[]);
                 pass.set_vertex_buffer(0, m.vertices.slice(..));
@@ -264,7 +275,11 @@ impl HardRenderer {
                     rows_per_image: Some(h),
                 },
             },
-            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+            wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
         );
         self.gpu.queue.submit([enc.finish()]);
         let data = read_buffer(&self.gpu, &t.readback)?;
@@ -278,7 +293,11 @@ impl HardRenderer {
 
 impl Targets {
     fn new(gpu: &Gpu, width: u32, height: u32) -> Targets {
-        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        let size = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
         let tex = |format, usage| {
             gpu.device.create_texture(&wgpu::TextureDescriptor {
                 label: None,
@@ -305,7 +324,14 @@ impl Targets {
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        Targets { width, height, color, depth, readback, padded_row }
+        Targets {
+            width,
+            height,
+            color,
+            depth,
+            readback,
+            padded_row,
+        }
     }
 }
 
@@ -353,7 +379,11 @@ fn upload_mesh(
         )));
     }
     let vertices: Vec<Vertex> = (0..mesh.positions.len())
-        .map(|i| Vertex { position: mesh.positions[i], normal: mesh.normals[i], uv: mesh.uvs[i] })
+        .map(|i| Vertex {
+            position: mesh.positions[i],
+            normal: mesh.normals[i],
+            uv: mesh.uvs[i],
+        })
         .collect();
     let vbuf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("vertices"),
@@ -400,7 +430,11 @@ fn upload_mesh(
                 bytes_per_row: Some(img.width * 4),
                 rows_per_image: Some(img.height),
             },
-            wgpu::Extent3d { width: img.width, height: img.height, depth_or_array_layers: 1 },
+            wgpu::Extent3d {
+                width: img.width,
+                height: img.height,
+                depth_or_array_layers: 1,
+            },
         );
     }
     let view = texture.create_view(&Default::default());
@@ -408,9 +442,18 @@ fn upload_mesh(
         label: Some("raster"),
         layout: bgl,
         entries: &[
-            wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() },
-            wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&view) },
-            wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::Sampler(sampler) },
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: uniform.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(&view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::Sampler(sampler),
+            },
         ],
     });
     Ok(GpuMesh {
@@ -445,7 +488,11 @@ fn mip_chain(base: &RgbaImage) -> Vec<RgbaImage> {
                 }
             }
         }
-        levels.push(RgbaImage { width: w, height: h, data });
+        levels.push(RgbaImage {
+            width: w,
+            height: h,
+            data,
+        });
     }
     levels
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
-use softpose_assets::{default_can, Mesh};
+use softpose_assets::{Mesh, default_can};
 use softpose_core::{Pose, RgbaImage, SceneConfig};
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer};
@@ -45,11 +45,17 @@ fn projected_centre_matches_the_cans_pixel_centroid() {
         let pose = scene.settled.pose;
         let img = r.render(Some(&pose)).unwrap();
         let (cu, cv, n) = centroid(&img, &empty);
-        let (pu, pv, _) = r.camera().project(&Point3::from(pose.translation())).unwrap();
+        let (pu, pv, _) = r
+            .camera()
+            .project(&Point3::from(pose.translation()))
+            .unwrap();
         let err = (cu - pu).hypot(cv - pv);
         worst = worst.max(err);
         assert!(n > 800, "scene {i}: only {n} can pixels");
-        assert!(err < 1.5, "scene {i}: centroid ({cu:.2}, {cv:.2}) vs projection ({pu:.2}, {pv:.2})");
+        assert!(
+            err < 1.5,
+            "scene {i}: centroid ({cu:.2}, {cv:.2}) vs projection ({pu:.2}, {pv:.2})"
+        );
     }
     eprintln!("worst centroid error over 20 scenes: {worst:.3} px");
 }
@@ -73,7 +79,10 @@ fn empty_bin_differs_from_a_scene_only_around_the_can() {
         if m {
             let u = (i % img.width as usize) as f64 + 0.5;
             let v = (i / img.width as usize) as f64 + 0.5;
-            assert!((u - pu).hypot(v - pv) <= radius_px, "pixel ({u}, {v}) changed far from the can");
+            assert!(
+                (u - pu).hypot(v - pv) <= radius_px,
+                "pixel ({u}, {v}) changed far from the can"
+            );
             inside += 1;
         }
     }
@@ -87,10 +96,19 @@ fn yaw_turns_the_label_in_the_image() {
     let cfg = SceneConfig::default();
     let mut r = HardRenderer::new(gpu(), &cfg, &default_can::mesh()).unwrap();
     let z = cfg.resting_height();
-    let a = r.render(Some(&Pose::lying(0.0, 0.0, z, 0.3).unwrap())).unwrap();
-    let b = r.render(Some(&Pose::lying(0.0, 0.0, z, 0.3 + std::f64::consts::PI).unwrap())).unwrap();
+    let a = r
+        .render(Some(&Pose::lying(0.0, 0.0, z, 0.3).unwrap()))
+        .unwrap();
+    let b = r
+        .render(Some(
+            &Pose::lying(0.0, 0.0, z, 0.3 + std::f64::consts::PI).unwrap(),
+        ))
+        .unwrap();
     // Same silhouette, swapped ends: red and cream halves trade places.
-    assert!(a.mean_l1(&b).unwrap() > 1.0, "a half turn in yaw must be visible");
+    assert!(
+        a.mean_l1(&b).unwrap() > 1.0,
+        "a half turn in yaw must be visible"
+    );
 }
 
 #[test]
@@ -101,7 +119,12 @@ fn nan_pose_is_an_error() {
         Translation3::new(f64::NAN, 0.0, 0.0),
         UnitQuaternion::identity(),
     ));
-    assert!(r.render(Some(&bad)).unwrap_err().to_string().contains("NaN"));
+    assert!(
+        r.render(Some(&bad))
+            .unwrap_err()
+            .to_string()
+            .contains("NaN")
+    );
 }
 
 #[test]
@@ -109,14 +132,25 @@ fn ycb_mesh_loads_and_renders_where_the_pose_says() {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
     if !p.exists() {
-        eprintln!("skipping: {} not found (../shared/ycb is optional)", p.display());
+        eprintln!(
+            "skipping: {} not found (../shared/ycb is optional)",
+            p.display()
+        );
         return;
     }
-    let mesh = Mesh::load(&p).unwrap().transformed(&softpose_assets::ycb::object_from_gltf());
+    let mesh = Mesh::load(&p)
+        .unwrap()
+        .transformed(&softpose_assets::ycb::object_from_gltf());
     let (lo, hi) = mesh.bounds();
-    assert!(((hi[2] - lo[2]) - 0.1019).abs() < 0.004, "can axis along +z: {lo:?} {hi:?}");
+    assert!(
+        ((hi[2] - lo[2]) - 0.1019).abs() < 0.004,
+        "can axis along +z: {lo:?} {hi:?}"
+    );
     for k in 0..3 {
-        assert!((0.5 * (hi[k] + lo[k])).abs() < 0.004, "centred: {lo:?} {hi:?}");
+        assert!(
+            (0.5 * (hi[k] + lo[k])).abs() < 0.004,
+            "centred: {lo:?} {hi:?}"
+        );
     }
     let cfg = SceneConfig::default();
     let mut r = HardRenderer::new(gpu(), &cfg, &mesh).unwrap();
@@ -124,7 +158,13 @@ fn ycb_mesh_loads_and_renders_where_the_pose_says() {
     let pose = Pose::lying(-0.02, 0.05, cfg.resting_height(), 1.1).unwrap();
     let img = r.render(Some(&pose)).unwrap();
     let (cu, cv, n) = centroid(&img, &empty);
-    let (pu, pv, _) = r.camera().project(&Point3::from(pose.translation())).unwrap();
+    let (pu, pv, _) = r
+        .camera()
+        .project(&Point3::from(pose.translation()))
+        .unwrap();
     assert!(n > 800, "{n} can pixels");
-    assert!((cu - pu).hypot(cv - pv) < 2.0, "centroid ({cu}, {cv}) vs ({pu}, {pv})");
+    assert!(
+        (cu - pu).hypot(cv - pv) < 2.0,
+        "centroid ({cu}, {cv}) vs ({pu}, {pv})"
+    );
 }

@@ -1,0 +1,33 @@
+use std::path::Path;
+
+use softpose_core::Pose;
+
+use crate::{Context, SceneArgs};
+
+pub fn run(args: &SceneArgs, pose: Option<&str>, settle: bool, out: &Path) -> anyhow::Result<()> {
+    let ctx = Context::new(args)?;
+    let mut pose = pose.map(Pose::parse).transpose()?;
+    if let (Some(p), true) = (pose, settle) {
+        pose = Some(ctx.physics.settle(&p)?.pose);
+    }
+    let mut renderer = ctx.hard_renderer()?;
+    let img = renderer.render(pose.as_ref())?;
+    img.save_png(out)?;
+    match pose {
+        Some(p) => println!("rendered pose {p} to {}", out.display()),
+        None => println!("rendered the empty bin to {}", out.display()),
+    }
+    Ok(())
+}
+
+pub fn settle(args: &SceneArgs, pose: &str) -> anyhow::Result<()> {
+    let ctx = Context::new(args)?;
+    let s = ctx.physics.settle(&Pose::parse(pose)?)?;
+    println!("{}", s.pose);
+    eprintln!(
+        "settled in {} steps ({})",
+        s.steps,
+        if s.asleep { "at rest" } else { "still moving" }
+    );
+    Ok(())
+}

@@ -1,0 +1,118 @@
+//! The `softpose` command line. Argument parsing, progress bars and file output only: the work
+//! lives in the library crates.
+
+mod commands;
+mod context;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+pub use context::Context;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "softpose",
+    version,
+    about = "Object pose from one image by physics-settled inverse graphics"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options every scene-making command shares.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SceneArgs {
+    /// Scene configuration (TOML or JSON); unset fields keep their defaults (the write-up's bin,
+    /// camera and can).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Mesh to render instead of the embedded default can (glTF or OBJ with a PNG texture).
+    #[arg(long, value_name = "FILE")]
+    pub mesh: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// The main job on the embedded default: make one seeded scene, write its image and pose.
+    Demo {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "softpose-demo")]
+        out: PathBuf,
+        /// Overwrite a non-empty output folder.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
+    /// Write a dataset: images, the write-up's 7-vector labels and the BOP layout.
+    Generate {
+        #[arg(long)]
+        count: u64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Write only part I of N of the dataset (I counts from 0), e.g. --shard 0/4.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+        /// Overwrite a non-empty output folder.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
+    /// Render the scene with the object at a pose (or the empty bin) to a PNG.
+    Render {
+        /// x,y,z,qw,qx,qy,qz (metres, unit quaternion); omit for the empty bin.
+        #[arg(long, allow_hyphen_values = true)]
+        pose: Option<String>,
+        /// Rasterised camera image (the only renderer so far, and the default).
+        #[arg(long)]
+        hard: bool,
+        /// Settle the pose with physics before rendering.
+        #[arg(long)]
+        settle: bool,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
+    /// Settle a pose with physics and print the resting pose.
+    Settle {
+        /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
+        #[arg(long, allow_hyphen_values = true)]
+        pose: String,
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Demo {
+            seed,
+            out,
+            force,
+            scene,
+        } => commands::demo::run(&scene, seed, &out, force),
+        Command::Generate {
+            count,
+            seed,
+            out,
+            shard,
+            force,
+            scene,
+        } => commands::generate::run(&scene, count, seed, &out, shard.as_deref(), force),
+        Command::Render {
+            pose,
+            hard: _,
+            settle,
+            out,
+            scene,
+        } => commands::render::run(&scene, pose.as_deref(), settle, &out),
+        Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
+    }
+}

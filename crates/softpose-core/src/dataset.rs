@@ -1,0 +1,375 @@
+//! Datasets on disk: the write-up's labels (one JSON line per image with the 7-vector pose) and
+//! the BOP layout (`rgb/NNNNNN.png`, `scene_gt.json`, `scene_camera.json`), so existing
+//! pose-estimation tools can read them.
+//!
+//! A dataset of `count` scenes may be written in shards: shard `i` of `n` holds the contiguous
+//! indices `[i * count / n, (i + 1) * count / n)`, each scene a pure function of (seed, index),
+//! so the union of the shards equals the unsharded dataset file for file.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+use crate::{Camera, Error, Pose, Result, RgbaImage, SceneConfig};
+
+pub const LABELS_FILE: &str = "labels.jsonl";
+pub const META_FILE: &str = "dataset.json";
+pub const SCENE_GT_FILE: &str = "scene_gt.json";
+pub const SCENE_CAMERA_FILE: &str = "scene_camera.json";
+pub const BACKGROUND_FILE: &str = "background.png";
+/// BOP object id of the can.
+pub const OBJ_ID: u32 = 1;
+
+/// One image's label: the write-up's 7-vector of the settled pose, plus where it was dropped.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Label {
+    pub index: u64,
+    /// Path relative to the dataset folder.
+    pub image: String,
+    /// Settled (true) pose `[x, y, z, qw, qx, qy, qz]`, world frame, metres.
+    pub pose: Pose,
+    /// Pose before settling.
+    pub spawn: Pose,
+}
+
+/// Which part of a dataset a folder holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    pub index: u64,
+    pub count: u64,
+}
+
+impl Shard {
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// Parses `I/N` with 0 <= I < N.
+    pub fn parse(s: &str) -> Result<Shard> {
+        let bad = || {
+            Error::Config(format!(
+                "--shard {s:?}: expected I/N with 0 <= I < N, e.g. 0/4"
+            ))
+        };
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The scene indices of this shard of a `total`-scene dataset.
+    pub fn range(&self, total: u64) -> std::ops::Range<u64> {
+        let lo = (self.index as u128 * total as u128 / self.count as u128) as u64;
+        let hi = ((self.index + 1) as u128 * total as u128 / self.count as u128) as u64;
+        lo..hi
+    }
+}
+
+/// `dataset.json`: what made this folder.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Meta {
+    pub format: String,
+    pub version: u32,
+    pub seed: u64,
+    /// Scenes in the whole dataset (all shards).
+    pub count: u64,
+    pub shard: Shard,
+    pub config: SceneConfig,
+    pub camera: CameraRecord,
+    pub generator: String,
+}
+
+pub const FORMAT: &str = "softpose-dataset";
+pub const VERSION: u32 = 1;
+
+/// A camera as files record it: intrinsics K (row-major) and the camera-to-world pose.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraRecord {
+    pub width: u32,
+    pub height: u32,
+    pub k: [f64; 9],
+    pub world_from_camera: Pose,
+}
+
+impl CameraRecord {
+    pub fn new(c: &Camera) -> Self {
+        CameraRecord {
+            width: c.intrinsics.width,
+            height: c.intrinsics.height,
+            k: c.intrinsics.k_row_major(),
+            world_from_camera: Pose(c.world_from_camera),
+        }
+    }
+}
+
+/// A BOP ground-truth entry (`scene_gt.json`): model-to-camera rotation (row-major) and
+/// translation in millimetres (field names are BOP's).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(non_snake_case)]
+pub struct BopGt {
+    pub cam_R_m2c: [f64; 9],
+    pub cam_t_m2c: [f64; 3],
+    pub obj_id: u32,
+}
+
+/// A BOP camera entry (`scene_camera.json`); the world-to-camera transform is included so the
+/// world-frame pose can be recovered.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(non_snake_case)]
+pub struct BopCamera {
+    pub cam_K: [f64; 9],
+    pub depth_scale: f64,
+    pub cam_R_w2c: [f64; 9],
+    pub cam_t_w2c: [f64; 3],
+}
+
+fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
+    [
+        m[(0, 0)],
+        m[(0, 1)],
+        m[(0, 2)],
+        m[(1, 0)],
+        m[(1, 1)],
+        m[(1, 2)],
+        m[(2, 0)],
+        m[(2, 1)],
+        m[(2, 2)],
+    ]
+}
+
+impl BopGt {
+    pub fn new(camera: &Camera, world_from_object: &Pose) -> Self {
+        let m2c = camera.camera_from_world() * world_from_object.0;
+        let t = m2c.translation.vector * 1000.0;
+        BopGt {
+            cam_R_m2c: row_major(m2c.rotation.to_rotation_matrix().matrix()),
+            cam_t_m2c: [t.x, t.y, t.z],
+            obj_id: OBJ_ID,
+        }
+    }
+
+    /// The world-frame object pose, given the camera.
+    pub fn world_pose(&self, camera: &Camera) -> Result<Pose> {
+        let r = Matrix3::from_row_slice(&self.cam_R_m2c);
+        let rot = nalgebra::UnitQuaternion::from_matrix(&r);
+        let t = nalgebra::Vector3::from(self.cam_t_m2c) / 1000.0;
+        let m2c = nalgebra::Isometry3::from_parts(t.into(), rot);
+        let p = Pose(camera.world_from_camera * m2c);
+        p.check_finite()?;
+        Ok(p)
+    }
+}
+
+impl BopCamera {
+    pub fn new(camera: &Camera) -> Self {
+        let w2c = camera.camera_from_world();
+        let t = w2c.translation.vector * 1000.0;
+        BopCamera {
+            cam_K: camera.intrinsics.k_row_major(),
+            depth_scale: 1.0,
+            cam_R_w2c: row_major(w2c.rotation.to_rotation_matrix().matrix()),
+            cam_t_w2c: [t.x, t.y, t.z],
+        }
+    }
+}
+
+/// Writes one dataset folder (one shard).
+pub struct DatasetWriter {
+    dir: PathBuf,
+    camera: Camera,
+    labels: Vec<Label>,
+    gt: BTreeMap<u64, Vec<BopGt>>,
+    cams: BTreeMap<u64, BopCamera>,
+}
+
+fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Write {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+impl DatasetWriter {
+    /// Creates `dir` (which must be absent or empty unless `overwrite`) and writes `dataset.json`.
+    pub fn create(dir: &Path, meta: &Meta, camera: &Camera, overwrite: bool) -> Result<Self> {
+        if dir.exists() {
+            let non_empty = std::fs::read_dir(dir)
+                .map_err(|source| Error::Read {
+                    path: dir.to_owned(),
+                    source,
+                })?
+                .next()
+                .is_some();
+            if non_empty && !overwrite {
+                return Err(Error::Other(format!(
+                    "output folder {} is not empty; choose a new folder or pass --force to \
+                     overwrite it",
+                    dir.display()
+                )));
+            }
+        }
+        let rgb = dir.join("rgb");
+        std::fs::create_dir_all(&rgb).map_err(write_err(&rgb))?;
+        let meta_path = dir.join(META_FILE);
+        let text = serde_json::to_string_pretty(meta).expect("metadata serialises");
+        std::fs::write(&meta_path, text).map_err(write_err(&meta_path))?;
+        Ok(DatasetWriter {
+            dir: dir.to_owned(),
+            camera: *camera,
+            labels: vec![],
+            gt: BTreeMap::new(),
+            cams: BTreeMap::new(),
+        })
+    }
+
+    pub fn image_name(index: u64) -> String {
+        format!("rgb/{index:06}.png")
+    }
+
+    pub fn write_background(&self, img: &RgbaImage) -> Result<()> {
+        img.save_png(&self.dir.join(BACKGROUND_FILE))
+    }
+
+    /// Writes the image now; labels are flushed by [`DatasetWriter::finish`].
+    pub fn add(&mut self, index: u64, image: &RgbaImage, pose: Pose, spawn: Pose) -> Result<()> {
+        let name = Self::image_name(index);
+        image.save_png(&self.dir.join(&name))?;
+        self.labels.push(Label {
+            index,
+            image: name,
+            pose,
+            spawn,
+        });
+        self.gt.insert(index, vec![BopGt::new(&self.camera, &pose)]);
+        self.cams.insert(index, BopCamera::new(&self.camera));
+        Ok(())
+    }
+
+    /// Writes `labels.jsonl`, `scene_gt.json` and `scene_camera.json`.
+    pub fn finish(mut self) -> Result<PathBuf> {
+        self.labels.sort_by_key(|l| l.index);
+        let mut lines = String::new();
+        for l in &self.labels {
+            lines.push_str(&serde_json::to_string(l).expect("label serialises"));
+            lines.push('\n');
+        }
+        let write = |name: &str, text: String| {
+            let p = self.dir.join(name);
+            std::fs::write(&p, text).map_err(write_err(&p))
+        };
+        write(LABELS_FILE, lines)?;
+        // BOP keys are image ids; integer map keys serialise as strings, in numeric order.
+        write(SCENE_GT_FILE, bop_json(&self.gt))?;
+        write(SCENE_CAMERA_FILE, bop_json(&self.cams))?;
+        Ok(self.dir)
+    }
+}
+
+/// BOP's file style: one image id per line, its value compact.
+fn bop_json<T: Serialize>(m: &BTreeMap<u64, T>) -> String {
+    let body: Vec<String> = m
+        .iter()
+        .map(|(k, v)| {
+            format!(
+                "  \"{k}\": {}",
+                serde_json::to_string(v).expect("serialises")
+            )
+        })
+        .collect();
+    format!("{{\n{}\n}}\n", body.join(",\n"))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::Other(format!("{}: malformed JSON ({e})", path.display())))
+}
+
+/// Reads `labels.jsonl` of a dataset folder.
+pub fn read_labels(dir: &Path) -> Result<Vec<Label>> {
+    let path = dir.join(LABELS_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|source| Error::Read {
+        path: path.clone(),
+        source,
+    })?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| {
+                Error::Other(format!(
+                    "{} line {}: malformed label ({e})",
+                    path.display(),
+                    i + 1
+                ))
+            })
+        })
+        .collect()
+}
+
+pub fn read_meta(dir: &Path) -> Result<Meta> {
+    let m: Meta = read_json(&dir.join(META_FILE))?;
+    if m.format != FORMAT || m.version != VERSION {
+        return Err(Error::Other(format!(
+            "{}: format {:?} version {} is not {FORMAT:?} version {VERSION}",
+            dir.display(),
+            m.format,
+            m.version
+        )));
+    }
+    Ok(m)
+}
+
+pub fn read_scene_gt(dir: &Path) -> Result<BTreeMap<u64, Vec<BopGt>>> {
+    read_json(&dir.join(SCENE_GT_FILE))
+}
+
+pub fn read_scene_camera(dir: &Path) -> Result<BTreeMap<u64, BopCamera>> {
+    read_json(&dir.join(SCENE_CAMERA_FILE))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_indices() {
+        for total in [0u64, 1, 7, 10, 101] {
+            for n in 1..6 {
+                let mut all = vec![];
+                for i in 0..n {
+                    all.extend(Shard { index: i, count: n }.range(total));
+                }
+                assert_eq!(all, (0..total).collect::<Vec<_>>());
+            }
+        }
+        assert!(Shard::parse("3/3").is_err());
+        assert!(Shard::parse("x").is_err());
+        assert_eq!(Shard::parse("1/4").unwrap(), Shard { index: 1, count: 4 });
+    }
+
+    #[test]
+    fn bop_json_round_trip_recovers_the_world_pose() {
+        let cfg = SceneConfig::default();
+        let cam = cfg.camera().unwrap();
+        let p = Pose::lying(0.03, -0.1, 0.0489, 2.2).unwrap();
+        let gt = BopGt::new(&cam, &p);
+        let text = serde_json::to_string(&gt).unwrap();
+        let back: BopGt = serde_json::from_str(&text).unwrap();
+        let q = back.world_pose(&cam).unwrap();
+        assert!((p.translation() - q.translation()).norm() < 1e-9);
+        assert!(p.rotation().angle_to(&q.rotation()) < 1e-9);
+        // Camera 0.65 m above, can centre 0.0489 m up: 601 mm in front of the camera.
+        assert!((gt.cam_t_m2c[2] - 601.1).abs() < 1e-6);
+        let c = BopCamera::new(&cam);
+        assert!((c.cam_K[0] - 289.7).abs() < 0.05);
+    }
+}

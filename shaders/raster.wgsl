@@ -1,5 +1,6 @@
 // The "real camera": a textured, lit triangle raster with a depth test.
-// Lighting is Lambertian: colour = texture * base_color * (ambient + directional * max(n.l, 0)).
+// Lighting is Lambertian and per vertex (Gouraud), the same model as the soft renderer:
+// colour = texture * base_color * interpolated(ambient + directional * max(n.l, 0)), clamped to 1.
 
 struct Draw {
     clip_from_object: mat4x4<f32>,
@@ -23,7 +24,7 @@ struct VertexIn {
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
-    @location(0) normal: vec3<f32>,
+    @location(0) shade: f32,
     @location(1) uv: vec2<f32>,
 }
 
@@ -31,15 +32,14 @@ struct VertexOut {
 fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
     out.clip = draw.clip_from_object * vec4<f32>(v.position, 1.0);
-    out.normal = (draw.world_from_object * vec4<f32>(v.normal, 0.0)).xyz;
+    let n = normalize((draw.world_from_object * vec4<f32>(v.normal, 0.0)).xyz);
+    out.shade = draw.light.x + draw.light.y * max(dot(n, draw.light_dir.xyz), 0.0);
     out.uv = v.uv;
     return out;
 }
 
 @fragment
 fn fs_main(f: VertexOut) -> @location(0) vec4<f32> {
-    let n = normalize(f.normal);
-    let shade = draw.light.x + draw.light.y * max(dot(n, draw.light_dir.xyz), 0.0);
     let texel = textureSample(albedo, albedo_sampler, f.uv) * draw.base_color;
-    return vec4<f32>(clamp(texel.rgb * shade, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
+    return vec4<f32>(min(texel.rgb * f.shade, vec3<f32>(1.0)), 1.0);
 }

@@ -22,6 +22,7 @@ pub struct SceneConfig {
     pub object: ObjectConfig,
     pub spawn: SpawnConfig,
     pub physics: PhysicsConfig,
+    pub soft: SoftConfig,
 }
 
 /// The open box the can lies in. The floor's top face and the inner faces of the walls are what
@@ -223,6 +224,72 @@ impl Default for PhysicsConfig {
     }
 }
 
+/// The soft-silhouette differentiable renderer (the likelihood's renderer).
+///
+/// Units: `sigma` is in squared pixels of the soft image; `gamma` and `background_depth` are in
+/// normalised depth, zn = (far - z) / (far - near), 1 at the near plane and 0 at the far plane.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SoftConfig {
+    /// Soft image size (default 160x120, half the camera's: the observation is box-filtered down).
+    pub width: u32,
+    pub height: u32,
+    /// Edge sharpness: D = sigmoid(+-d^2 / sigma), d the pixel's distance to a triangle in pixels
+    /// (default 0.5 px^2).
+    pub sigma: f64,
+    /// Depth-softmax temperature (default 1e-4).
+    pub gamma: f64,
+    /// Depth of the background term in the softmax (default 1e-3, just in front of the far plane).
+    pub background_depth: f64,
+    /// A triangle is ignored at a pixel where its coverage D falls below this (default 1e-4);
+    /// this sets the binning cut-off distance sqrt(sigma * ln((1 - p) / p)).
+    pub cutoff_probability: f64,
+    /// Mip level of the texture the soft renderer samples (bilinear); `None` picks the level whose
+    /// texels best match the soft image's pixels.
+    pub texture_level: Option<u32>,
+}
+
+impl Default for SoftConfig {
+    fn default() -> Self {
+        SoftConfig {
+            width: 160,
+            height: 120,
+            sigma: 0.5,
+            gamma: 1e-4,
+            background_depth: 1e-3,
+            cutoff_probability: 1e-4,
+            texture_level: None,
+        }
+    }
+}
+
+impl SoftConfig {
+    /// Distance in pixels beyond which a triangle's coverage is below `cutoff_probability`.
+    pub fn cutoff_distance(&self) -> f64 {
+        let p = self.cutoff_probability;
+        (self.sigma * ((1.0 - p) / p).ln()).sqrt()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 || self.width > 4096 || self.height > 4096 {
+            return Err(Error::Config(format!(
+                "soft.width and soft.height must be in 1..=4096, got {}x{}",
+                self.width, self.height
+            )));
+        }
+        positive("soft.sigma", self.sigma)?;
+        positive("soft.gamma", self.gamma)?;
+        finite("soft.background_depth", &[self.background_depth])?;
+        if !(self.cutoff_probability > 0.0 && self.cutoff_probability < 0.5) {
+            return Err(Error::Config(format!(
+                "soft.cutoff_probability must be in (0, 0.5), got {}",
+                self.cutoff_probability
+            )));
+        }
+        Ok(())
+    }
+}
+
 fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
@@ -346,6 +413,7 @@ impl SceneConfig {
                 )));
             }
         }
+        self.soft.validate()?;
         if !(s.drop_height.is_finite() && s.drop_height >= 0.0) {
             return Err(Error::Config(format!(
                 "spawn.drop_height must be >= 0, got {}",

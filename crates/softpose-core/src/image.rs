@@ -125,6 +125,36 @@ impl RgbaImage {
             })
     }
 
+    /// Box-filtered down by integer factors to `width` x `height` (each must divide the size).
+    pub fn downsampled(&self, width: u32, height: u32) -> Result<RgbaImage> {
+        if width == self.width && height == self.height {
+            return Ok(self.clone());
+        }
+        if width == 0 || height == 0 || self.width % width != 0 || self.height % height != 0 {
+            return Err(Error::Other(format!(
+                "cannot box-filter a {}x{} image to {width}x{height}: the sizes must divide evenly",
+                self.width, self.height
+            )));
+        }
+        let (fx, fy) = (self.width / width, self.height / height);
+        let n = (fx * fy) as u32;
+        let mut data = vec![0u8; (width * height * 4) as usize];
+        for y in 0..height {
+            for x in 0..width {
+                for c in 0..4 {
+                    let mut sum = 0u32;
+                    for dy in 0..fy {
+                        for dx in 0..fx {
+                            sum += self.pixel(x * fx + dx, y * fy + dy)[c as usize] as u32;
+                        }
+                    }
+                    data[((y * width + x) * 4 + c) as usize] = ((sum + n / 2) / n) as u8;
+                }
+            }
+        }
+        RgbaImage::new(width, height, data)
+    }
+
     /// Images side by side, left to right, on a common height (shorter ones padded with black).
     pub fn hstack(images: &[&RgbaImage]) -> RgbaImage {
         let width: u32 = images.iter().map(|i| i.width).sum();
@@ -171,6 +201,17 @@ mod tests {
             .to_string();
         assert!(e.contains("bad.png") && e.contains("PNG"), "{e}");
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn downsampling_averages_blocks() {
+        let mut a = RgbaImage::filled(4, 2, [0, 0, 0, 255]);
+        a.data[0] = 100; // (0, 0) red
+        a.data[4] = 200; // (1, 0) red
+        let b = a.downsampled(2, 1).unwrap();
+        assert_eq!(b.pixel(0, 0), [75, 0, 0, 255]);
+        assert_eq!(b.pixel(1, 0), [0, 0, 0, 255]);
+        assert!(a.downsampled(3, 1).is_err());
     }
 
     #[test]

@@ -1,0 +1,160 @@
+//! The soft model's static inputs, prepared once on the CPU and shared by the GPU renderer and
+//! the CPU reference, so both evaluate exactly the same function.
+
+use nalgebra::{Matrix3, Vector3};
+use softpose_assets::Mesh;
+use softpose_core::config::SceneConfig;
+use softpose_core::{Camera, Error, Result, RgbaImage};
+
+use crate::texture::mip_chain;
+
+/// Triangles whose softmax weight is below this fraction of the largest at a pixel are skipped
+/// in the colour blend (they still count in the silhouette).
+pub const WEIGHT_CUTOFF: f64 = 1e-7;
+
+/// Everything the soft renderer needs besides the poses.
+#[derive(Clone, Debug)]
+pub struct SoftModel {
+    pub width: u32,
+    pub height: u32,
+    /// The observing camera at the soft image size.
+    pub camera: Camera,
+    pub near: f64,
+    pub far: f64,
+    /// Squared pixels.
+    pub sigma: f64,
+    pub gamma: f64,
+    pub background_depth: f64,
+    /// Squared cut-off distance (pixels^2): beyond it an outside pixel ignores a triangle.
+    pub cutoff_d2: f64,
+    pub light_dir: [f64; 3],
+    pub ambient: f64,
+    pub directional: f64,
+    /// Object-frame vertices, unit normals, texture coordinates and triangles.
+    pub positions: Vec<[f32; 3]>,
+    pub normals: Vec<[f32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub triangles: Vec<[u32; 3]>,
+    /// The mip level sampled bilinearly, base colour multiplied in.
+    pub texture: RgbaImage,
+    pub texture_level: u32,
+    /// The empty scene at the soft size.
+    pub background: RgbaImage,
+}
+
+impl SoftModel {
+    /// `background` is the empty bin seen by the camera, at the camera's size or the soft size.
+    pub fn new(scene: &SceneConfig, mesh: &Mesh, background: &RgbaImage) -> Result<SoftModel> {
+        scene.validate()?;
+        mesh.validate()
+            .map_err(|msg| Error::Other(format!("mesh {:?}: {msg}", mesh.name)))?;
+        let s = &scene.soft;
+        let camera = scene.camera()?.resized(s.width, s.height);
+        let background = fit_to(background, s.width, s.height, "background image")?;
+        let l = Vector3::from(scene.lights.direction)
+            .try_normalize(1e-12)
+            .ok_or_else(|| Error::Config("lights.direction must be non-zero".into()))?;
+        let normals = mesh
+            .normals
+            .iter()
+            .map(|n| {
+                let v = Vector3::from(*n).try_normalize(1e-12).unwrap_or(Vector3::z());
+                [v.x, v.y, v.z]
+            })
+            .collect();
+        let levels = mip_chain(&mesh.texture);
+        let texture_level = match s.texture_level {
+            Some(l) => l.min(levels.len() as u32 - 1),
+            None => auto_level(scene, &camera, mesh, levels.len() as u32),
+        };
+        let mut texture = levels[texture_level as usize].clone();
+        if mesh.base_color != [1.0; 4] {
+            for px in texture.data.chunks_exact_mut(4) {
+                for c in 0..4 {
+                    px[c] = (px[c] as f32 * mesh.base_color[c]).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        Ok(SoftModel {
+            width: s.width,
+            height: s.height,
+            camera,
+            near: scene.camera.near,
+            far: scene.camera.far,
+            sigma: s.sigma,
+            gamma: s.gamma,
+            background_depth: s.background_depth,
+            cutoff_d2: s.cutoff_distance().powi(2),
+            light_dir: [l.x, l.y, l.z],
+            ambient: scene.lights.ambient,
+            directional: scene.lights.directional,
+            positions: mesh.positions.clone(),
+            normals,
+            uvs: mesh.uvs.clone(),
+            triangles: mesh.triangles.clone(),
+            texture,
+            texture_level,
+            background,
+        })
+    }
+
+    /// An observation at the soft size (box-filtered down from the camera's size if needed).
+    pub fn fit_observation(&self, observed: &RgbaImage) -> Result<RgbaImage> {
+        fit_to(observed, self.width, self.height, "observed image")
+    }
+
+    pub fn camera_rotation(&self) -> Matrix3<f64> {
+        *self.camera.camera_from_world().rotation.to_rotation_matrix().matrix()
+    }
+}
+
+fn fit_to(img: &RgbaImage, w: u32, h: u32, what: &str) -> Result<RgbaImage> {
+    if img.width == w && img.height == h {
+        return Ok(img.clone());
+    }
+    img.downsampled(w, h).map_err(|_| {
+        Error::Other(format!(
+            "{what} is {}x{}; the soft renderer needs {w}x{h} or an integer multiple of it \
+             (set soft.width and soft.height to match the camera)",
+            img.width, img.height
+        ))
+    })
+}
+
+/// The mip level whose texel size best matches a soft pixel, from the area-weighted median of
+/// texels per pixel over the mesh's triangles seen at the camera's distance to the floor.
+fn auto_level(scene: &SceneConfig, camera: &Camera, mesh: &Mesh, levels: u32) -> u32 {
+    let depth = (scene.camera.position[2] - scene.bin.floor_top).abs().max(1e-3);
+    let px_per_m = camera.intrinsics.fx / depth;
+    let (tw, th) = (mesh.texture.width as f64, mesh.texture.height as f64);
+    let mut samples: Vec<(f64, f64)> = mesh
+        .triangles
+        .iter()
+        .filter_map(|t| {
+            let p = t.map(|i| Vector3::from(mesh.positions[i as usize]).cast::<f64>());
+            let uv = t.map(|i| mesh.uvs[i as usize]);
+            let world = 0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm();
+            let tex = 0.5
+                * (((uv[1][0] - uv[0][0]) as f64 * tw) * ((uv[2][1] - uv[0][1]) as f64 * th)
+                    - ((uv[2][0] - uv[0][0]) as f64 * tw) * ((uv[1][1] - uv[0][1]) as f64 * th))
+                    .abs();
+            // On average a face is seen at half its area.
+            let screen = 0.5 * world * px_per_m * px_per_m;
+            (world > 0.0 && tex > 0.0).then(|| ((tex / screen).sqrt(), world))
+        })
+        .collect();
+    if samples.is_empty() {
+        return 0;
+    }
+    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = samples.iter().map(|s| s.1).sum();
+    let mut acc = 0.0;
+    let median = samples
+        .iter()
+        .find(|s| {
+            acc += s.1;
+            acc >= 0.5 * total
+        })
+        .map_or(1.0, |s| s.0);
+    (median.max(1.0).log2().floor() as u32).min(levels - 1)
+}

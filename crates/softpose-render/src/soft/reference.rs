@@ -1,0 +1,233 @@
+//! A plain CPU implementation of the soft model in f64: one pixel at a time, every triangle,
+//! no binning. Slow and clear, for tests. Derivatives come from forward-mode dual numbers, a
+//! method independent of the GPU's hand-written reverse pass.
+
+use nalgebra::Vector3;
+use softpose_core::{Pose, RgbaImage};
+
+use super::dual::{Dual, Real};
+use super::model::{SoftModel, WEIGHT_CUTOFF};
+use super::{LossGrad, SoftImage};
+
+struct Vert<R> {
+    u: R,
+    v: R,
+    zn: R,
+    shade: R,
+    valid: bool,
+}
+
+type V3<R> = [R; 3];
+
+fn cross<R: Real>(a: V3<R>, b: V3<R>) -> V3<R> {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// Projects the mesh at `pose` perturbed by theta = (dt, omega): world position
+/// t + dt + exp(omega) R p. Derivatives at theta = 0 are exact with exp(omega) ~ I + [omega]x.
+fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> {
+    let rc = m.camera_rotation();
+    let tc = m.camera.camera_from_world().translation.vector;
+    let k = &m.camera.intrinsics;
+    let rot = pose.rotation().to_rotation_matrix();
+    let t = pose.translation();
+    let omega = [theta[3], theta[4], theta[5]];
+    let c = |x: f64| R::cst(x);
+    let l = m.light_dir.map(c);
+    m.positions
+        .iter()
+        .zip(&m.normals)
+        .map(|(p, n)| {
+            let q = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let q = [c(q.x), c(q.y), c(q.z)];
+            let wq = cross(omega, q);
+            let pw: V3<R> = std::array::from_fn(|i| c(t[i]) + theta[i] + q[i] + wq[i]);
+            let pc: V3<R> = std::array::from_fn(|i| {
+                c(rc[(i, 0)]) * pw[0] + c(rc[(i, 1)]) * pw[1] + c(rc[(i, 2)]) * pw[2] + c(tc[i])
+            });
+            let nw = rot * Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64);
+            let nw = [c(nw.x), c(nw.y), c(nw.z)];
+            let wn = cross(omega, nw);
+            let nw: V3<R> = std::array::from_fn(|i| nw[i] + wn[i]);
+            let ndotl = nw[0] * l[0] + nw[1] * l[1] + nw[2] * l[2];
+            let lit = if ndotl.val() > 0.0 { ndotl } else { c(0.0) };
+            Vert {
+                u: c(k.fx) * pc[0] / pc[2] + c(k.cx),
+                v: c(k.fy) * pc[1] / pc[2] + c(k.cy),
+                zn: (c(m.far) - pc[2]) / c(m.far - m.near),
+                shade: c(m.ambient) + c(m.directional) * lit,
+                valid: pc[2].val() > m.near,
+            }
+        })
+        .collect()
+}
+
+struct Geom<R> {
+    inside: bool,
+    d2: R,
+    w: [R; 3],
+}
+
+/// Distance from pixel centre (px, py) to a screen triangle and the barycentric weights of the
+/// triangle point used for its attributes (the pixel itself inside, the nearest boundary point
+/// outside).
+fn geometry<R: Real>(px: f64, py: f64, a: [(R, R); 3]) -> Geom<R> {
+    let c = |x: f64| R::cst(x);
+    let (p0, p1) = (c(px), c(py));
+    let mut best = (f64::INFINITY, c(0.0), 0usize, c(0.0));
+    for k in 0..3 {
+        let (ax, ay) = a[k];
+        let (bx, by) = a[(k + 1) % 3];
+        let (ex, ey) = (bx - ax, by - ay);
+        let len2 = ex * ex + ey * ey;
+        let len2 = if len2.val() > 1e-20 { len2 } else { c(1e-20) };
+        let t = ((p0 - ax) * ex + (p1 - ay) * ey) / len2;
+        let t = if t.val() < 0.0 {
+            c(0.0)
+        } else if t.val() > 1.0 {
+            c(1.0)
+        } else {
+            t
+        };
+        let (qx, qy) = (ax + t * ex, ay + t * ey);
+        let d2 = (p0 - qx).sqr() + (p1 - qy).sqr();
+        if d2.val() < best.0 {
+            best = (d2.val(), d2, k, t);
+        }
+    }
+    let cr = |x0: R, y0: R, x1: R, y1: R| x0 * y1 - y0 * x1;
+    let rel: [(R, R); 3] = std::array::from_fn(|k| (a[k].0 - p0, a[k].1 - p1));
+    let area2 = cr(a[1].0 - a[0].0, a[1].1 - a[0].1, a[2].0 - a[0].0, a[2].1 - a[0].1);
+    let n: [R; 3] = std::array::from_fn(|k| {
+        let (x, y) = (rel[(k + 1) % 3], rel[(k + 2) % 3]);
+        cr(x.0, x.1, y.0, y.1)
+    });
+    let s = area2.val();
+    let inside = s.abs() > 1e-12 && n.iter().all(|nk| nk.val() * s >= 0.0);
+    let (_, d2, k, t) = best;
+    let w = if inside {
+        n.map(|nk| nk / area2)
+    } else {
+        let mut w = [c(0.0); 3];
+        w[k] = c(1.0) - t;
+        w[(k + 1) % 3] = t;
+        w
+    };
+    Geom { inside, d2, w }
+}
+
+/// Bilinear, clamp-to-edge, texel centres at (i + 0.5) / width.
+fn bilinear<R: Real>(tex: &RgbaImage, u: R, v: R) -> V3<R> {
+    let (w, h) = (tex.width as i64, tex.height as i64);
+    let x = u * R::cst(w as f64) - R::cst(0.5);
+    let y = v * R::cst(h as f64) - R::cst(0.5);
+    let (x0, y0) = (x.val().floor(), y.val().floor());
+    let (fx, fy) = (x - R::cst(x0), y - R::cst(y0));
+    let texel = |i: f64, j: f64| {
+        let px = tex.pixel((i as i64).clamp(0, w - 1) as u32, (j as i64).clamp(0, h - 1) as u32);
+        [0, 1, 2].map(|c| R::cst(px[c] as f64 / 255.0))
+    };
+    let (t00, t10, t01, t11) = (texel(x0, y0), texel(x0 + 1.0, y0), texel(x0, y0 + 1.0), texel(x0 + 1.0, y0 + 1.0));
+    let one = R::cst(1.0);
+    std::array::from_fn(|c| {
+        (one - fx) * (one - fy) * t00[c] + fx * (one - fy) * t10[c] + (one - fx) * fy * t01[c] + fx * fy * t11[c]
+    })
+}
+
+/// Colour (rgb in [0, 1]) and silhouette A of pixel (i, j).
+fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R) {
+    let c = |x: f64| R::cst(x);
+    let (px, py) = (i as f64 + 0.5, j as f64 + 0.5);
+    let bgp = m.background.pixel(i, j);
+    let bg = [0, 1, 2].map(|k| bgp[k] as f64 / 255.0);
+    let mut log_p = c(0.0);
+    let mut mx = m.background_depth;
+    let mut cands = vec![];
+    for (ti, t) in m.triangles.iter().enumerate() {
+        let vs = t.map(|k| &verts[k as usize]);
+        if vs.iter().any(|v| !v.valid) {
+            continue;
+        }
+        let g = geometry(px, py, vs.map(|v| (v.u, v.v)));
+        if !g.inside && g.d2.val() > m.cutoff_d2 {
+            continue;
+        }
+        let x = if g.inside { g.d2 / c(m.sigma) } else { -g.d2 / c(m.sigma) };
+        log_p = log_p - x.softplus();
+        let log_d = -(-x).softplus();
+        let z = g.w[0] * vs[0].zn + g.w[1] * vs[1].zn + g.w[2] * vs[2].zn;
+        let l = z + c(m.gamma) * log_d;
+        mx = mx.max(l.val());
+        cands.push((ti, g, l));
+    }
+    let floor = m.gamma * WEIGHT_CUTOFF.ln();
+    let (mut se, mut sc) = (c(0.0), [c(0.0); 3]);
+    for (ti, g, l) in &cands {
+        if l.val() - mx < floor {
+            continue;
+        }
+        let t = m.triangles[*ti];
+        let vs = t.map(|k| &verts[k as usize]);
+        let e = ((*l - c(mx)) / c(m.gamma)).exp();
+        let uv: [R; 2] = std::array::from_fn(|a| {
+            let mut s = c(0.0);
+            for k in 0..3 {
+                s = s + g.w[k] * c(m.uvs[t[k] as usize][a] as f64);
+            }
+            s
+        });
+        let shade = g.w[0] * vs[0].shade + g.w[1] * vs[1].shade + g.w[2] * vs[2].shade;
+        let tex = bilinear(&m.texture, uv[0], uv[1]);
+        se = se + e;
+        for k in 0..3 {
+            sc[k] = sc[k] + e * (tex[k] * shade).min1();
+        }
+    }
+    let eb = c(((m.background_depth - mx) / m.gamma).exp());
+    let alpha = c(1.0) - log_p.exp();
+    let colour = std::array::from_fn(|k| {
+        let f = (sc[k] + eb * c(bg[k])) / (se + eb);
+        alpha * f + (c(1.0) - alpha) * c(bg[k])
+    });
+    (colour, alpha)
+}
+
+/// The soft image (RGB colour, alpha = silhouette) at `pose`.
+pub fn render(m: &SoftModel, pose: &Pose) -> SoftImage {
+    let verts = vertices::<f64>(m, pose, [0.0; 6]);
+    let mut data = Vec::with_capacity((m.width * m.height * 4) as usize);
+    for j in 0..m.height {
+        for i in 0..m.width {
+            let (col, a) = pixel(m, &verts, i, j);
+            data.extend([col[0] as f32, col[1] as f32, col[2] as f32, a as f32]);
+        }
+    }
+    SoftImage { width: m.width, height: m.height, data }
+}
+
+fn loss_generic<R: Real>(m: &SoftModel, pose: &Pose, observed: &RgbaImage, theta: [R; 6]) -> R {
+    let verts = vertices(m, pose, theta);
+    let mut sum = R::cst(0.0);
+    for j in 0..m.height {
+        for i in 0..m.width {
+            let (col, _) = pixel(m, &verts, i, j);
+            let o = observed.pixel(i, j);
+            for k in 0..3 {
+                sum = sum + (col[k] - R::cst(o[k] as f64 / 255.0)).abs();
+            }
+        }
+    }
+    sum * R::cst(255.0 / (3.0 * m.width as f64 * m.height as f64))
+}
+
+/// meanL1 (0-255 scale) against `observed` (at the soft size), in f64.
+pub fn loss(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> f64 {
+    loss_generic::<f64>(m, pose, observed, [0.0; 6])
+}
+
+/// meanL1 and its gradient with respect to (dt, omega), by dual numbers.
+pub fn loss_grad(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> LossGrad {
+    let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
+    let l = loss_generic(m, pose, observed, theta);
+    LossGrad { loss: l.v, grad: l.d }
+}

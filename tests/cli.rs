@@ -226,5 +226,8 @@ fn missing_gpu_adapter_says_what_to_install() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("mesa-vulkan-drivers") && !stderr.contains("panicked"), "{stderr}");
+    assert!(
+        stderr.contains("mesa-vulkan-drivers") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
 }

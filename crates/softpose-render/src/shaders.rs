@@ -1,6 +1,42 @@
-//! The WGSL sources, one file per pipeline, kept in the workspace's `shaders/` folder.
+//! The WGSL sources, one file per pipeline, kept in the workspace's `shaders/` folder. The soft
+//! renderer's files share `soft_common.wgsl`, prepended here (WGSL has no includes).
+
+macro_rules! soft {
+    ($file:literal) => {
+        concat!(
+            include_str!("../../../shaders/soft_common.wgsl"),
+            include_str!(concat!("../../../shaders/", $file))
+        )
+    };
+}
 
 pub const RASTER: &str = include_str!("../../../shaders/raster.wgsl");
+pub const SOFT_VERTICES: &str = soft!("soft_vertices.wgsl");
+pub const SOFT_TRIANGLES: &str = soft!("soft_triangles.wgsl");
+pub const SOFT_BINS: &str = soft!("soft_bins.wgsl");
+pub const SOFT_RASTER: &str = soft!("soft_raster.wgsl");
 
-/// Every shader with its file name, for validation tests.
-pub const ALL: &[(&str, &str)] = &[("raster.wgsl", RASTER)];
+/// Every pipeline's full source with the files it is made of, for validation tests.
+pub const ALL: &[(&str, &[&str], &str)] = &[
+    ("raster", &["raster.wgsl"], RASTER),
+    (
+        "soft_vertices",
+        &["soft_common.wgsl", "soft_vertices.wgsl"],
+        SOFT_VERTICES,
+    ),
+    (
+        "soft_triangles",
+        &["soft_common.wgsl", "soft_triangles.wgsl"],
+        SOFT_TRIANGLES,
+    ),
+    (
+        "soft_bins",
+        &["soft_common.wgsl", "soft_bins.wgsl"],
+        SOFT_BINS,
+    ),
+    (
+        "soft_raster",
+        &["soft_common.wgsl", "soft_raster.wgsl"],
+        SOFT_RASTER,
+    ),
+];

@@ -1,51 +1,50 @@
-//! Every WGSL file in `shaders/` parses and validates with naga (no GPU needed).
+//! Every WGSL pipeline validates with naga (no GPU needed), and every file in `shaders/` is used.
 
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 
+use softpose_render::shaders::ALL;
+
+fn shader_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shaders")
+}
+
 #[test]
-fn every_shader_file_validates_with_naga() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
-    let mut n = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
-            continue;
-        }
-        let src = std::fs::read_to_string(&path).unwrap();
-        let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| {
-            panic!(
-                "{}",
-                e.emit_to_string_with_path(&src, &path.display().to_string())
-            )
-        });
+fn every_pipeline_validates_with_naga() {
+    for (name, _, src) in ALL {
+        let module = naga::front::wgsl::parse_str(src)
+            .unwrap_or_else(|e| panic!("{}", e.emit_to_string_with_path(src, name)));
         naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
             naga::valid::Capabilities::empty(),
         )
         .validate(&module)
-        .unwrap_or_else(|e| {
-            panic!(
-                "{}",
-                e.emit_to_string_with_path(&src, &path.display().to_string())
-            )
-        });
-        n += 1;
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string_with_path(src, name)));
     }
-    assert!(n >= 1, "no shaders found in {}", dir.display());
 }
 
 #[test]
-fn every_shader_file_is_embedded() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
-        let name = path.file_name().unwrap().to_str().unwrap().to_owned();
+fn every_shader_file_is_embedded_and_current() {
+    let mut on_disk = BTreeSet::new();
+    for entry in std::fs::read_dir(shader_dir()).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
         if name.ends_with(".wgsl") {
-            let (_, src) = softpose_render::shaders::ALL
-                .iter()
-                .find(|(n, _)| *n == name)
-                .unwrap_or_else(|| panic!("{name} is not listed in shaders::ALL"));
-            assert_eq!(*src, std::fs::read_to_string(&path).unwrap());
+            on_disk.insert(name);
         }
+    }
+    let used: BTreeSet<String> = ALL
+        .iter()
+        .flat_map(|(_, files, _)| files.iter().map(|f| f.to_string()))
+        .collect();
+    assert_eq!(
+        on_disk, used,
+        "every file in shaders/ belongs to a pipeline"
+    );
+    for (name, files, src) in ALL {
+        let joined: String = files
+            .iter()
+            .map(|f| std::fs::read_to_string(shader_dir().join(f)).unwrap())
+            .collect();
+        assert_eq!(&joined, src, "{name} is stale: rebuild");
     }
 }

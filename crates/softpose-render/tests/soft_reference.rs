@@ -2,8 +2,8 @@
 
 use softpose_assets::default_can;
 use softpose_core::{Pose, RgbaImage, SceneConfig};
-use softpose_render::soft::reference;
 use softpose_render::SoftModel;
+use softpose_render::soft::reference;
 
 fn small_scene() -> SceneConfig {
     let mut cfg = SceneConfig::default();
@@ -30,12 +30,19 @@ fn reference_gradient_matches_central_differences() {
         let shift = |h: f64| {
             let mut dt = nalgebra::Vector3::zeros();
             let mut om = nalgebra::Vector3::zeros();
-            if i < 3 { dt[i] = h } else { om[i - 3] = h }
+            if i < 3 {
+                dt[i] = h
+            } else {
+                om[i - 3] = h
+            }
             reference::loss(&m, &start.perturbed(dt, om), &observed)
         };
         let fd = (shift(steps[i]) - shift(-steps[i])) / (2.0 * steps[i]);
         let g = lg.grad[i];
         eprintln!("theta_{i}: analytic {g:.6} fd {fd:.6}");
-        assert!((g - fd).abs() <= 1e-3 * fd.abs().max(1.0), "theta_{i}: {g} vs {fd}");
+        assert!(
+            (g - fd).abs() <= 1e-3 * fd.abs().max(1.0),
+            "theta_{i}: {g} vs {fd}"
+        );
     }
 }

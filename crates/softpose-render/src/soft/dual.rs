@@ -6,7 +6,12 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 /// The arithmetic the reference renderer is written in: `f64` for values, [`Dual`] for values
 /// with derivatives.
 pub trait Real:
-    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> + Neg<Output = Self>
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
 {
     fn cst(v: f64) -> Self;
     fn val(self) -> f64;
@@ -18,7 +23,11 @@ pub trait Real:
         self * self
     }
     fn min1(self) -> Self {
-        if self.val() > 1.0 { Self::cst(1.0) } else { self }
+        if self.val() > 1.0 {
+            Self::cst(1.0)
+        } else {
+            self
+        }
     }
 }
 
@@ -70,7 +79,10 @@ impl Dual {
     }
 
     fn chain(self, v: f64, dv: f64) -> Dual {
-        Dual { v, d: self.d.map(|x| x * dv) }
+        Dual {
+            v,
+            d: self.d.map(|x| x * dv),
+        }
     }
 }
 
@@ -95,7 +107,10 @@ impl Sub for Dual {
 impl Neg for Dual {
     type Output = Dual;
     fn neg(self) -> Dual {
-        Dual { v: -self.v, d: self.d.map(|x| -x) }
+        Dual {
+            v: -self.v,
+            d: self.d.map(|x| -x),
+        }
     }
 }
 
@@ -148,13 +163,18 @@ mod tests {
 
     #[test]
     fn derivatives_match_finite_differences() {
-        let f = |x: Dual| (x * x + Dual::cst(1.0)).softplus() / x.exp().abs() - (x * Dual::cst(0.3)).exp();
+        let f = |x: Dual| {
+            (x * x + Dual::cst(1.0)).softplus() / x.exp().abs() - (x * Dual::cst(0.3)).exp()
+        };
         let g = |x: f64| (x * x + 1.0).softplus() / x.exp() - (0.3 * x).exp();
         for x0 in [-2.0, -0.1, 0.7, 3.0] {
             let d = f(Dual::var(x0, 2)).d[2];
             let h = 1e-6;
             let fd = (g(x0 + h) - g(x0 - h)) / (2.0 * h);
-            assert!((d - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{x0}: {d} vs {fd}");
+            assert!(
+                (d - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                "{x0}: {d} vs {fd}"
+            );
         }
     }
 }

@@ -1,1 +1,450 @@
-pub struct SoftRenderer;
+//! The soft renderer on the GPU: four compute passes per batch of poses (vertices, triangle
+//! boxes, tile binning, per-pixel raster) in one submission, one read-back per batch.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+use softpose_assets::Mesh;
+use softpose_core::config::SceneConfig;
+use softpose_core::{Error, Pose, Result, RgbaImage};
+use wgpu::util::DeviceExt;
+
+use super::model::{SoftModel, WEIGHT_CUTOFF};
+use super::{LossGrad, SoftImage};
+use crate::gpu::Gpu;
+use crate::hard::read_buffer;
+use crate::shaders;
+
+const TILE: u32 = 8;
+/// Largest batch of poses per submission.
+pub const MAX_BATCH: usize = 64;
+const VERTEX_REC_BYTES: u64 = 8 * 16;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    cam_r: [[f32; 4]; 3],
+    intr: [f32; 4],
+    light_dir: [f32; 4],
+    depth: [f32; 4],
+    soft: [f32; 4],
+    light: [f32; 4],
+    size: [u32; 4],
+    counts: [u32; 4],
+    tex: [u32; 4],
+}
+
+/// Buffers that grow with the batch size and the binning pool.
+struct Scratch {
+    batch: usize,
+    pool: u64,
+    poses: wgpu::Buffer,
+    bounds: wgpu::Buffer,
+    head: wgpu::Buffer,
+    image: wgpu::Buffer,
+    partials: wgpu::Buffer,
+    read_image: wgpu::Buffer,
+    read_partials: wgpu::Buffer,
+    read_head: wgpu::Buffer,
+    groups: [wgpu::BindGroup; 5],
+}
+
+pub struct SoftRenderer {
+    gpu: Arc<Gpu>,
+    model: SoftModel,
+    pipelines: [wgpu::ComputePipeline; 5],
+    params: wgpu::Buffer,
+    mesh: wgpu::Buffer,
+    tris: wgpu::Buffer,
+    uvs: wgpu::Buffer,
+    texture: wgpu::Buffer,
+    background: wgpu::Buffer,
+    observed: wgpu::Buffer,
+    has_observation: bool,
+    tiles: (u32, u32),
+    scratch: Option<Scratch>,
+}
+
+fn packed(img: &RgbaImage) -> Vec<u32> {
+    img.data
+        .chunks_exact(4)
+        .map(|p| u32::from_le_bytes([p[0], p[1], p[2], p[3]]))
+        .collect()
+}
+
+impl SoftRenderer {
+    /// `background`: the empty bin seen by the camera (camera or soft size).
+    pub fn new(
+        gpu: Arc<Gpu>,
+        scene: &SceneConfig,
+        mesh: &Mesh,
+        background: &RgbaImage,
+    ) -> Result<Self> {
+        let model = SoftModel::new(scene, mesh, background)?;
+        Self::from_model(gpu, model)
+    }
+
+    pub fn from_model(gpu: Arc<Gpu>, model: SoftModel) -> Result<Self> {
+        let device = &gpu.device;
+        let pipeline = |name: &str, src: &str, entry: &str| -> Result<wgpu::ComputePipeline> {
+            let module = gpu.shader(name, src)?;
+            Ok(
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(name),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                }),
+            )
+        };
+        let pipelines = [
+            pipeline("soft_vertices.wgsl", shaders::SOFT_VERTICES, "main")?,
+            pipeline("soft_triangles.wgsl", shaders::SOFT_TRIANGLES, "main")?,
+            pipeline("soft_bins.wgsl", shaders::SOFT_BINS, "main")?,
+            pipeline("soft_raster.wgsl", shaders::SOFT_RASTER, "render")?,
+            pipeline("soft_raster.wgsl", shaders::SOFT_RASTER, "loss_grad")?,
+        ];
+        let storage = |label: &str, contents: &[u8]| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            })
+        };
+        let mesh_data: Vec<[f32; 8]> = model
+            .positions
+            .iter()
+            .zip(&model.normals)
+            .map(|(p, n)| [p[0], p[1], p[2], 1.0, n[0], n[1], n[2], 0.0])
+            .collect();
+        let tri_data: Vec<[u32; 4]> = model
+            .triangles
+            .iter()
+            .map(|t| [t[0], t[1], t[2], 0])
+            .collect();
+        let tiles = (model.width.div_ceil(TILE), model.height.div_ceil(TILE));
+        let blank = vec![0u32; (model.width * model.height) as usize];
+        let r = SoftRenderer {
+            params: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("soft params"),
+                size: std::mem::size_of::<Params>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            mesh: storage("soft mesh", bytemuck::cast_slice(&mesh_data)),
+            tris: storage("soft triangles", bytemuck::cast_slice(&tri_data)),
+            uvs: storage("soft uvs", bytemuck::cast_slice(&model.uvs)),
+            texture: storage(
+                "soft texture",
+                bytemuck::cast_slice(&packed(&model.texture)),
+            ),
+            background: storage(
+                "soft background",
+                bytemuck::cast_slice(&packed(&model.background)),
+            ),
+            observed: storage("soft observed", bytemuck::cast_slice(&blank)),
+            has_observation: false,
+            tiles,
+            scratch: None,
+            pipelines,
+            model,
+            gpu,
+        };
+        r.write_params(1, 1);
+        Ok(r)
+    }
+
+    pub fn model(&self) -> &SoftModel {
+        &self.model
+    }
+
+    /// Sets the observed image the loss compares against (camera or soft size).
+    pub fn set_observation(&mut self, observed: &RgbaImage) -> Result<()> {
+        let img = self.model.fit_observation(observed)?;
+        self.gpu
+            .queue
+            .write_buffer(&self.observed, 0, bytemuck::cast_slice(&packed(&img)));
+        self.has_observation = true;
+        Ok(())
+    }
+
+    /// Soft images of a batch of poses.
+    pub fn render(&mut self, poses: &[Pose]) -> Result<Vec<SoftImage>> {
+        let mut out = Vec::with_capacity(poses.len());
+        for chunk in poses.chunks(MAX_BATCH) {
+            let bytes = self.run(chunk, false)?;
+            let floats: &[f32] = bytemuck::cast_slice(&bytes);
+            let n = (self.model.width * self.model.height * 4) as usize;
+            out.extend(floats.chunks_exact(n).take(chunk.len()).map(|d| SoftImage {
+                width: self.model.width,
+                height: self.model.height,
+                data: d.to_vec(),
+            }));
+        }
+        Ok(out)
+    }
+
+    /// meanL1 against the observation and its pose gradient, for a batch of poses.
+    pub fn loss_grad(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
+        if !self.has_observation {
+            return Err(Error::Other(
+                "no observation set: call set_observation first".into(),
+            ));
+        }
+        let mut out = Vec::with_capacity(poses.len());
+        let ntiles = (self.tiles.0 * self.tiles.1) as usize;
+        for chunk in poses.chunks(MAX_BATCH) {
+            let bytes = self.run(chunk, true)?;
+            let floats: &[f32] = bytemuck::cast_slice(&bytes);
+            for b in 0..chunk.len() {
+                let mut acc = [0.0f64; 8];
+                for t in 0..ntiles {
+                    let base = (b * ntiles + t) * 8;
+                    for (a, v) in acc.iter_mut().zip(&floats[base..base + 8]) {
+                        *a += *v as f64;
+                    }
+                }
+                out.push(LossGrad {
+                    loss: acc[0],
+                    grad: [acc[1], acc[2], acc[3], acc[4], acc[5], acc[6]],
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    fn write_params(&self, batch: usize, pool: u64) {
+        let m = &self.model;
+        let rc = m.camera_rotation();
+        let tc = m.camera.camera_from_world().translation.vector;
+        let k = &m.camera.intrinsics;
+        let cut2 = m.cutoff_d2;
+        let p = Params {
+            cam_r: std::array::from_fn(|i| {
+                [
+                    rc[(i, 0)] as f32,
+                    rc[(i, 1)] as f32,
+                    rc[(i, 2)] as f32,
+                    tc[i] as f32,
+                ]
+            }),
+            intr: [k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32],
+            light_dir: [
+                m.light_dir[0] as f32,
+                m.light_dir[1] as f32,
+                m.light_dir[2] as f32,
+                0.0,
+            ],
+            depth: [
+                m.near as f32,
+                m.far as f32,
+                m.gamma as f32,
+                m.background_depth as f32,
+            ],
+            soft: [
+                m.sigma as f32,
+                cut2 as f32,
+                cut2.sqrt() as f32,
+                (m.gamma * WEIGHT_CUTOFF.ln()) as f32,
+            ],
+            light: [
+                m.ambient as f32,
+                m.directional as f32,
+                (255.0 / (3.0 * m.width as f64 * m.height as f64)) as f32,
+                0.0,
+            ],
+            size: [m.width, m.height, self.tiles.0, self.tiles.1],
+            counts: [
+                m.positions.len() as u32,
+                m.triangles.len() as u32,
+                batch as u32,
+                pool.min(u32::MAX as u64) as u32,
+            ],
+            tex: [m.texture.width, m.texture.height, 0, 0],
+        };
+        self.gpu
+            .queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+    }
+
+    /// Makes sure scratch buffers hold `batch` poses and a pool of `pool` entries.
+    fn ensure(&mut self, batch: usize, pool: u64) -> Result<()> {
+        if let Some(s) = &self.scratch {
+            if s.batch >= batch && s.pool >= pool {
+                return Ok(());
+            }
+        }
+        let (batch, pool) = match &self.scratch {
+            Some(s) => (batch.max(s.batch), pool.max(s.pool)),
+            None => (batch, pool),
+        };
+        let max_binding = self.gpu.device.limits().max_storage_buffer_binding_size as u64;
+        let m = &self.model;
+        let (nv, nt) = (m.positions.len() as u64, m.triangles.len() as u64);
+        let ntiles = (self.tiles.0 * self.tiles.1) as u64;
+        let pixels = (m.width * m.height) as u64;
+        let b = batch as u64;
+        let device = &self.gpu.device;
+        let mut too_big = None;
+        let mut buf = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            if size > max_binding && usage.contains(wgpu::BufferUsages::STORAGE) {
+                too_big = Some((label.to_owned(), size));
+            }
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.clamp(16, max_binding.max(16)),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let st = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
+        let rd = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+        let poses = buf("soft poses", b * 64, st);
+        let recs = buf("soft vertex records", b * nv * VERTEX_REC_BYTES, st);
+        let boxes = buf("soft boxes", b * nt * 16, st);
+        let bounds = buf("soft bounds", b * 16, st);
+        let ranges = buf("soft ranges", b * ntiles * 8, st);
+        let pool_buf = buf("soft pool", pool * 4, st);
+        let head = buf("soft head", 16, st);
+        let image = buf("soft image", b * pixels * 16, st);
+        let partials = buf("soft partials", b * ntiles * 32, st);
+        let read_image = buf("soft image readback", b * pixels * 16, rd);
+        let read_partials = buf("soft partials readback", b * ntiles * 32, rd);
+        let read_head = buf("soft head readback", 16, rd);
+        if let Some((label, size)) = too_big {
+            return Err(Error::Gpu(format!(
+                "{label} needs {size} bytes, above this adapter's storage-buffer limit of \
+                 {max_binding}; use smaller batches or a smaller soft image"
+            )));
+        }
+        let bind = |i: usize, entries: &[(u32, &wgpu::Buffer)]| {
+            let mut e = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: self.params.as_entire_binding(),
+            }];
+            e.extend(entries.iter().map(|(b, buf)| wgpu::BindGroupEntry {
+                binding: *b,
+                resource: buf.as_entire_binding(),
+            }));
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &self.pipelines[i].get_bind_group_layout(0),
+                entries: &e,
+            })
+        };
+        let raster_common = [
+            (1, &self.tris),
+            (2, &self.uvs),
+            (3, &recs),
+            (4, &boxes),
+            (5, &ranges),
+            (6, &pool_buf),
+            (7, &self.texture),
+            (8, &self.background),
+        ];
+        let mut render_entries = raster_common.to_vec();
+        render_entries.push((10, &image));
+        let mut loss_entries = raster_common.to_vec();
+        loss_entries.extend([(9, &self.observed), (11, &partials)]);
+        let groups = [
+            bind(0, &[(1, &poses), (2, &self.mesh), (3, &recs)]),
+            bind(1, &[(1, &self.tris), (2, &recs), (3, &boxes), (4, &bounds)]),
+            bind(
+                2,
+                &[
+                    (1, &boxes),
+                    (2, &bounds),
+                    (3, &ranges),
+                    (4, &pool_buf),
+                    (5, &head),
+                ],
+            ),
+            bind(3, &render_entries),
+            bind(4, &loss_entries),
+        ];
+        self.scratch = Some(Scratch {
+            batch,
+            pool,
+            poses,
+            bounds,
+            head,
+            image,
+            partials,
+            read_image,
+            read_partials,
+            read_head,
+            groups,
+        });
+        Ok(())
+    }
+
+    /// Runs one batch; returns the image or partials bytes. Retries with a larger binning pool
+    /// if the first one overflowed.
+    fn run(&mut self, poses: &[Pose], grad: bool) -> Result<Vec<u8>> {
+        let mats: Vec<[f32; 16]> = poses
+            .iter()
+            .map(|p| {
+                p.check_finite()?;
+                let m = p.0.to_homogeneous();
+                Ok(std::array::from_fn(|i| m[(i % 4, i / 4)] as f32))
+            })
+            .collect::<Result<_>>()?;
+        let b = poses.len();
+        let initial_pool = 1u64 << 20;
+        let mut pool = self.scratch.as_ref().map_or(initial_pool, |s| s.pool);
+        for _ in 0..8 {
+            self.ensure(b, pool)?;
+            let s = self.scratch.as_ref().expect("ensured");
+            self.write_params(b, s.pool);
+            let q = &self.gpu.queue;
+            q.write_buffer(&s.poses, 0, bytemuck::cast_slice(&mats));
+            let init: Vec<i32> = (0..b).flat_map(|_| [i32::MAX, i32::MAX, -1, -1]).collect();
+            q.write_buffer(&s.bounds, 0, bytemuck::cast_slice(&init));
+            q.write_buffer(&s.head, 0, bytemuck::cast_slice(&[0u32; 4]));
+            let m = &self.model;
+            let ntiles = self.tiles.0 * self.tiles.1;
+            let dispatches = [
+                (0, m.positions.len().div_ceil(64) as u32),
+                (1, m.triangles.len().div_ceil(64) as u32),
+                (2, ntiles.div_ceil(64)),
+                (if grad { 4 } else { 3 }, ntiles),
+            ];
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for (i, x) in dispatches {
+                    pass.set_pipeline(&self.pipelines[i]);
+                    pass.set_bind_group(0, &s.groups[i], &[]);
+                    pass.dispatch_workgroups(x, b as u32, 1);
+                }
+            }
+            let (src, dst, bytes) = if grad {
+                (&s.partials, &s.read_partials, b as u64 * ntiles as u64 * 32)
+            } else {
+                (
+                    &s.image,
+                    &s.read_image,
+                    b as u64 * (m.width * m.height) as u64 * 16,
+                )
+            };
+            enc.copy_buffer_to_buffer(src, 0, dst, 0, bytes);
+            enc.copy_buffer_to_buffer(&s.head, 0, &s.read_head, 0, 16);
+            q.submit([enc.finish()]);
+            let head = read_buffer(&self.gpu, &s.read_head)?;
+            let head: &[u32] = bytemuck::cast_slice(&head);
+            if head[1] == 0 {
+                let mut data = read_buffer(&self.gpu, dst)?;
+                data.truncate(bytes as usize);
+                return Ok(data);
+            }
+            pool = (head[0] as u64 + 1024).next_power_of_two().max(2 * s.pool);
+        }
+        Err(Error::Gpu(
+            "the soft renderer's tile lists kept overflowing".into(),
+        ))
+    }
+}

@@ -45,7 +45,11 @@ impl SoftImage {
                 [q(p[0]), q(p[1]), q(p[2]), 255]
             })
             .collect();
-        RgbaImage { width: self.width, height: self.height, data }
+        RgbaImage {
+            width: self.width,
+            height: self.height,
+            data,
+        }
     }
 
     /// The largest absolute difference over all channels.

@@ -58,7 +58,9 @@ impl SoftModel {
             .normals
             .iter()
             .map(|n| {
-                let v = Vector3::from(*n).try_normalize(1e-12).unwrap_or(Vector3::z());
+                let v = Vector3::from(*n)
+                    .try_normalize(1e-12)
+                    .unwrap_or(Vector3::z());
                 [v.x, v.y, v.z]
             })
             .collect();
@@ -71,7 +73,9 @@ impl SoftModel {
         if mesh.base_color != [1.0; 4] {
             for px in texture.data.chunks_exact_mut(4) {
                 for c in 0..4 {
-                    px[c] = (px[c] as f32 * mesh.base_color[c]).round().clamp(0.0, 255.0) as u8;
+                    px[c] = (px[c] as f32 * mesh.base_color[c])
+                        .round()
+                        .clamp(0.0, 255.0) as u8;
                 }
             }
         }
@@ -104,7 +108,12 @@ impl SoftModel {
     }
 
     pub fn camera_rotation(&self) -> Matrix3<f64> {
-        *self.camera.camera_from_world().rotation.to_rotation_matrix().matrix()
+        *self
+            .camera
+            .camera_from_world()
+            .rotation
+            .to_rotation_matrix()
+            .matrix()
     }
 }
 
@@ -124,7 +133,9 @@ fn fit_to(img: &RgbaImage, w: u32, h: u32, what: &str) -> Result<RgbaImage> {
 /// The mip level whose texel size best matches a soft pixel, from the area-weighted median of
 /// texels per pixel over the mesh's triangles seen at the camera's distance to the floor.
 fn auto_level(scene: &SceneConfig, camera: &Camera, mesh: &Mesh, levels: u32) -> u32 {
-    let depth = (scene.camera.position[2] - scene.bin.floor_top).abs().max(1e-3);
+    let depth = (scene.camera.position[2] - scene.bin.floor_top)
+        .abs()
+        .max(1e-3);
     let px_per_m = camera.intrinsics.fx / depth;
     let (tw, th) = (mesh.texture.width as f64, mesh.texture.height as f64);
     let mut samples: Vec<(f64, f64)> = mesh

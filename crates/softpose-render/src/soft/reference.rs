@@ -20,7 +20,11 @@ struct Vert<R> {
 type V3<R> = [R; 3];
 
 fn cross<R: Real>(a: V3<R>, b: V3<R>) -> V3<R> {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// Projects the mesh at `pose` perturbed by theta = (dt, omega): world position
@@ -97,7 +101,12 @@ fn geometry<R: Real>(px: f64, py: f64, a: [(R, R); 3]) -> Geom<R> {
     }
     let cr = |x0: R, y0: R, x1: R, y1: R| x0 * y1 - y0 * x1;
     let rel: [(R, R); 3] = std::array::from_fn(|k| (a[k].0 - p0, a[k].1 - p1));
-    let area2 = cr(a[1].0 - a[0].0, a[1].1 - a[0].1, a[2].0 - a[0].0, a[2].1 - a[0].1);
+    let area2 = cr(
+        a[1].0 - a[0].0,
+        a[1].1 - a[0].1,
+        a[2].0 - a[0].0,
+        a[2].1 - a[0].1,
+    );
     let n: [R; 3] = std::array::from_fn(|k| {
         let (x, y) = (rel[(k + 1) % 3], rel[(k + 2) % 3]);
         cr(x.0, x.1, y.0, y.1)
@@ -124,13 +133,24 @@ fn bilinear<R: Real>(tex: &RgbaImage, u: R, v: R) -> V3<R> {
     let (x0, y0) = (x.val().floor(), y.val().floor());
     let (fx, fy) = (x - R::cst(x0), y - R::cst(y0));
     let texel = |i: f64, j: f64| {
-        let px = tex.pixel((i as i64).clamp(0, w - 1) as u32, (j as i64).clamp(0, h - 1) as u32);
+        let px = tex.pixel(
+            (i as i64).clamp(0, w - 1) as u32,
+            (j as i64).clamp(0, h - 1) as u32,
+        );
         [0, 1, 2].map(|c| R::cst(px[c] as f64 / 255.0))
     };
-    let (t00, t10, t01, t11) = (texel(x0, y0), texel(x0 + 1.0, y0), texel(x0, y0 + 1.0), texel(x0 + 1.0, y0 + 1.0));
+    let (t00, t10, t01, t11) = (
+        texel(x0, y0),
+        texel(x0 + 1.0, y0),
+        texel(x0, y0 + 1.0),
+        texel(x0 + 1.0, y0 + 1.0),
+    );
     let one = R::cst(1.0);
     std::array::from_fn(|c| {
-        (one - fx) * (one - fy) * t00[c] + fx * (one - fy) * t10[c] + (one - fx) * fy * t01[c] + fx * fy * t11[c]
+        (one - fx) * (one - fy) * t00[c]
+            + fx * (one - fy) * t10[c]
+            + (one - fx) * fy * t01[c]
+            + fx * fy * t11[c]
     })
 }
 
@@ -152,7 +172,11 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
         if !g.inside && g.d2.val() > m.cutoff_d2 {
             continue;
         }
-        let x = if g.inside { g.d2 / c(m.sigma) } else { -g.d2 / c(m.sigma) };
+        let x = if g.inside {
+            g.d2 / c(m.sigma)
+        } else {
+            -g.d2 / c(m.sigma)
+        };
         log_p = log_p - x.softplus();
         let log_d = -(-x).softplus();
         let z = g.w[0] * vs[0].zn + g.w[1] * vs[1].zn + g.w[2] * vs[2].zn;
@@ -202,7 +226,11 @@ pub fn render(m: &SoftModel, pose: &Pose) -> SoftImage {
             data.extend([col[0] as f32, col[1] as f32, col[2] as f32, a as f32]);
         }
     }
-    SoftImage { width: m.width, height: m.height, data }
+    SoftImage {
+        width: m.width,
+        height: m.height,
+        data,
+    }
 }
 
 fn loss_generic<R: Real>(m: &SoftModel, pose: &Pose, observed: &RgbaImage, theta: [R; 6]) -> R {
@@ -229,5 +257,8 @@ pub fn loss(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> f64 {
 pub fn loss_grad(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> LossGrad {
     let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
     let l = loss_generic(m, pose, observed, theta);
-    LossGrad { loss: l.v, grad: l.d }
+    LossGrad {
+        loss: l.v,
+        grad: l.d,
+    }
 }

@@ -1,0 +1,38 @@
+// Shared by the soft renderer's pipelines (prepended to each of their files).
+// Units: pixels for screen positions (pixel (i, j) has its centre at (i + 0.5, j + 0.5)),
+// normalised depth zn = (far - z) / (far - near) for the softmax.
+
+struct Params {
+    // Rows of the camera-from-world rotation; w holds the translation's component.
+    cam_r0: vec4<f32>,
+    cam_r1: vec4<f32>,
+    cam_r2: vec4<f32>,
+    // fx, fy, cx, cy (pixels).
+    intr: vec4<f32>,
+    // Unit world direction towards the light.
+    light_dir: vec4<f32>,
+    // near, far, gamma, background depth.
+    depth: vec4<f32>,
+    // sigma (px^2), cut-off distance^2 (px^2), cut-off distance (px), weight floor (gamma ln cutoff).
+    soft: vec4<f32>,
+    // ambient, directional, loss scale 255 / (3 N), unused.
+    light: vec4<f32>,
+    // width, height, tiles_x, tiles_y.
+    size: vec4<u32>,
+    // vertices, triangles, poses, pool capacity.
+    counts: vec4<u32>,
+    // texture width, height.
+    tex: vec4<u32>,
+}
+
+// Per pose and vertex: val = (u, v, zn, shade); jac[i] = d val / d theta_i for
+// theta = (dt_x, dt_y, dt_z, omega_x, omega_y, omega_z); extra.x = camera-space depth.
+struct VertexRec {
+    val: vec4<f32>,
+    jac: array<vec4<f32>, 6>,
+    extra: vec4<f32>,
+}
+
+const TILE: u32 = 8u;
+
+@group(0) @binding(0) var<uniform> params: Params;

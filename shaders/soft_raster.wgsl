@@ -1,0 +1,352 @@
+// Soft renderer, pass 4 of 4: one workgroup per pose and 8x8 tile, one invocation per pixel.
+// `render` writes the soft image; `loss_grad` writes each tile's share of meanL1 and of its
+// gradient. The gradient is a local reverse step per pixel (adjoints of the pixel's colour back
+// to the triangles' screen-space vertices, then through the per-vertex Jacobians to theta),
+// reduced over the workgroup in a fixed order; the host adds the tiles up. No float atomics.
+
+@group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read> uvs: array<vec2<f32>>;
+@group(0) @binding(3) var<storage, read> recs: array<VertexRec>;
+@group(0) @binding(4) var<storage, read> boxes: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> ranges: array<vec2<u32>>;
+@group(0) @binding(6) var<storage, read> pool: array<u32>;
+// RGBA8 packed, little-endian (r in the low byte).
+@group(0) @binding(7) var<storage, read> texture: array<u32>;
+@group(0) @binding(8) var<storage, read> background: array<u32>;
+@group(0) @binding(9) var<storage, read> observed: array<u32>;
+@group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
+// Per pose and tile: (loss, g0, g1, g2), (g3, g4, g5, 0).
+@group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
+
+fn cross2(a: vec2<f32>, b: vec2<f32>) -> f32 {
+    return a.x * b.y - a.y * b.x;
+}
+
+// ln(1 + e^x), stable.
+fn softplus(x: f32) -> f32 {
+    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
+}
+
+fn sigmoid(x: f32) -> f32 {
+    let e = exp(-abs(x));
+    return select(e / (1.0 + e), 1.0 / (1.0 + e), x >= 0.0);
+}
+
+struct Geom {
+    inside: bool,
+    d2: f32,
+    // Barycentric weights of the attribute point.
+    w: vec3<f32>,
+    // Nearest edge (from vertex k to k + 1), its parameter, and whether it was clamped.
+    k: u32,
+    t: f32,
+    clamped: bool,
+    area2: f32,
+}
+
+fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
+    var v = verts;
+    var g: Geom;
+    g.d2 = 3.0e38;
+    for (var k = 0u; k < 3u; k++) {
+        let a = v[k];
+        let e = v[(k + 1u) % 3u] - a;
+        let traw = dot(p - a, e) / max(dot(e, e), 1e-20);
+        let t = clamp(traw, 0.0, 1.0);
+        let r = p - (a + t * e);
+        let d2 = dot(r, r);
+        if (d2 < g.d2) {
+            g.d2 = d2;
+            g.k = k;
+            g.t = t;
+            g.clamped = traw < 0.0 || traw > 1.0;
+        }
+    }
+    let r0 = v[0] - p;
+    let r1 = v[1] - p;
+    let r2 = v[2] - p;
+    g.area2 = cross2(v[1] - v[0], v[2] - v[0]);
+    let n = vec3<f32>(cross2(r1, r2), cross2(r2, r0), cross2(r0, r1));
+    g.inside = abs(g.area2) > 1e-12 && all(n * g.area2 >= vec3<f32>(0.0));
+    if (g.inside) {
+        g.w = n / g.area2;
+    } else {
+        var w = vec3<f32>(0.0);
+        w[g.k] = 1.0 - g.t;
+        w[(g.k + 1u) % 3u] = g.t;
+        g.w = w;
+    }
+    return g;
+}
+
+fn texel(x: i32, y: i32) -> vec3<f32> {
+    let w = i32(params.tex.x);
+    let h = i32(params.tex.y);
+    let i = clamp(y, 0, h - 1) * w + clamp(x, 0, w - 1);
+    return unpack4x8unorm(texture[u32(i)]).rgb;
+}
+
+struct Sample {
+    c: vec3<f32>,
+    du: vec3<f32>,
+    dv: vec3<f32>,
+}
+
+// Bilinear, clamp-to-edge, texel centres at (i + 0.5) / width; with its uv derivatives.
+fn sample_texture(uv: vec2<f32>) -> Sample {
+    let size = vec2<f32>(f32(params.tex.x), f32(params.tex.y));
+    let xy = uv * size - vec2<f32>(0.5);
+    let f0 = floor(xy);
+    let f = xy - f0;
+    let i = vec2<i32>(f0);
+    let t00 = texel(i.x, i.y);
+    let t10 = texel(i.x + 1, i.y);
+    let t01 = texel(i.x, i.y + 1);
+    let t11 = texel(i.x + 1, i.y + 1);
+    var s: Sample;
+    s.c = mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
+    s.du = size.x * ((t10 - t00) * (1.0 - f.y) + (t11 - t01) * f.y);
+    s.dv = size.y * ((t01 - t00) * (1.0 - f.x) + (t11 - t10) * f.x);
+    return s;
+}
+
+// One pixel-triangle pair as the passes see it.
+struct Pair {
+    ok: bool,
+    g: Geom,
+    x: f32,
+    l: f32,
+    zn: vec3<f32>,
+    shade: vec3<f32>,
+    ti: u32,
+}
+
+fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
+    var out: Pair;
+    out.ok = false;
+    out.ti = ti;
+    let bb = boxes[b * params.counts.y + ti];
+    if (p.x < bb.x || p.x > bb.z || p.y < bb.y || p.y > bb.w) {
+        return out;
+    }
+    let t = tris[ti];
+    let base = b * params.counts.x;
+    let a0 = recs[base + t.x].val;
+    let a1 = recs[base + t.y].val;
+    let a2 = recs[base + t.z].val;
+    out.g = geometry(p, array<vec2<f32>, 3>(a0.xy, a1.xy, a2.xy));
+    if (!out.g.inside && out.g.d2 > params.soft.y) {
+        return out;
+    }
+    out.ok = true;
+    out.x = select(-out.g.d2, out.g.d2, out.g.inside) / params.soft.x;
+    out.zn = vec3<f32>(a0.z, a1.z, a2.z);
+    out.shade = vec3<f32>(a0.w, a1.w, a2.w);
+    // l = z + gamma ln D: the log softmax weight, times gamma.
+    out.l = dot(out.g.w, out.zn) - params.depth.z * softplus(-out.x);
+    return out;
+}
+
+struct Colour {
+    c: vec3<f32>,
+    t: Sample,
+    s: f32,
+    uv: array<vec2<f32>, 3>,
+}
+
+fn colour(q: Pair) -> Colour {
+    let t = tris[q.ti];
+    var out: Colour;
+    out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
+    let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
+    out.t = sample_texture(uv);
+    out.s = dot(q.g.w, q.shade);
+    out.c = min(out.t.c * out.s, vec3<f32>(1.0));
+    return out;
+}
+
+// The forward quantities of one pixel.
+struct Fwd {
+    m: f32,
+    log_p: f32,
+    se: f32,
+    sc: vec3<f32>,
+    eb: f32,
+    f: vec3<f32>,
+    a: f32,
+    c: vec3<f32>,
+    bg: vec3<f32>,
+}
+
+fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
+    var r: Fwd;
+    r.m = params.depth.w;
+    r.log_p = 0.0;
+    for (var k = 0u; k < range.y; k++) {
+        let q = pair(b, pool[range.x + k], p);
+        if (q.ok) {
+            r.log_p -= softplus(q.x);
+            r.m = max(r.m, q.l);
+        }
+    }
+    r.se = 0.0;
+    r.sc = vec3<f32>(0.0);
+    let gamma = params.depth.z;
+    for (var k = 0u; k < range.y; k++) {
+        let q = pair(b, pool[range.x + k], p);
+        if (q.ok && q.l - r.m >= params.soft.w) {
+            let e = exp((q.l - r.m) / gamma);
+            r.se += e;
+            r.sc += e * colour(q).c;
+        }
+    }
+    r.bg = unpack4x8unorm(background[pix]).rgb;
+    r.eb = exp((params.depth.w - r.m) / gamma);
+    r.f = (r.sc + r.eb * r.bg) / (r.se + r.eb);
+    r.a = 1.0 - exp(r.log_p);
+    r.c = r.a * r.f + (1.0 - r.a) * r.bg;
+    return r;
+}
+
+struct PixelRef {
+    inside: bool,
+    b: u32,
+    pix: u32,
+    p: vec2<f32>,
+    range: vec2<u32>,
+}
+
+fn locate(wg: vec3<u32>, lid: vec3<u32>) -> PixelRef {
+    var r: PixelRef;
+    let tiles_x = params.size.z;
+    let tile = wg.x;
+    r.b = wg.y;
+    let i = (tile % tiles_x) * TILE + lid.x;
+    let j = (tile / tiles_x) * TILE + lid.y;
+    r.inside = i < params.size.x && j < params.size.y;
+    r.pix = j * params.size.x + i;
+    r.p = vec2<f32>(f32(i), f32(j)) + vec2<f32>(0.5);
+    r.range = ranges[r.b * tiles_x * params.size.w + tile];
+    return r;
+}
+
+@compute @workgroup_size(8, 8)
+fn render(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let px = locate(wg, lid);
+    if (!px.inside) {
+        return;
+    }
+    let r = forward(px.b, px.p, px.range, px.pix);
+    image[px.b * params.size.x * params.size.y + px.pix] = vec4<f32>(r.c, r.a);
+}
+
+var<workgroup> red: array<vec4<f32>, 128>;
+
+@compute @workgroup_size(8, 8)
+fn loss_grad(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let px = locate(wg, lid);
+    var loss = 0.0;
+    var g0 = vec3<f32>(0.0);
+    var g1 = vec3<f32>(0.0);
+    if (px.inside) {
+        let r = forward(px.b, px.p, px.range, px.pix);
+        let o = unpack4x8unorm(observed[px.pix]).rgb;
+        let scale = params.light.z;
+        let diff = r.c - o;
+        loss = scale * (abs(diff.x) + abs(diff.y) + abs(diff.z));
+        let gc = scale * sign(diff);
+        let a_bar = dot(gc, r.f - r.bg);
+        let f_bar = r.a * gc;
+        let z = r.se + r.eb;
+        let pp = exp(r.log_p);
+        let gamma = params.depth.z;
+        let base = px.b * params.counts.x;
+        for (var k = 0u; k < px.range.y; k++) {
+            let q = pair(px.b, pool[px.range.x + k], px.p);
+            if (!q.ok) {
+                continue;
+            }
+            let d = sigmoid(q.x);
+            // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
+            var x_bar = a_bar * pp * d;
+            var w_bar = vec3<f32>(0.0);
+            var zn_bar = vec3<f32>(0.0);
+            var s_bar = vec3<f32>(0.0);
+            if (q.l - r.m >= params.soft.w) {
+                let e = exp((q.l - r.m) / gamma);
+                let col = colour(q);
+                let e_bar = dot(f_bar, col.c - r.f) / z;
+                let c_bar = f_bar * (e / z);
+                let l_bar = e_bar * e / gamma;
+                // l = z + gamma ln sigmoid(x): dl/dz = 1, dl/dx = gamma (1 - D).
+                x_bar += gamma * l_bar * (1.0 - d);
+                let unclamped = col.t.c * col.s < vec3<f32>(1.0);
+                let t_bar = select(vec3<f32>(0.0), c_bar * col.s, unclamped);
+                let sh_bar = dot(select(vec3<f32>(0.0), c_bar, unclamped), col.t.c);
+                let uv_bar = vec2<f32>(dot(t_bar, col.t.du), dot(t_bar, col.t.dv));
+                w_bar = l_bar * q.zn + sh_bar * q.shade
+                    + vec3<f32>(dot(uv_bar, col.uv[0]), dot(uv_bar, col.uv[1]), dot(uv_bar, col.uv[2]));
+                zn_bar = l_bar * q.g.w;
+                s_bar = sh_bar * q.g.w;
+            }
+            let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.soft.x;
+            // Adjoints of the three screen-space vertices.
+            let t = tris[q.ti];
+            let idx = array<u32, 3>(t.x, t.y, t.z);
+            var v: array<vec2<f32>, 3>;
+            for (var c = 0u; c < 3u; c++) {
+                v[c] = recs[base + idx[c]].val.xy;
+            }
+            var vb = array<vec2<f32>, 3>(vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0));
+            let ka = q.g.k;
+            let kb = (ka + 1u) % 3u;
+            let edge = v[kb] - v[ka];
+            let rr = px.p - (v[ka] + q.g.t * edge);
+            vb[ka] += d2_bar * (-2.0 * (1.0 - q.g.t)) * rr;
+            vb[kb] += d2_bar * (-2.0 * q.g.t) * rr;
+            if (q.g.inside) {
+                let n_bar = (w_bar - vec3<f32>(dot(w_bar, q.g.w))) / q.g.area2;
+                let r0 = v[0] - px.p;
+                let r1 = v[1] - px.p;
+                let r2 = v[2] - px.p;
+                vb[1] += n_bar.x * vec2<f32>(r2.y, -r2.x);
+                vb[2] += n_bar.x * vec2<f32>(-r1.y, r1.x);
+                vb[2] += n_bar.y * vec2<f32>(r0.y, -r0.x);
+                vb[0] += n_bar.y * vec2<f32>(-r2.y, r2.x);
+                vb[0] += n_bar.z * vec2<f32>(r1.y, -r1.x);
+                vb[1] += n_bar.z * vec2<f32>(-r0.y, r0.x);
+            } else if (!q.g.clamped) {
+                let t_bar = w_bar[kb] - w_bar[ka];
+                let m2 = max(dot(edge, edge), 1e-20);
+                let pa = px.p - v[ka];
+                vb[ka] += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
+                vb[kb] += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
+            }
+            for (var c = 0u; c < 3u; c++) {
+                let ad = vec4<f32>(vb[c], zn_bar[c], s_bar[c]);
+                let jac = recs[base + idx[c]].jac;
+                g0 += vec3<f32>(dot(ad, jac[0]), dot(ad, jac[1]), dot(ad, jac[2]));
+                g1 += vec3<f32>(dot(ad, jac[3]), dot(ad, jac[4]), dot(ad, jac[5]));
+            }
+        }
+    }
+    red[li] = vec4<f32>(loss, g0);
+    red[li + 64u] = vec4<f32>(g1, 0.0);
+    workgroupBarrier();
+    for (var stride = 32u; stride > 0u; stride = stride / 2u) {
+        if (li < stride) {
+            red[li] += red[li + stride];
+            red[li + 64u] += red[li + 64u + stride];
+        }
+        workgroupBarrier();
+    }
+    if (li == 0u) {
+        let out = (wg.y * params.size.z * params.size.w + wg.x) * 2u;
+        partials[out] = red[0];
+        partials[out + 1u] = red[64];
+    }
+}

@@ -1,0 +1,45 @@
+// Soft renderer, pass 2 of 4: each triangle's screen box, grown by the cut-off distance, and the
+// range of screen tiles the whole object can touch (integer atomics: order-independent).
+
+@group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read> recs: array<VertexRec>;
+@group(0) @binding(3) var<storage, read_write> boxes: array<vec4<f32>>;
+// Per pose: min tile x, min tile y, max tile x, max tile y.
+@group(0) @binding(4) var<storage, read_write> bounds: array<atomic<i32>>;
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let ti = gid.x;
+    let b = gid.y;
+    let nt = params.counts.y;
+    if (ti >= nt) {
+        return;
+    }
+    let nv = params.counts.x;
+    let t = tris[ti];
+    let r0 = recs[b * nv + t.x];
+    let r1 = recs[b * nv + t.y];
+    let r2 = recs[b * nv + t.z];
+    let near = params.depth.x;
+    // An empty box (min > max) for triangles that cannot be drawn.
+    var bb = vec4<f32>(1e30, 1e30, -1e30, -1e30);
+    if (r0.extra.x > near && r1.extra.x > near && r2.extra.x > near) {
+        let cut = params.soft.z;
+        let lo = min(min(r0.val.xy, r1.val.xy), r2.val.xy) - vec2<f32>(cut);
+        let hi = max(max(r0.val.xy, r1.val.xy), r2.val.xy) + vec2<f32>(cut);
+        // Pixels whose centres fall in the box.
+        let wh = vec2<f32>(f32(params.size.x), f32(params.size.y));
+        let p0 = max(ceil(lo - vec2<f32>(0.5)), vec2<f32>(0.0));
+        let p1 = min(floor(hi - vec2<f32>(0.5)), wh - vec2<f32>(1.0));
+        if (all(p0 <= p1)) {
+            bb = vec4<f32>(lo, hi);
+            let t0 = vec2<i32>(p0) / i32(TILE);
+            let t1 = vec2<i32>(p1) / i32(TILE);
+            atomicMin(&bounds[b * 4u + 0u], t0.x);
+            atomicMin(&bounds[b * 4u + 1u], t0.y);
+            atomicMax(&bounds[b * 4u + 2u], t1.x);
+            atomicMax(&bounds[b * 4u + 3u], t1.y);
+        }
+    }
+    boxes[b * nt + ti] = bb;
+}

@@ -1,0 +1,62 @@
+// Soft renderer, pass 1 of 4: project every vertex of every pose and take the Jacobians of its
+// screen position, depth and Lambert shade with respect to the pose perturbation theta.
+
+struct MeshVertex {
+    position: vec4<f32>,
+    normal: vec4<f32>,
+}
+
+@group(0) @binding(1) var<storage, read> poses: array<mat4x4<f32>>;
+@group(0) @binding(2) var<storage, read> mesh: array<MeshVertex>;
+@group(0) @binding(3) var<storage, read_write> recs: array<VertexRec>;
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let vi = gid.x;
+    let b = gid.y;
+    let nv = params.counts.x;
+    if (vi >= nv) {
+        return;
+    }
+    let pose = poses[b];
+    let rot = mat3x3<f32>(pose[0].xyz, pose[1].xyz, pose[2].xyz);
+    let mv = mesh[vi];
+    let q = rot * mv.position.xyz;
+    let pw = pose[3].xyz + q;
+    let rc = transpose(mat3x3<f32>(params.cam_r0.xyz, params.cam_r1.xyz, params.cam_r2.xyz));
+    let tc = vec3<f32>(params.cam_r0.w, params.cam_r1.w, params.cam_r2.w);
+    let pc = rc * pw + tc;
+    let near = params.depth.x;
+    let far = params.depth.y;
+    let fx = params.intr.x;
+    let fy = params.intr.y;
+    // Vertices behind the near plane invalidate their triangles (extra.x <= near); keep the
+    // arithmetic finite regardless.
+    let z = max(pc.z, 1e-6);
+    let iz = 1.0 / z;
+    let nw = rot * mv.normal.xyz;
+    let l = params.light_dir.xyz;
+    let ndl = dot(nw, l);
+    var rec: VertexRec;
+    rec.val = vec4<f32>(
+        fx * pc.x * iz + params.intr.z,
+        fy * pc.y * iz + params.intr.w,
+        (far - pc.z) / (far - near),
+        params.light.x + params.light.y * max(ndl, 0.0),
+    );
+    let du = vec3<f32>(fx * iz, 0.0, -fx * pc.x * iz * iz);
+    let dv = vec3<f32>(0.0, fy * iz, -fy * pc.y * iz * iz);
+    let dzn = vec3<f32>(0.0, 0.0, -1.0 / (far - near));
+    // d(n.l)/d omega = n x l, where the light is on the face.
+    let dshade = select(0.0, params.light.y, ndl > 0.0) * cross(nw, l);
+    for (var i = 0u; i < 3u; i++) {
+        var e = vec3<f32>(0.0);
+        e[i] = 1.0;
+        let dpc_dt = rc * e;
+        rec.jac[i] = vec4<f32>(dot(du, dpc_dt), dot(dv, dpc_dt), dot(dzn, dpc_dt), 0.0);
+        let dpc_dw = rc * cross(e, q);
+        rec.jac[3u + i] = vec4<f32>(dot(du, dpc_dw), dot(dv, dpc_dw), dot(dzn, dpc_dw), dshade[i]);
+    }
+    rec.extra = vec4<f32>(pc.z, 0.0, 0.0, 0.0);
+    recs[b * nv + vi] = rec;
+}

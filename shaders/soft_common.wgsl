@@ -11,11 +11,11 @@ struct Params {
     intr: vec4<f32>,
     // Unit world direction towards the light.
     light_dir: vec4<f32>,
-    // near, far, gamma, background depth.
+    // near, far, gamma, background depth (absolute; the passes use it relative to each pose).
     depth: vec4<f32>,
     // sigma (px^2), cut-off distance^2 (px^2), cut-off distance (px), weight floor (gamma ln cutoff).
     soft: vec4<f32>,
-    // ambient, directional, loss scale 255 / (3 N), unused.
+    // ambient, directional, loss scale 255 / (3 N), gamma * coverage exponent.
     light: vec4<f32>,
     // width, height, tiles_x, tiles_y.
     size: vec4<u32>,
@@ -25,7 +25,7 @@ struct Params {
     tex: vec4<u32>,
 }
 
-// Per pose and vertex: val = (u, v, zn, shade); jac[i] = d val / d theta_i for
+// Per pose and vertex: val = (u, v, zn - zn of the object's centre, shade); jac[i] = d val / d theta_i for
 // theta = (dt_x, dt_y, dt_z, omega_x, omega_y, omega_z); extra.x = camera-space depth.
 struct VertexRec {
     val: vec4<f32>,

@@ -5,6 +5,8 @@
 // reduced over the workgroup in a fixed order; the host adds the tiles up. No float atomics.
 
 @group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
+// Only [b][0].w is read here: the background depth relative to the object's centre.
+@group(0) @binding(12) var<storage, read> poses: array<mat4x4<f32>>;
 @group(0) @binding(2) var<storage, read> uvs: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read> recs: array<VertexRec>;
 @group(0) @binding(4) var<storage, read> boxes: array<vec4<f32>>;
@@ -17,6 +19,12 @@
 @group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
 // Per pose and tile: (loss, g0, g1, g2), (g3, g4, g5, 0).
 @group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
+
+// Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
+// px) have no inside, their barycentrics being too ill-conditioned for f32. The CPU reference
+// uses the same rules.
+const MIN_EDGE2: f32 = 1e-8;
+const MIN_ALTITUDE: f32 = 1e-3;
 
 fn cross2(a: vec2<f32>, b: vec2<f32>) -> f32 {
     return a.x * b.y - a.y * b.x;
@@ -51,7 +59,10 @@ fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
     for (var k = 0u; k < 3u; k++) {
         let a = v[k];
         let e = v[(k + 1u) % 3u] - a;
-        let traw = dot(p - a, e) / max(dot(e, e), 1e-20);
+        let len2 = dot(e, e);
+        // A point-like edge: its nearest point is its start (and t does not move).
+        let point = len2 <= MIN_EDGE2;
+        let traw = select(dot(p - a, e) / len2, 0.0, point);
         let t = clamp(traw, 0.0, 1.0);
         let r = p - (a + t * e);
         let d2 = dot(r, r);
@@ -59,7 +70,7 @@ fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
             g.d2 = d2;
             g.k = k;
             g.t = t;
-            g.clamped = traw < 0.0 || traw > 1.0;
+            g.clamped = point || traw < 0.0 || traw > 1.0;
         }
     }
     let r0 = v[0] - p;
@@ -67,7 +78,8 @@ fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
     let r2 = v[2] - p;
     g.area2 = cross2(v[1] - v[0], v[2] - v[0]);
     let n = vec3<f32>(cross2(r1, r2), cross2(r2, r0), cross2(r0, r1));
-    g.inside = abs(g.area2) > 1e-12 && all(n * g.area2 >= vec3<f32>(0.0));
+    let longest = max(max(length(v[1] - v[0]), length(v[2] - v[1])), length(v[0] - v[2]));
+    g.inside = abs(g.area2) > MIN_ALTITUDE * longest && all(n * g.area2 >= vec3<f32>(0.0));
     if (g.inside) {
         g.w = n / g.area2;
     } else {
@@ -142,8 +154,8 @@ fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
     out.x = select(-out.g.d2, out.g.d2, out.g.inside) / params.soft.x;
     out.zn = vec3<f32>(a0.z, a1.z, a2.z);
     out.shade = vec3<f32>(a0.w, a1.w, a2.w);
-    // l = z + gamma ln D: the log softmax weight, times gamma.
-    out.l = dot(out.g.w, out.zn) - params.depth.z * softplus(-out.x);
+    // l = z + gamma k ln D: the log softmax weight, times gamma.
+    out.l = dot(out.g.w, out.zn) - params.light.w * softplus(-out.x);
     return out;
 }
 
@@ -180,7 +192,8 @@ struct Fwd {
 
 fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
     var r: Fwd;
-    r.m = params.depth.w;
+    let bg_depth = poses[b][0].w;
+    r.m = bg_depth;
     r.log_p = 0.0;
     for (var k = 0u; k < range.y; k++) {
         let q = pair(b, pool[range.x + k], p);
@@ -201,7 +214,7 @@ fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
         }
     }
     r.bg = unpack4x8unorm(background[pix]).rgb;
-    r.eb = exp((params.depth.w - r.m) / gamma);
+    r.eb = exp((bg_depth - r.m) / gamma);
     r.f = (r.sc + r.eb * r.bg) / (r.se + r.eb);
     r.a = 1.0 - exp(r.log_p);
     r.c = r.a * r.f + (1.0 - r.a) * r.bg;
@@ -282,14 +295,19 @@ fn loss_grad(
                 let e_bar = dot(f_bar, col.c - r.f) / z;
                 let c_bar = f_bar * (e / z);
                 let l_bar = e_bar * e / gamma;
-                // l = z + gamma ln sigmoid(x): dl/dz = 1, dl/dx = gamma (1 - D).
-                x_bar += gamma * l_bar * (1.0 - d);
+                // l = z + gamma k ln sigmoid(x): dl/dz = 1, dl/dx = gamma k (1 - D).
+                x_bar += params.light.w * l_bar * (1.0 - d);
                 let unclamped = col.t.c * col.s < vec3<f32>(1.0);
                 let t_bar = select(vec3<f32>(0.0), c_bar * col.s, unclamped);
                 let sh_bar = dot(select(vec3<f32>(0.0), c_bar, unclamped), col.t.c);
                 let uv_bar = vec2<f32>(dot(t_bar, col.t.du), dot(t_bar, col.t.dv));
-                w_bar = l_bar * q.zn + sh_bar * q.shade
-                    + vec3<f32>(dot(uv_bar, col.uv[0]), dot(uv_bar, col.uv[1]), dot(uv_bar, col.uv[2]));
+                // Only differences of the weights' adjoints matter (the weights sum to 1), so take
+                // them relative to vertex 0 from attribute differences: better conditioned in f32.
+                let duv1 = col.uv[1] - col.uv[0];
+                let duv2 = col.uv[2] - col.uv[0];
+                let dzn = q.zn - vec3<f32>(q.zn.x);
+                let dsh = q.shade - vec3<f32>(q.shade.x);
+                w_bar = l_bar * dzn + sh_bar * dsh + vec3<f32>(0.0, dot(uv_bar, duv1), dot(uv_bar, duv2));
                 zn_bar = l_bar * q.g.w;
                 s_bar = sh_bar * q.g.w;
             }

@@ -6,6 +6,7 @@ struct MeshVertex {
     normal: vec4<f32>,
 }
 
+// World-from-object; [0].w carries the background depth relative to the object's centre.
 @group(0) @binding(1) var<storage, read> poses: array<mat4x4<f32>>;
 @group(0) @binding(2) var<storage, read> mesh: array<MeshVertex>;
 @group(0) @binding(3) var<storage, read_write> recs: array<VertexRec>;
@@ -41,7 +42,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     rec.val = vec4<f32>(
         fx * pc.x * iz + params.intr.z,
         fy * pc.y * iz + params.intr.w,
-        (far - pc.z) / (far - near),
+        // Depth relative to the object's centre: the softmax needs differences of depths to a
+        // small fraction of gamma, which absolute depths near 0.7 lose in f32. (The Jacobian
+        // is that of the absolute depth; only differences enter the blend.)
+        -(rc * q).z / (far - near),
         params.light.x + params.light.y * max(ndl, 0.0),
     );
     let du = vec3<f32>(fx * iz, 0.0, -fx * pc.x * iz * iz);

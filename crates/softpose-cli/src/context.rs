@@ -1,10 +1,10 @@
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use anyhow::Context as _;
 use softpose_assets::Mesh;
-use softpose_core::SceneConfig;
+use softpose_core::{RgbaImage, SceneConfig};
 use softpose_physics::Physics;
-use softpose_render::{Gpu, HardRenderer};
+use softpose_render::{Gpu, HardRenderer, SoftRenderer};
 
 use crate::SceneArgs;
 
@@ -13,6 +13,7 @@ pub struct Context {
     pub config: SceneConfig,
     pub mesh: Mesh,
     pub physics: Physics,
+    gpu: OnceLock<Arc<Gpu>>,
 }
 
 impl Context {
@@ -30,11 +31,26 @@ impl Context {
             config,
             mesh,
             physics,
+            gpu: OnceLock::new(),
         })
     }
 
+    fn gpu(&self) -> anyhow::Result<Arc<Gpu>> {
+        if let Some(g) = self.gpu.get() {
+            return Ok(g.clone());
+        }
+        let g = Arc::new(Gpu::new()?);
+        Ok(self.gpu.get_or_init(|| g).clone())
+    }
+
     pub fn hard_renderer(&self) -> anyhow::Result<HardRenderer> {
-        let gpu = Arc::new(Gpu::new()?);
-        HardRenderer::new(gpu, &self.config, &self.mesh).context("setting up the camera renderer")
+        HardRenderer::new(self.gpu()?, &self.config, &self.mesh)
+            .context("setting up the camera renderer")
+    }
+
+    /// The soft renderer over `background` (the empty bin, camera or soft size).
+    pub fn soft_renderer(&self, background: &RgbaImage) -> anyhow::Result<SoftRenderer> {
+        SoftRenderer::new(self.gpu()?, &self.config, &self.mesh, background)
+            .context("setting up the soft renderer")
     }
 }

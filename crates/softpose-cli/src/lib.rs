@@ -69,9 +69,12 @@ pub enum Command {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion); omit for the empty bin.
         #[arg(long, allow_hyphen_values = true)]
         pose: Option<String>,
-        /// Rasterised camera image (the only renderer so far, and the default).
-        #[arg(long)]
+        /// Rasterised camera image (the default).
+        #[arg(long, conflicts_with = "soft")]
         hard: bool,
+        /// Soft-silhouette differentiable render at the soft size (`[soft]` in the config).
+        #[arg(long)]
+        soft: bool,
         /// Settle the pose with physics before rendering.
         #[arg(long)]
         settle: bool,
@@ -109,10 +112,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Render {
             pose,
             hard: _,
+            soft,
             settle,
             out,
             scene,
-        } => commands::render::run(&scene, pose.as_deref(), settle, &out),
+        } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out),
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
     }
 }

@@ -94,8 +94,17 @@ fn gpu_images_match_the_cpu_reference_ycb() {
     }
 }
 
+/// The camera's image of `truth`, brightened by one level so that no rendered colour ties with
+/// it: where |C - O| is exactly 0 in f32 but not in f64 (a pixel whose silhouette A is below
+/// f32's resolution over an identical background), meanL1's kink gives the two precisions
+/// different one-sided slopes, both valid.
 fn observed_for(soft: &mut SoftRenderer, hard: &mut HardRenderer, truth: &Pose) -> RgbaImage {
-    let img = hard.render(Some(truth)).unwrap();
+    let mut img = hard.render(Some(truth)).unwrap();
+    for (i, v) in img.data.iter_mut().enumerate() {
+        if i % 4 != 3 {
+            *v = (*v).min(254) + 1;
+        }
+    }
     let obs = soft.model().fit_observation(&img).unwrap();
     soft.set_observation(&img).unwrap();
     obs
@@ -118,34 +127,149 @@ fn gradients_match_reference(mesh: &Mesh, cfg: &SceneConfig, n: usize) {
         })
         .collect::<Vec<_>>();
     let gpu = soft.loss_grad(&poses).unwrap();
-    let mut worst = 0.0f64;
+    // The model is piecewise smooth: at the rare pixel whose evaluation point lies within f32's
+    // rounding of a kink (a texel line, a segment end, a triangle's medial axis), f32 and f64
+    // take different one-sided slopes. Errors are therefore measured against the gradient's
+    // mass, the sum over pixels of each pixel's absolute contribution, and the components where
+    // the two disagree beyond 1e-3 of it are counted.
+    let (mut worst, mut worst_plain, mut odd) = (0.0f64, 0.0f64, 0usize);
     for (p, g) in poses.iter().zip(&gpu) {
         let c = reference::loss_grad(soft.model(), p, &obs);
         assert!(
-            (g.loss - c.loss).abs() < 1e-3 * c.loss.max(1.0),
+            (g.loss - c.loss).abs() < 1e-4 * c.loss.max(1.0),
             "loss {} vs {}",
             g.loss,
             c.loss
         );
+        let pixels = reference::pixel_loss_grads(soft.model(), p, &obs);
         let scale = c.grad.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         for i in 0..6 {
-            let err = (g.grad[i] - c.grad[i]).abs() / scale.max(1.0);
-            worst = worst.max(err);
+            let mass: f64 = pixels.iter().map(|q| q.grad[i].abs()).sum();
+            let err = (g.grad[i] - c.grad[i]).abs();
+            worst = worst.max(err / mass.max(1e-9));
+            worst_plain = worst_plain.max(err / scale.max(1.0));
+            if err > 1e-3 * mass {
+                odd += 1;
+            }
             assert!(
-                err < 0.02,
-                "pose {p} theta_{i}: GPU {} vs CPU {}",
+                err < 0.02 * mass,
+                "pose {p} theta_{i}: GPU {} vs CPU {} (mass {mass})",
                 g.grad[i],
                 c.grad[i]
             );
         }
     }
     eprintln!(
-        "{}: worst GPU-vs-CPU gradient error over {n} poses: {worst:.2e} (relative to the largest component)",
-        mesh.name
+        "{}: GPU vs CPU gradient over {n} poses: worst error {worst:.2e} of the gradient's mass, \
+         {worst_plain:.2e} of the largest component; {odd} of {} components off by more than 1e-3 of the mass",
+        mesh.name,
+        6 * n
     );
 }
 
 #[test]
 fn gpu_gradients_match_the_cpu_reference_default_can() {
-    gradients_match_reference(&default_can::mesh(), &scene(64, 48), 6);
+    gradients_match_reference(&default_can::mesh(), &scene(64, 48), 10);
+}
+
+#[test]
+fn gpu_gradients_match_the_cpu_reference_ycb() {
+    if let Some(m) = ycb() {
+        gradients_match_reference(&m, &scene(64, 48), 4);
+    }
+}
+
+#[test]
+fn small_sigma_approaches_the_hard_render() {
+    let mesh = default_can::mesh();
+    let pose = Pose::lying(0.02, -0.04, SceneConfig::default().resting_height(), 0.9).unwrap();
+    let mut diffs = vec![];
+    for sigma in [2.0, 0.5, 0.02] {
+        let mut cfg = scene(160, 120);
+        cfg.soft.sigma = sigma;
+        cfg.soft.texture_level = Some(0);
+        let (mut soft, mut hard) = setup(&cfg, &mesh);
+        let h = hard
+            .render(Some(&pose))
+            .unwrap()
+            .downsampled(160, 120)
+            .unwrap();
+        let s = soft.render(&[pose]).unwrap().remove(0).to_rgba8();
+        diffs.push(s.mean_l1(&h).unwrap());
+    }
+    eprintln!("mean abs difference soft vs hard (0-255) at sigma 2, 0.5, 0.02 px^2: {diffs:.3?}");
+    assert!(diffs[0] > diffs[1] && diffs[1] > diffs[2], "{diffs:?}");
+    assert!(diffs[2] < 1.0, "{diffs:?}");
+}
+
+#[test]
+fn batches_equal_single_renders_and_repeat_exactly() {
+    let cfg = scene(80, 60);
+    let (mut soft, mut hard) = setup(&cfg, &default_can::mesh());
+    observed_for(
+        &mut soft,
+        &mut hard,
+        &Pose::lying(0.0, 0.0, cfg.resting_height(), 1.0).unwrap(),
+    );
+    let poses = random_poses(16, 5, &cfg);
+    let batch = soft.loss_grad(&poses).unwrap();
+    assert_eq!(
+        batch,
+        soft.loss_grad(&poses).unwrap(),
+        "bit-identical on repeat"
+    );
+    for (p, b) in poses.iter().zip(&batch).step_by(5) {
+        assert_eq!(soft.loss_grad(std::slice::from_ref(p)).unwrap()[0], *b);
+    }
+    let imgs = soft.render(&poses[..3]).unwrap();
+    assert_eq!(imgs[1], soft.render(&poses[1..2]).unwrap()[0]);
+    // More than one submission's worth of poses.
+    let many: Vec<Pose> = (0..70).map(|k| poses[k % 16]).collect();
+    let lg = soft.loss_grad(&many).unwrap();
+    assert_eq!(lg[69], batch[69 % 16]);
+}
+
+#[test]
+fn bad_input_gives_errors_not_panics() {
+    let cfg = scene(80, 60);
+    let (mut soft, _) = setup(&cfg, &default_can::mesh());
+    let e = soft.loss_grad(&[Pose::identity()]).unwrap_err().to_string();
+    assert!(e.contains("observation"), "{e}");
+    let e = soft
+        .set_observation(&RgbaImage::filled(100, 100, [0; 4]))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("100x100") && e.contains("80x60"), "{e}");
+    soft.set_observation(&RgbaImage::filled(80, 60, [0; 4]))
+        .unwrap();
+    let nan = Pose(nalgebra::Isometry3::translation(f64::NAN, 0.0, 0.0));
+    assert!(
+        soft.loss_grad(&[nan])
+            .unwrap_err()
+            .to_string()
+            .contains("NaN")
+    );
+    // Edge-on and degenerate triangles and a can partly behind the camera stay finite.
+    let mut flat = default_can::mesh();
+    for p in flat.positions.iter_mut() {
+        p[0] = 0.0;
+    }
+    let bg = RgbaImage::filled(80, 60, [100, 100, 100, 255]);
+    let mut s2 = SoftRenderer::new(gpu(), &cfg, &flat, &bg).unwrap();
+    s2.set_observation(&bg).unwrap();
+    let side_on = Pose::lying(0.0, 0.0, 0.05, 0.0).unwrap();
+    let near_camera = Pose::lying(0.0, 0.0, 0.62, 0.3).unwrap();
+    for lg in s2.loss_grad(&[side_on, near_camera]).unwrap() {
+        assert!(
+            lg.loss.is_finite() && lg.grad.iter().all(|g| g.is_finite()),
+            "{lg:?}"
+        );
+    }
+    let mut empty = default_can::mesh();
+    empty.triangles.clear();
+    let e = SoftRenderer::new(gpu(), &cfg, &empty, &bg)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("no triangles"), "{e}");
 }

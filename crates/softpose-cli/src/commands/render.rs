@@ -4,14 +4,29 @@ use softpose_core::Pose;
 
 use crate::{Context, SceneArgs};
 
-pub fn run(args: &SceneArgs, pose: Option<&str>, settle: bool, out: &Path) -> anyhow::Result<()> {
+pub fn run(
+    args: &SceneArgs,
+    pose: Option<&str>,
+    settle: bool,
+    soft: bool,
+    out: &Path,
+) -> anyhow::Result<()> {
     let ctx = Context::new(args)?;
     let mut pose = pose.map(Pose::parse).transpose()?;
     if let (Some(p), true) = (pose, settle) {
         pose = Some(ctx.physics.settle(&p)?.pose);
     }
     let mut renderer = ctx.hard_renderer()?;
-    let img = renderer.render(pose.as_ref())?;
+    let img = if soft {
+        let background = renderer.render(None)?;
+        let mut soft = ctx.soft_renderer(&background)?;
+        match pose {
+            Some(p) => soft.render(&[p])?.remove(0).to_rgba8(),
+            None => soft.model().background.clone(),
+        }
+    } else {
+        renderer.render(pose.as_ref())?
+    };
     img.save_png(out)?;
     match pose {
         Some(p) => println!("rendered pose {p} to {}", out.display()),

@@ -253,7 +253,7 @@ impl SoftRenderer {
                 m.ambient as f32,
                 m.directional as f32,
                 (255.0 / (3.0 * m.width as f64 * m.height as f64)) as f32,
-                0.0,
+                (m.gamma * m.coverage_exponent) as f32,
             ],
             size: [m.width, m.height, self.tiles.0, self.tiles.1],
             counts: [
@@ -345,6 +345,7 @@ impl SoftRenderer {
             (6, &pool_buf),
             (7, &self.texture),
             (8, &self.background),
+            (12, &poses),
         ];
         let mut render_entries = raster_common.to_vec();
         render_entries.push((10, &image));
@@ -385,12 +386,18 @@ impl SoftRenderer {
     /// Runs one batch; returns the image or partials bytes. Retries with a larger binning pool
     /// if the first one overflowed.
     fn run(&mut self, poses: &[Pose], grad: bool) -> Result<Vec<u8>> {
+        let md = &self.model;
+        let cam = md.camera.camera_from_world();
         let mats: Vec<[f32; 16]> = poses
             .iter()
             .map(|p| {
                 p.check_finite()?;
                 let m = p.0.to_homogeneous();
-                Ok(std::array::from_fn(|i| m[(i % 4, i / 4)] as f32))
+                let mut a: [f32; 16] = std::array::from_fn(|i| m[(i % 4, i / 4)] as f32);
+                // The background's depth relative to the object's centre, in f64.
+                let zc = (cam * nalgebra::Point3::from(p.translation())).z;
+                a[3] = (md.background_depth - (md.far - zc) / (md.far - md.near)) as f32;
+                Ok(a)
             })
             .collect::<Result<_>>()?;
         let b = poses.len();

@@ -8,8 +8,10 @@
 //! - Each triangle's colour C_j = min(1, texture(uv) * shade) at the barycentric point (the pixel
 //!   inside, the nearest boundary point outside), uv and the per-vertex Lambert shade
 //!   (ambient + directional * max(n.l, 0)) interpolated linearly in screen space.
-//! - Depth softmax: F = (sum_j e_j C_j + e_b B) / (sum_j e_j + e_b), e_j = D_j exp(z_j / gamma),
-//!   e_b = exp(background_depth / gamma), z the normalised depth (far - z) / (far - near).
+//! - Depth softmax: F = (sum_j e_j C_j + e_b B) / (sum_j e_j + e_b), e_j = D_j^k exp(z_j / gamma),
+//!   e_b = exp(background_depth / gamma), z the normalised depth (far - z) / (far - near), k the
+//!   coverage exponent (SoftRas has k = 1; see `SoftConfig::coverage_exponent` for why ours is
+//!   larger).
 //! - The pixel: C = A F + (1 - A) B, composited over the background image B (the empty bin).
 //! - The loss is the write-up's meanL1 on the 0-255 scale over RGB.
 //!

@@ -24,6 +24,7 @@ pub struct SoftModel {
     /// Squared pixels.
     pub sigma: f64,
     pub gamma: f64,
+    pub coverage_exponent: f64,
     pub background_depth: f64,
     /// Squared cut-off distance (pixels^2): beyond it an outside pixel ignores a triangle.
     pub cutoff_d2: f64,
@@ -87,6 +88,7 @@ impl SoftModel {
             far: scene.camera.far,
             sigma: s.sigma,
             gamma: s.gamma,
+            coverage_exponent: s.coverage_exponent,
             background_depth: s.background_depth,
             cutoff_d2: s.cutoff_distance().powi(2),
             light_dir: [l.x, l.y, l.z],

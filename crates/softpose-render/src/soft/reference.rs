@@ -66,6 +66,14 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
         .collect()
 }
 
+/// Edges shorter than this (squared pixels) are points, and triangles thinner than this (their
+/// smallest altitude, pixels) have no inside: their barycentrics are too ill-conditioned for
+/// f32 (a lying can's end caps are such slivers). A pixel inside so thin a triangle is within
+/// half that altitude of an edge, so coverage changes by under 1e-6 when the rule applies. The
+/// GPU follows the same rules.
+pub const MIN_EDGE2: f64 = 1e-8;
+pub const MIN_ALTITUDE: f64 = 1e-3;
+
 struct Geom<R> {
     inside: bool,
     d2: R,
@@ -84,8 +92,12 @@ fn geometry<R: Real>(px: f64, py: f64, a: [(R, R); 3]) -> Geom<R> {
         let (bx, by) = a[(k + 1) % 3];
         let (ex, ey) = (bx - ax, by - ay);
         let len2 = ex * ex + ey * ey;
-        let len2 = if len2.val() > 1e-20 { len2 } else { c(1e-20) };
-        let t = ((p0 - ax) * ex + (p1 - ay) * ey) / len2;
+        // A point-like edge: its nearest point is its start.
+        let t = if len2.val() > MIN_EDGE2 {
+            ((p0 - ax) * ex + (p1 - ay) * ey) / len2
+        } else {
+            c(0.0)
+        };
         let t = if t.val() < 0.0 {
             c(0.0)
         } else if t.val() > 1.0 {
@@ -112,7 +124,12 @@ fn geometry<R: Real>(px: f64, py: f64, a: [(R, R); 3]) -> Geom<R> {
         cr(x.0, x.1, y.0, y.1)
     });
     let s = area2.val();
-    let inside = s.abs() > 1e-12 && n.iter().all(|nk| nk.val() * s >= 0.0);
+    let longest = (0..3)
+        .map(|k| {
+            (a[(k + 1) % 3].0.val() - a[k].0.val()).hypot(a[(k + 1) % 3].1.val() - a[k].1.val())
+        })
+        .fold(0.0, f64::max);
+    let inside = s.abs() > MIN_ALTITUDE * longest && n.iter().all(|nk| nk.val() * s >= 0.0);
     let (_, d2, k, t) = best;
     let w = if inside {
         n.map(|nk| nk / area2)
@@ -163,9 +180,20 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
     let mut log_p = c(0.0);
     let mut mx = m.background_depth;
     let mut cands = vec![];
+    let cut = m.cutoff_d2.sqrt();
     for (ti, t) in m.triangles.iter().enumerate() {
         let vs = t.map(|k| &verts[k as usize]);
         if vs.iter().any(|v| !v.valid) {
+            continue;
+        }
+        // Farther than the cut-off from the triangle's box: the test below would skip it too.
+        let us = vs.map(|v| v.u.val());
+        let ws = vs.map(|v| v.v.val());
+        if px < us.iter().fold(f64::INFINITY, |a, &b| a.min(b)) - cut
+            || px > us.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) + cut
+            || py < ws.iter().fold(f64::INFINITY, |a, &b| a.min(b)) - cut
+            || py > ws.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) + cut
+        {
             continue;
         }
         let g = geometry(px, py, vs.map(|v| (v.u, v.v)));
@@ -180,7 +208,7 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
         log_p = log_p - x.softplus();
         let log_d = -(-x).softplus();
         let z = g.w[0] * vs[0].zn + g.w[1] * vs[1].zn + g.w[2] * vs[2].zn;
-        let l = z + c(m.gamma) * log_d;
+        let l = z + c(m.gamma * m.coverage_exponent) * log_d;
         mx = mx.max(l.val());
         cands.push((ti, g, l));
     }
@@ -261,4 +289,27 @@ pub fn loss_grad(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> LossGrad {
         loss: l.v,
         grad: l.d,
     }
+}
+
+/// Each pixel's share of meanL1 and of its gradient, row-major: a gradient map.
+pub fn pixel_loss_grads(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> Vec<LossGrad> {
+    let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
+    let verts = vertices(m, pose, theta);
+    let scale = 255.0 / (3.0 * m.width as f64 * m.height as f64);
+    let mut out = Vec::with_capacity((m.width * m.height) as usize);
+    for j in 0..m.height {
+        for i in 0..m.width {
+            let (col, _) = pixel(m, &verts, i, j);
+            let o = observed.pixel(i, j);
+            let mut s = Dual::cst(0.0);
+            for k in 0..3 {
+                s = s + (col[k] - Dual::cst(o[k] as f64 / 255.0)).abs();
+            }
+            out.push(LossGrad {
+                loss: s.v * scale,
+                grad: s.d.map(|d| d * scale),
+            });
+        }
+    }
+    out
 }

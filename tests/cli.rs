@@ -231,3 +231,23 @@ fn missing_gpu_adapter_says_what_to_install() {
         "{stderr}"
     );
 }
+
+#[test]
+fn render_hard_and_soft_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let pose = "0.01,0.03,0.0489,0.5,0.5,-0.5,-0.5";
+    let hard = dir.path().join("hard.png");
+    let soft = dir.path().join("soft.png");
+    ok(&["render", "--pose", pose, "--hard", "--out", s(&hard)]);
+    ok(&["render", "--pose", pose, "--soft", "--out", s(&soft)]);
+    let h = softpose_core::RgbaImage::load_png(&hard).unwrap();
+    let sf = softpose_core::RgbaImage::load_png(&soft).unwrap();
+    assert_eq!((h.width, h.height), (320, 240));
+    assert_eq!((sf.width, sf.height), (160, 120));
+    // The soft image is the camera's, blurred at the edges: close to its box-filtered version.
+    let diff = sf.mean_l1(&h.downsampled(160, 120).unwrap()).unwrap();
+    assert!(diff < 3.0, "soft vs hard mean L1 {diff}");
+    let out = softpose(&["render", "--soft", "--hard", "--out", s(&soft)]);
+    assert_eq!(out.status.code(), Some(2), "usage errors exit with 2");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
+}

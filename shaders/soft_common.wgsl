@@ -33,6 +33,9 @@ struct VertexRec {
     extra: vec4<f32>,
 }
 
+// Screen tiles are TILE x TILE pixels, one workgroup each in the raster pass (the host's
+// `soft::gpu::TILE` must agree; a test checks).
 const TILE: u32 = 8u;
+const TILE_PIXELS: u32 = TILE * TILE;
 
 @group(0) @binding(0) var<uniform> params: Params;

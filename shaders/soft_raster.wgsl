@@ -1,4 +1,4 @@
-// Soft renderer, pass 4 of 4: one workgroup per pose and 8x8 tile, one invocation per pixel.
+// Soft renderer, pass 4 of 4: one workgroup per pose and tile, one invocation per pixel.
 // `render` writes the soft image; `loss_grad` writes each tile's share of meanL1 and of its
 // gradient. The gradient is a local reverse step per pixel (adjoints of the pixel's colour back
 // to the triangles' screen-space vertices, then through the per-vertex Jacobians to theta),
@@ -243,7 +243,7 @@ fn locate(wg: vec3<u32>, lid: vec3<u32>) -> PixelRef {
     return r;
 }
 
-@compute @workgroup_size(8, 8)
+@compute @workgroup_size(TILE, TILE)
 fn render(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let px = locate(wg, lid);
     if (!px.inside) {
@@ -253,9 +253,9 @@ fn render(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
     image[px.b * params.size.x * params.size.y + px.pix] = vec4<f32>(r.c, r.a);
 }
 
-var<workgroup> red: array<vec4<f32>, 128>;
+var<workgroup> red: array<vec4<f32>, 2u * TILE_PIXELS>;
 
-@compute @workgroup_size(8, 8)
+@compute @workgroup_size(TILE, TILE)
 fn loss_grad(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
@@ -353,18 +353,18 @@ fn loss_grad(
         }
     }
     red[li] = vec4<f32>(loss, g0);
-    red[li + 64u] = vec4<f32>(g1, 0.0);
+    red[li + TILE_PIXELS] = vec4<f32>(g1, 0.0);
     workgroupBarrier();
-    for (var stride = 32u; stride > 0u; stride = stride / 2u) {
+    for (var stride = TILE_PIXELS / 2u; stride > 0u; stride = stride / 2u) {
         if (li < stride) {
             red[li] += red[li + stride];
-            red[li + 64u] += red[li + 64u + stride];
+            red[li + TILE_PIXELS] += red[li + TILE_PIXELS + stride];
         }
         workgroupBarrier();
     }
     if (li == 0u) {
         let out = (wg.y * params.size.z * params.size.w + wg.x) * 2u;
         partials[out] = red[0];
-        partials[out + 1u] = red[64];
+        partials[out + 1u] = red[TILE_PIXELS];
     }
 }

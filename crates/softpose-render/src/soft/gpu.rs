@@ -15,7 +15,8 @@ use crate::gpu::Gpu;
 use crate::hard::read_buffer;
 use crate::shaders;
 
-const TILE: u32 = 8;
+/// Screen tile size in pixels; `shaders/soft_common.wgsl` declares the same.
+pub const TILE: u32 = 8;
 /// Largest batch of poses per submission.
 pub const MAX_BATCH: usize = 64;
 const VERTEX_REC_BYTES: u64 = 8 * 16;
@@ -453,5 +454,13 @@ impl SoftRenderer {
         Err(Error::Gpu(
             "the soft renderer's tile lists kept overflowing".into(),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn tile_size_agrees_with_the_shaders() {
+        assert!(crate::shaders::SOFT_RASTER.contains(&format!("const TILE: u32 = {}u;", super::TILE)));
     }
 }

@@ -461,6 +461,8 @@ impl SoftRenderer {
 mod tests {
     #[test]
     fn tile_size_agrees_with_the_shaders() {
-        assert!(crate::shaders::SOFT_RASTER.contains(&format!("const TILE: u32 = {}u;", super::TILE)));
+        assert!(
+            crate::shaders::SOFT_RASTER.contains(&format!("const TILE: u32 = {}u;", super::TILE))
+        );
     }
 }

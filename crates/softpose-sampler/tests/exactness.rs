@@ -1,0 +1,214 @@
+//! Each kernel samples known densities correctly: means and variances within 4 Monte Carlo
+//! standard errors of the truth, with fixed seeds. Also with a deliberately wrong but
+//! deterministic gradient, which must change efficiency only.
+
+use softpose_core::rng;
+use softpose_sampler::diagnostics::{ess, split_rhat};
+use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, run};
+
+/// N(0, S) with S = [[1, 0.8 * 2], [0.8 * 2, 4]].
+struct Gaussian {
+    /// Replace the gradient by a wrong one (still a deterministic function of x).
+    wrong_grad: bool,
+}
+
+const S: [[f64; 2]; 2] = [[1.0, 1.6], [1.6, 4.0]];
+
+fn s_inv() -> [[f64; 2]; 2] {
+    let det = S[0][0] * S[1][1] - S[0][1] * S[1][0];
+    [
+        [S[1][1] / det, -S[0][1] / det],
+        [-S[1][0] / det, S[0][0] / det],
+    ]
+}
+
+impl Density for Gaussian {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn log_density(&mut self, x: &[f64]) -> f64 {
+        let p = s_inv();
+        -0.5 * (x[0] * (p[0][0] * x[0] + p[0][1] * x[1]) + x[1] * (p[1][0] * x[0] + p[1][1] * x[1]))
+    }
+    fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+        let p = s_inv();
+        let g = if self.wrong_grad {
+            // The gradient of an isotropic, shifted Gaussian plus a wiggle: wrong everywhere.
+            vec![-(x[0] - 0.5) + 0.3 * x[1].sin(), -0.3 * x[1]]
+        } else {
+            vec![
+                -(p[0][0] * x[0] + p[0][1] * x[1]),
+                -(p[1][0] * x[0] + p[1][1] * x[1]),
+            ]
+        };
+        (self.log_density(x), g)
+    }
+}
+
+/// Haario's banana: x0 ~ N(0, 1), x1 = y - B (x0^2 - 1) with y ~ N(0, 1).
+/// E = (0, 0), Var = (1, 1 + 2 B^2).
+struct Banana;
+const B: f64 = 0.5;
+
+impl Density for Banana {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn log_density(&mut self, x: &[f64]) -> f64 {
+        let y = x[1] + B * (x[0] * x[0] - 1.0);
+        -0.5 * x[0] * x[0] - 0.5 * y * y
+    }
+    fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+        let y = x[1] + B * (x[0] * x[0] - 1.0);
+        (self.log_density(x), vec![-x[0] - y * 2.0 * B * x[0], -y])
+    }
+}
+
+/// Runs 4 chains and checks mean and variance of both coordinates against the truth.
+fn check(
+    name: &str,
+    make: &dyn Fn() -> Box<dyn Kernel>,
+    d: &mut dyn Density,
+    mean: [f64; 2],
+    var: [f64; 2],
+    steps: usize,
+) {
+    let chains: Vec<_> = (0..4)
+        .map(|c| {
+            let mut r = rng::seeded(2026, c);
+            let mut k = make();
+            run(
+                k.as_mut(),
+                d,
+                vec![0.3 * c as f64 - 0.5, 0.2],
+                1000,
+                steps,
+                &mut r,
+            )
+        })
+        .collect();
+    for i in 0..2 {
+        let xs: Vec<Vec<f64>> = chains.iter().map(|c| c.coordinate(i)).collect();
+        let all: Vec<f64> = xs.concat();
+        let n = all.len() as f64;
+        let m = all.iter().sum::<f64>() / n;
+        let v = all.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+        let e = ess(&xs);
+        let mcse_mean = (v / e).sqrt();
+        let sq: Vec<Vec<f64>> = xs
+            .iter()
+            .map(|c| c.iter().map(|x| (x - mean[i]).powi(2)).collect())
+            .collect();
+        let sq_all = sq.concat();
+        let sq_m = sq_all.iter().sum::<f64>() / n;
+        let sq_v = sq_all.iter().map(|x| (x - sq_m).powi(2)).sum::<f64>() / (n - 1.0);
+        let mcse_var = (sq_v / ess(&sq)).sqrt();
+        let rh = split_rhat(&xs);
+        eprintln!(
+            "{name} x{i}: mean {m:.3} (truth {}, mcse {mcse_mean:.3}), var {sq_m:.3} (truth {}, mcse {mcse_var:.3}), ess {e:.0}, rhat {rh:.3}, accept {:.2}",
+            mean[i],
+            var[i],
+            chains[0].acceptance_rate()
+        );
+        assert!(
+            (m - mean[i]).abs() < 4.0 * mcse_mean,
+            "{name} x{i}: mean {m} vs {}",
+            mean[i]
+        );
+        assert!(
+            (sq_m - var[i]).abs() < 4.0 * mcse_var,
+            "{name} x{i}: variance {sq_m} vs {}",
+            var[i]
+        );
+        assert!(rh < 1.05, "{name} x{i}: rhat {rh}");
+    }
+}
+
+fn kernels() -> Vec<(&'static str, Box<dyn Fn() -> Box<dyn Kernel>>)> {
+    vec![
+        (
+            "mh",
+            Box::new(|| Box::new(Mh::isotropic(vec![1.2, 2.4])) as Box<dyn Kernel>),
+        ),
+        (
+            "mala",
+            Box::new(|| Box::new(Mala::new(vec![1.0, 2.0], 0.5)) as Box<dyn Kernel>),
+        ),
+        (
+            "hmc",
+            Box::new(|| Box::new(Hmc::new(vec![1.0, 2.0], 0.3, 8)) as Box<dyn Kernel>),
+        ),
+    ]
+}
+
+#[test]
+fn every_kernel_samples_a_correlated_gaussian() {
+    for (name, make) in kernels() {
+        check(
+            name,
+            make.as_ref(),
+            &mut Gaussian { wrong_grad: false },
+            [0.0; 2],
+            [S[0][0], S[1][1]],
+            8000,
+        );
+    }
+}
+
+#[test]
+fn every_kernel_samples_a_banana() {
+    for (name, make) in kernels() {
+        check(
+            name,
+            make.as_ref(),
+            &mut Banana,
+            [0.0; 2],
+            [1.0, 1.0 + 2.0 * B * B],
+            12000,
+        );
+    }
+}
+
+#[test]
+fn a_wrong_deterministic_gradient_keeps_the_target() {
+    for (name, make) in kernels().into_iter().skip(1) {
+        check(
+            &format!("{name} (wrong gradient)"),
+            make.as_ref(),
+            &mut Gaussian { wrong_grad: true },
+            [0.0; 2],
+            [S[0][0], S[1][1]],
+            12000,
+        );
+    }
+}
+
+#[test]
+fn step_sizes_adapt_towards_their_targets() {
+    let mut d = Gaussian { wrong_grad: false };
+    let mut r = rng::seeded(1, 0);
+    let mut mala = Mala::new(vec![1.0, 2.0], 5.0);
+    let c = run(&mut mala, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r);
+    let a = c.acceptance_rate();
+    assert!((a - Mala::TARGET_ACCEPT).abs() < 0.1, "mala acceptance {a}");
+    let mut hmc = Hmc::new(vec![1.0, 2.0], 5.0, 5);
+    let c = run(&mut hmc, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r);
+    let a = c.acceptance_rate();
+    assert!((a - Hmc::TARGET_ACCEPT).abs() < 0.1, "hmc acceptance {a}");
+    assert_eq!(c.divergences(), 0);
+}
+
+#[test]
+fn same_seed_same_chain() {
+    let mut d = Banana;
+    let go = |d: &mut Banana| {
+        let mut r = rng::seeded(5, 1);
+        let mut k = Hmc::new(vec![1.0, 1.0], 0.3, 6);
+        run(&mut k, d, vec![0.0, 0.0], 50, 100, &mut r)
+            .draws
+            .iter()
+            .map(|r| r.x.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(go(&mut d), go(&mut d));
+}

@@ -11,9 +11,11 @@ pub mod adapt;
 pub mod chain;
 pub mod diagnostics;
 pub mod kernels;
+pub mod target;
 
 pub use chain::{Chain, Record, run};
 pub use kernels::{Hmc, Kernel, Mala, Mh, State, Step};
+pub use target::{Coordinates, PoseTarget, TargetStats};
 
 /// A log density (up to a constant) and a gradient-like field. `-inf` marks impossible states.
 pub trait Density {

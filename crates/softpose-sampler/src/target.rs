@@ -1,0 +1,175 @@
+//! The pose target every sampler shares: the state is the pose before settling, u, and
+//! log p(u) = -meanL1(render_soft(settle(u)), observed) / tau. Its field is the soft renderer's
+//! pose gradient taken at settle(u) (settling's Jacobian taken as the identity), a deterministic
+//! function of u, which keeps MALA and HMC exact (see the crate docs). A settled pose outside the
+//! bin has log p = -infinity.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector3;
+use softpose_core::{Error, Pose, Result};
+use softpose_physics::Physics;
+use softpose_render::SoftRenderer;
+
+use crate::Density;
+
+/// Which pose coordinates the chain moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Coordinates {
+    /// (x, y, yaw) of a can lying on its side, the write-up's.
+    Lying,
+    /// (dt, omega) about a reference pose: translation plus rotation exp(omega) R.
+    Full,
+}
+
+/// Counters of what the target has done.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TargetStats {
+    pub settles: usize,
+    pub renders: usize,
+    pub out_of_bin: usize,
+    pub cache_hits: usize,
+}
+
+#[derive(Clone, Debug)]
+struct Eval {
+    log_p: f64,
+    grad: Vec<f64>,
+    settled: Option<Pose>,
+}
+
+pub struct PoseTarget {
+    physics: Physics,
+    renderer: SoftRenderer,
+    tau: f64,
+    coords: Coordinates,
+    reference: Pose,
+    cache: HashMap<Vec<u64>, Eval>,
+    pub stats: TargetStats,
+}
+
+impl PoseTarget {
+    /// `renderer` must already hold the observation. `reference` fixes the height (lying) or
+    /// the rotation the tangent coordinates start from (full).
+    pub fn new(
+        physics: Physics,
+        renderer: SoftRenderer,
+        tau: f64,
+        coords: Coordinates,
+        reference: Pose,
+    ) -> Result<Self> {
+        if !(tau.is_finite() && tau > 0.0) {
+            return Err(Error::Config(format!(
+                "--tau must be a positive number, got {tau}"
+            )));
+        }
+        Ok(PoseTarget {
+            physics,
+            renderer,
+            tau,
+            coords,
+            reference,
+            cache: HashMap::new(),
+            stats: TargetStats::default(),
+        })
+    }
+
+    /// The pre-settle pose of coordinates `u`.
+    pub fn pose(&self, u: &[f64]) -> Result<Pose> {
+        match self.coords {
+            Coordinates::Lying => {
+                let z = self.physics.config().resting_height()
+                    + self.physics.config().spawn.drop_height;
+                Pose::lying(u[0], u[1], z, u[2])
+            }
+            Coordinates::Full => {
+                let p = self.reference.perturbed(
+                    Vector3::new(u[0], u[1], u[2]),
+                    Vector3::new(u[3], u[4], u[5]),
+                );
+                p.check_finite()?;
+                Ok(p)
+            }
+        }
+    }
+
+    /// Coordinates of a pose (lying: its x, y and yaw).
+    pub fn coordinates(&self, p: &Pose) -> Vec<f64> {
+        match self.coords {
+            Coordinates::Lying => vec![p.translation().x, p.translation().y, p.yaw()],
+            Coordinates::Full => {
+                let dt = p.translation() - self.reference.translation();
+                let w = (p.rotation() * self.reference.rotation().inverse()).scaled_axis();
+                vec![dt.x, dt.y, dt.z, w.x, w.y, w.z]
+            }
+        }
+    }
+
+    /// The settled pose of coordinates `u`, if it was evaluated and stayed in the bin.
+    pub fn settled(&self, u: &[f64]) -> Option<Pose> {
+        self.cache.get(&key(u)).and_then(|e| e.settled)
+    }
+
+    fn eval(&mut self, u: &[f64]) -> Eval {
+        let k = key(u);
+        if let Some(e) = self.cache.get(&k) {
+            self.stats.cache_hits += 1;
+            return e.clone();
+        }
+        let n = u.len();
+        let impossible = Eval {
+            log_p: f64::NEG_INFINITY,
+            grad: vec![0.0; n],
+            settled: None,
+        };
+        let e = match self.pose(u).and_then(|p| {
+            self.stats.settles += 1;
+            self.physics.settle(&p)
+        }) {
+            Ok(s) => {
+                self.stats.renders += 1;
+                match self.renderer.loss_grad(&[s.pose]) {
+                    Ok(lg) => {
+                        let g = &lg[0];
+                        let grad = match self.coords {
+                            Coordinates::Lying => g.lying().map(|v| -v / self.tau).to_vec(),
+                            Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),
+                        };
+                        Eval {
+                            log_p: -g.loss / self.tau,
+                            grad,
+                            settled: Some(s.pose),
+                        }
+                    }
+                    Err(_) => impossible,
+                }
+            }
+            Err(_) => {
+                self.stats.out_of_bin += 1;
+                impossible
+            }
+        };
+        self.cache.insert(k, e.clone());
+        e
+    }
+}
+
+fn key(u: &[f64]) -> Vec<u64> {
+    u.iter().map(|v| v.to_bits()).collect()
+}
+
+impl Density for PoseTarget {
+    fn dim(&self) -> usize {
+        match self.coords {
+            Coordinates::Lying => 3,
+            Coordinates::Full => 6,
+        }
+    }
+    fn log_density(&mut self, x: &[f64]) -> f64 {
+        self.eval(x).log_p
+    }
+    fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+        let e = self.eval(x);
+        (e.log_p, e.grad)
+    }
+}

@@ -1,0 +1,66 @@
+//! The samplers on rendered scenes (default asset): started 5 mm and 0.5 rad off the truth,
+//! each sampler's best state is closer in yaw than its start on at least 8 of 10 scenes.
+//! Chains are short (20 warm-up + 30 steps) and tau = 0.1: at tau = 1 and the 160x120 soft
+//! image the likelihood is too flat for 50 steps to concentrate (measured: MALA 7/10, MH 6/10).
+
+use std::sync::Arc;
+
+use softpose_assets::default_can;
+use softpose_core::pose::angle_distance;
+use softpose_core::{SceneConfig, rng};
+use softpose_physics::Physics;
+use softpose_render::{Gpu, HardRenderer, SoftRenderer};
+use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run};
+
+#[test]
+fn samplers_improve_yaw_from_a_nearby_start() {
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let cfg = SceneConfig::default();
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let scenes = 10;
+    for name in ["mh", "mala", "hmc"] {
+        let (mut better, mut start_err, mut end_err, mut renders) = (0, 0.0, 0.0, 0);
+        for i in 0..scenes {
+            let scene = physics.generate(77, i).unwrap();
+            let truth = scene.settled.pose;
+            let observed = hard.render(Some(&truth)).unwrap();
+            let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
+            soft.set_observation(&observed).unwrap();
+            let mut target =
+                PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Lying, truth).unwrap();
+            let t = truth.translation();
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            let u0 = vec![
+                t.x + 0.005 * sign,
+                t.y - 0.003 * sign,
+                truth.yaw() + 0.5 * sign,
+            ];
+            let mut k: Box<dyn Kernel> = match name {
+                "mh" => Box::new(Mh::write_up()),
+                "mala" => Box::new(Mala::new(vec![0.003, 0.003, 0.1], 0.5)),
+                _ => Box::new(Hmc::new(vec![0.003, 0.003, 0.1], 0.3, 4)),
+            };
+            let mut r = rng::seeded(5, i);
+            let chain = run(k.as_mut(), &mut target, u0.clone(), 20, 30, &mut r);
+            let best = chain.best().unwrap();
+            let start = angle_distance(u0[2], truth.yaw());
+            let end = angle_distance(target.settled(&best.x).unwrap().yaw(), truth.yaw());
+            start_err += start;
+            end_err += end;
+            renders += target.stats.renders;
+            if end < start {
+                better += 1;
+            }
+        }
+        eprintln!(
+            "{name}: yaw closer on {better}/{scenes} scenes; mean yaw error {:.3} -> {:.3} rad; {} renders per chain",
+            start_err / scenes as f64,
+            end_err / scenes as f64,
+            renders / scenes as usize
+        );
+        assert!(better >= 8, "{name}: only {better} of {scenes}");
+    }
+}

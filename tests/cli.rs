@@ -251,3 +251,116 @@ fn render_hard_and_soft_images() {
     assert_eq!(out.status.code(), Some(2), "usage errors exit with 2");
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
 }
+
+#[test]
+fn refine_switches_samplers_and_rejects_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let demo = d.join("demo");
+    ok(&["demo", "--seed", "4", "--out", s(&demo)]);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(demo.join("scene.json")).unwrap()).unwrap();
+    let truth: Vec<f64> = scene["pose"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let init = format!(
+        "{},{},{},{},{},{},{}",
+        truth[0] + 0.004,
+        truth[1],
+        truth[2],
+        truth[3],
+        truth[4],
+        truth[5],
+        truth[6]
+    );
+    let observed = demo.join("observed.png");
+    for sampler in ["mh", "mala", "hmc"] {
+        let out = d.join(sampler);
+        let stdout = ok(&[
+            "refine",
+            "--observed",
+            s(&observed),
+            "--init",
+            &init,
+            "--sampler",
+            sampler,
+            "--steps",
+            "4",
+            "--warmup",
+            "2",
+            "--chains",
+            "2",
+            "--tau",
+            "0.1",
+            "--out",
+            s(&out),
+        ]);
+        assert!(
+            stdout.contains("answer") && stdout.contains("R-hat"),
+            "{stdout}"
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap())
+                .unwrap();
+        assert_eq!(report["sampler"], sampler);
+        assert_eq!(report["chains"].as_array().unwrap().len(), 2);
+        assert_eq!(report["chains"][0]["draws"].as_array().unwrap().len(), 4);
+        assert_eq!(report["chains"][0]["kernel"], sampler);
+        let panel = softpose_core::RgbaImage::load_png(&out.join("panel.png")).unwrap();
+        assert_eq!((panel.width, panel.height), (960, 240));
+    }
+    let base = ["refine", "--observed", s(&observed), "--init", &init];
+    let with = |extra: &[&str]| -> Vec<String> {
+        base.iter()
+            .chain(extra)
+            .map(|a| a.to_string())
+            .chain(["--out".into(), s(&d.join("bad")).into()])
+            .collect()
+    };
+    let run = |args: Vec<String>| {
+        let a: Vec<&str> = args.iter().map(|x| x.as_str()).collect();
+        fails(&a)
+    };
+    assert!(run(with(&["--steps", "0"])).contains("--steps"));
+    assert!(run(with(&["--tau", "0"])).contains("--tau"));
+    assert!(run(with(&["--tau", "-1"])).contains("--tau"));
+    let outside = "0.5,0,0.05,0.5,0.5,-0.5,-0.5";
+    let e = fails(&[
+        "refine",
+        "--observed",
+        s(&observed),
+        "--init",
+        outside,
+        "--out",
+        s(&d.join("bad")),
+    ]);
+    assert!(e.contains("outside the bin"), "{e}");
+    let small = d.join("small.png");
+    softpose_core::RgbaImage::filled(100, 80, [0, 0, 0, 255])
+        .save_png(&small)
+        .unwrap();
+    let e = fails(&[
+        "refine",
+        "--observed",
+        s(&small),
+        "--init",
+        &init,
+        "--out",
+        s(&d.join("bad")),
+    ]);
+    assert!(e.contains("100x80") && e.contains("320x240"), "{e}");
+    let out = softpose(&[
+        "refine",
+        "--observed",
+        s(&observed),
+        "--init",
+        &init,
+        "--sampler",
+        "gibbs",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mh, mala, hmc"));
+}

@@ -83,6 +83,44 @@ pub enum Command {
         #[command(flatten)]
         scene: SceneArgs,
     },
+    /// Refine a pose estimate by physics-settled MCMC against an observed image.
+    Refine {
+        /// The observed camera image (PNG, the camera's size).
+        #[arg(long, value_name = "IMAGE")]
+        observed: PathBuf,
+        /// Starting pose x,y,z,qw,qx,qy,qz; the chain moves its lying coordinates (x, y, yaw).
+        #[arg(long, allow_hyphen_values = true)]
+        init: String,
+        #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
+        sampler: SamplerKind,
+        /// Sampling steps per chain after warm-up (the write-up's chain has 100).
+        #[arg(long, default_value_t = 100)]
+        steps: usize,
+        /// Warm-up steps (step sizes adapt for mala and hmc; recorded, and searched for the answer).
+        #[arg(long, default_value_t = 20)]
+        warmup: usize,
+        #[arg(long, default_value_t = 1)]
+        chains: usize,
+        /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; 0.1 concentrates
+        /// much faster on short chains).
+        #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
+        tau: f64,
+        /// HMC leapfrog steps per iteration.
+        #[arg(long, default_value_t = 4)]
+        leapfrog: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The empty scene seen by the same camera (default: rendered from the scene config).
+        #[arg(long, value_name = "IMAGE")]
+        background: Option<PathBuf>,
+        #[arg(long, default_value = "softpose-refine")]
+        out: PathBuf,
+        /// Overwrite a non-empty output folder.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
     /// Settle a pose with physics and print the resting pose.
     Settle {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
@@ -91,6 +129,16 @@ pub enum Command {
         #[command(flatten)]
         scene: SceneArgs,
     },
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SamplerKind {
+    /// Random-walk Metropolis-Hastings, the write-up's proposal.
+    Mh,
+    /// Metropolis-adjusted Langevin.
+    Mala,
+    /// Hamiltonian Monte Carlo.
+    Hmc,
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -118,5 +166,34 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             scene,
         } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out),
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
+        Command::Refine {
+            observed,
+            init,
+            sampler,
+            steps,
+            warmup,
+            chains,
+            tau,
+            leapfrog,
+            seed,
+            background,
+            out,
+            force,
+            scene,
+        } => commands::refine::run(&commands::refine::Args {
+            scene,
+            observed,
+            init,
+            sampler,
+            steps,
+            warmup,
+            chains,
+            tau,
+            leapfrog,
+            seed,
+            background,
+            out,
+            force,
+        }),
     }
 }

@@ -7,14 +7,7 @@ use crate::{Context, SceneArgs};
 
 pub fn run(args: &SceneArgs, seed: u64, out: &Path, force: bool) -> anyhow::Result<()> {
     let ctx = Context::new(args)?;
-    if out.exists() && std::fs::read_dir(out)?.next().is_some() && !force {
-        anyhow::bail!(
-            "output folder {} is not empty; choose a new folder or pass --force to overwrite it",
-            out.display()
-        );
-    }
-    std::fs::create_dir_all(out)
-        .map_err(|e| anyhow::anyhow!("cannot create output folder {}: {e}", out.display()))?;
+    super::prepare_output(out, force)?;
     let mut renderer = ctx.hard_renderer()?;
     let scene = ctx.physics.generate(seed, 0)?;
     let observed = renderer.render(Some(&scene.settled.pose))?;

@@ -1,5 +1,6 @@
 pub mod demo;
 pub mod generate;
+pub mod refine;
 pub mod render;
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,4 +15,16 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
     );
     bar.set_prefix(what.to_owned());
     bar
+}
+
+/// Creates `out` unless it holds files and `force` is not set.
+pub fn prepare_output(out: &std::path::Path, force: bool) -> anyhow::Result<()> {
+    if out.exists() && std::fs::read_dir(out)?.next().is_some() && !force {
+        anyhow::bail!(
+            "output folder {} is not empty; choose a new folder or pass --force to overwrite it",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| anyhow::anyhow!("cannot create output folder {}: {e}", out.display()))
 }

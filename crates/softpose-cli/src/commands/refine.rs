@@ -1,0 +1,182 @@
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context as _;
+use serde_json::json;
+use softpose_core::{Pose, RgbaImage, rng};
+use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
+use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run as run_chain};
+
+use crate::{Context, SamplerKind, SceneArgs};
+
+pub struct Args {
+    pub scene: SceneArgs,
+    pub observed: PathBuf,
+    pub init: String,
+    pub sampler: SamplerKind,
+    pub steps: usize,
+    pub warmup: usize,
+    pub chains: usize,
+    pub tau: f64,
+    pub leapfrog: usize,
+    pub seed: u64,
+    pub background: Option<PathBuf>,
+    pub out: PathBuf,
+    pub force: bool,
+}
+
+/// The kernel of a sampler flag with its default scales for lying coordinates (m, m, rad).
+pub fn kernel(kind: SamplerKind, leapfrog: usize) -> Box<dyn Kernel> {
+    let scale = vec![0.003, 0.003, 0.1];
+    match kind {
+        SamplerKind::Mh => Box::new(Mh::write_up()),
+        SamplerKind::Mala => Box::new(Mala::new(scale, 0.5)),
+        SamplerKind::Hmc => Box::new(Hmc::new(scale, 0.3, leapfrog)),
+    }
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    if a.steps == 0 {
+        anyhow::bail!("--steps must be at least 1");
+    }
+    if a.chains == 0 {
+        anyhow::bail!("--chains must be at least 1");
+    }
+    if !(a.tau.is_finite() && a.tau > 0.0) {
+        anyhow::bail!("--tau must be a positive number, got {}", a.tau);
+    }
+    if a.leapfrog == 0 {
+        anyhow::bail!("--leapfrog must be at least 1");
+    }
+    let ctx = Context::new(&a.scene)?;
+    let init = Pose::parse(&a.init).context("--init")?;
+    let cam = ctx.config.camera()?.intrinsics;
+    let observed = RgbaImage::load_png(&a.observed)?;
+    observed
+        .check_size(cam.width, cam.height)
+        .with_context(|| {
+            format!(
+                "--observed {} does not match the camera",
+                a.observed.display()
+            )
+        })?;
+    let start = ctx
+        .physics
+        .settle(&init)
+        .with_context(|| format!("--init {init} cannot be settled"))?;
+    super::prepare_output(&a.out, a.force)?;
+
+    let mut hard = ctx.hard_renderer()?;
+    let background = match &a.background {
+        Some(p) => RgbaImage::load_png(p)?,
+        None => hard.render(None)?,
+    };
+    let mut soft = ctx.soft_renderer(&background)?;
+    soft.set_observation(&observed)?;
+    let mut target = PoseTarget::new(ctx.physics.clone(), soft, a.tau, Coordinates::Lying, init)?;
+    let u0 = target.coordinates(&init);
+
+    let t0 = Instant::now();
+    let bar = super::progress(a.chains as u64, "refine");
+    let mut chains: Vec<Chain> = vec![];
+    for c in 0..a.chains {
+        let mut k = kernel(a.sampler, a.leapfrog);
+        let mut r = rng::seeded(a.seed, c as u64);
+        chains.push(run_chain(
+            k.as_mut(),
+            &mut target,
+            u0.clone(),
+            a.warmup,
+            a.steps,
+            &mut r,
+        ));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let seconds = t0.elapsed().as_secs_f64();
+
+    let best = chains
+        .iter()
+        .filter_map(|c| c.best())
+        .max_by(|x, y| x.log_p.total_cmp(&y.log_p))
+        .filter(|b| b.log_p.is_finite())
+        .context("every state of every chain left the bin; start closer to the object")?;
+    let answer = target
+        .settled(&best.x)
+        .context("the best state has a settled pose")?;
+    let start_lp = softpose_sampler::Density::log_density(&mut target, &u0);
+
+    let names = ["x", "y", "yaw"];
+    let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
+    let ess: Vec<f64> = (0..3).map(|i| bulk_ess(&series(i))).collect();
+    let rhat: Vec<Option<f64>> = (0..3)
+        .map(|i| (a.chains > 1).then(|| split_rhat(&series(i))))
+        .collect();
+    let stats = target.stats;
+
+    println!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
+    println!(
+        "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
+        -best.log_p * a.tau,
+        -start_lp * a.tau,
+        a.tau
+    );
+    println!(
+        "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
+        a.sampler, a.chains, a.warmup, a.steps
+    );
+    for (c, ch) in chains.iter().enumerate() {
+        println!(
+            "  chain {c}: acceptance {:.2}, divergences {}, step size {}",
+            ch.acceptance_rate(),
+            ch.divergences(),
+            ch.step_size.map_or("-".into(), |s| format!("{s:.3}"))
+        );
+    }
+    for i in 0..3 {
+        let r = rhat[i].map_or("-".into(), |r| format!("{r:.3}"));
+        println!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
+    }
+    println!(
+        "  {} settles, {} renders ({} cached), {} left the bin; {:.1} s, {:.1} renders/s",
+        stats.settles,
+        stats.renders,
+        stats.cache_hits,
+        stats.out_of_bin,
+        seconds,
+        stats.renders as f64 / seconds.max(1e-9)
+    );
+
+    let report = json!({
+        "sampler": format!("{:?}", a.sampler).to_lowercase(),
+        "tau": a.tau,
+        "seed": a.seed,
+        "steps": a.steps,
+        "warmup": a.warmup,
+        "coordinates": names,
+        "init": init,
+        "start_settled": start.pose,
+        "answer": { "pose": answer, "coordinates": best.x, "mean_l1": -best.log_p * a.tau },
+        "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },
+        "stats": {
+            "settles": stats.settles, "renders": stats.renders, "cache_hits": stats.cache_hits,
+            "out_of_bin": stats.out_of_bin, "seconds": seconds,
+            "renders_per_second": stats.renders as f64 / seconds.max(1e-9),
+        },
+        "chains": chains,
+    });
+    let p = a.out.join("report.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&report)?)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
+    let panel = RgbaImage::hstack(&[
+        &observed,
+        &hard.render(Some(&start.pose))?,
+        &hard.render(Some(&answer))?,
+    ]);
+    panel.save_png(&a.out.join("panel.png"))?;
+    println!(
+        "wrote {}/report.json and panel.png (observed | start | answer)",
+        a.out.display()
+    );
+    Ok(())
+}

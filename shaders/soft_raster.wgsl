@@ -9,6 +9,7 @@
 @group(0) @binding(12) var<storage, read> poses: array<mat4x4<f32>>;
 @group(0) @binding(2) var<storage, read> uvs: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read> recs: array<VertexRec>;
+@group(0) @binding(13) var<storage, read> vals: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> boxes: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> ranges: array<vec2<u32>>;
 @group(0) @binding(6) var<storage, read> pool: array<u32>;
@@ -143,9 +144,9 @@ fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
     }
     let t = tris[ti];
     let base = b * params.counts.x;
-    let a0 = recs[base + t.x].val;
-    let a1 = recs[base + t.y].val;
-    let a2 = recs[base + t.z].val;
+    let a0 = vals[base + t.x];
+    let a1 = vals[base + t.y];
+    let a2 = vals[base + t.z];
     out.g = geometry(p, array<vec2<f32>, 3>(a0.xy, a1.xy, a2.xy));
     if (!out.g.inside && out.g.d2 > params.soft.y) {
         return out;
@@ -286,10 +287,16 @@ fn loss_grad(
             let d = sigmoid(q.x);
             // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
             var x_bar = a_bar * pp * d;
+            let blended = q.l - r.m >= params.soft.w;
+            // Deep inside the silhouette P underflows to 0: a pair outside the blend then
+            // contributes exactly nothing, so skip its adjoint (most pairs of a dense mesh).
+            if (!blended && x_bar == 0.0) {
+                continue;
+            }
             var w_bar = vec3<f32>(0.0);
             var zn_bar = vec3<f32>(0.0);
             var s_bar = vec3<f32>(0.0);
-            if (q.l - r.m >= params.soft.w) {
+            if (blended) {
                 let e = exp((q.l - r.m) / gamma);
                 let col = colour(q);
                 let e_bar = dot(f_bar, col.c - r.f) / z;
@@ -317,7 +324,7 @@ fn loss_grad(
             let idx = array<u32, 3>(t.x, t.y, t.z);
             var v: array<vec2<f32>, 3>;
             for (var c = 0u; c < 3u; c++) {
-                v[c] = recs[base + idx[c]].val.xy;
+                v[c] = vals[base + idx[c]].xy;
             }
             var vb = array<vec2<f32>, 3>(vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0));
             let ka = q.g.k;

@@ -10,6 +10,8 @@ struct MeshVertex {
 @group(0) @binding(1) var<storage, read> poses: array<mat4x4<f32>>;
 @group(0) @binding(2) var<storage, read> mesh: array<MeshVertex>;
 @group(0) @binding(3) var<storage, read_write> recs: array<VertexRec>;
+// The records' `val`s again, densely packed: the raster pass reads them for every pair.
+@group(0) @binding(4) var<storage, read_write> vals: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -63,4 +65,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     rec.extra = vec4<f32>(pc.z, 0.0, 0.0, 0.0);
     recs[b * nv + vi] = rec;
+    vals[b * nv + vi] = rec.val;
 }

@@ -306,6 +306,7 @@ impl SoftRenderer {
         let rd = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
         let poses = buf("soft poses", b * 64, st);
         let recs = buf("soft vertex records", b * nv * VERTEX_REC_BYTES, st);
+        let vals = buf("soft vertex values", b * nv * 16, st);
         let boxes = buf("soft boxes", b * nt * 16, st);
         let bounds = buf("soft bounds", b * 16, st);
         let ranges = buf("soft ranges", b * ntiles * 8, st);
@@ -340,7 +341,7 @@ impl SoftRenderer {
         let raster_common = [
             (1, &self.tris),
             (2, &self.uvs),
-            (3, &recs),
+            (13, &vals),
             (4, &boxes),
             (5, &ranges),
             (6, &pool_buf),
@@ -351,9 +352,9 @@ impl SoftRenderer {
         let mut render_entries = raster_common.to_vec();
         render_entries.push((10, &image));
         let mut loss_entries = raster_common.to_vec();
-        loss_entries.extend([(9, &self.observed), (11, &partials)]);
+        loss_entries.extend([(3, &recs), (9, &self.observed), (11, &partials)]);
         let groups = [
-            bind(0, &[(1, &poses), (2, &self.mesh), (3, &recs)]),
+            bind(0, &[(1, &poses), (2, &self.mesh), (3, &recs), (4, &vals)]),
             bind(1, &[(1, &self.tris), (2, &recs), (3, &boxes), (4, &bounds)]),
             bind(
                 2,

@@ -4,7 +4,7 @@ use serde::Serialize;
 use softpose_core::rng::Rng;
 
 use crate::Density;
-use crate::kernels::{Kernel, State};
+use crate::kernels::{Kernel, Pending, State, Step};
 
 /// One sampling iteration as recorded.
 #[derive(Clone, Debug, Serialize)]
@@ -49,6 +49,7 @@ impl Chain {
     }
 }
 
+/// One chain; see [`run_chains`].
 pub fn run(
     kernel: &mut dyn Kernel,
     d: &mut dyn Density,
@@ -57,39 +58,110 @@ pub fn run(
     steps: usize,
     rng: &mut Rng,
 ) -> Chain {
-    let mut s = State::new(d, x0, kernel.needs_grad());
-    let (mut evals, mut grads) = (1, usize::from(kernel.needs_grad()));
-    let record = |st: &crate::Step| Record {
+    let mut kernels: [&mut dyn Kernel; 1] = [kernel];
+    run_chains(
+        &mut kernels,
+        d,
+        &[x0],
+        warmup,
+        steps,
+        std::slice::from_mut(rng),
+    )
+    .remove(0)
+}
+
+fn record(st: &Step) -> Record {
+    Record {
         x: st.state.x.clone(),
         log_p: st.state.log_p,
         accepted: st.accepted,
         divergent: st.divergent,
         impossible: st.impossible,
-    };
-    let mut w = Vec::with_capacity(warmup);
-    for _ in 0..warmup {
-        let st = kernel.step(d, &s, rng);
-        kernel.adapt(st.accept_stat);
-        evals += st.density_evals;
-        grads += st.grad_evals;
-        w.push(record(&st));
-        s = st.state;
     }
-    kernel.end_warmup();
-    let mut draws = Vec::with_capacity(steps);
-    for _ in 0..steps {
-        let st = kernel.step(d, &s, rng);
-        evals += st.density_evals;
-        grads += st.grad_evals;
-        draws.push(record(&st));
-        s = st.state;
+}
+
+/// Advances several chains together, one kernel and one generator each: every round collects the
+/// point each unfinished transition waits for and evaluates them in one batch. Each chain draws
+/// only from its own generator, so a chain's draws do not depend on how many run beside it.
+pub fn run_chains(
+    kernels: &mut [&mut dyn Kernel],
+    d: &mut dyn Density,
+    x0: &[Vec<f64>],
+    warmup: usize,
+    steps: usize,
+    rngs: &mut [Rng],
+) -> Vec<Chain> {
+    let k = kernels.len();
+    assert!(
+        x0.len() == k && rngs.len() == k,
+        "one start and one generator per chain"
+    );
+    let with_grad = kernels.iter().any(|kn| kn.needs_grad());
+    let first = d.evaluate_batch(x0, with_grad);
+    let mut states: Vec<State> = x0
+        .iter()
+        .zip(first)
+        .map(|(x, (log_p, grad))| State {
+            x: x.clone(),
+            log_p,
+            grad,
+        })
+        .collect();
+    let mut chains: Vec<Chain> = kernels
+        .iter()
+        .map(|kn| Chain {
+            kernel: kn.name().to_owned(),
+            warmup: Vec::with_capacity(warmup),
+            draws: Vec::with_capacity(steps),
+            step_size: None,
+            density_evals: 1,
+            grad_evals: usize::from(with_grad),
+        })
+        .collect();
+    for it in 0..warmup + steps {
+        if it == warmup {
+            kernels.iter_mut().for_each(|kn| kn.end_warmup());
+        }
+        let mut pending: Vec<Option<Pending>> = (0..k)
+            .map(|c| Some(kernels[c].begin(&states[c], &mut rngs[c])))
+            .collect();
+        let mut done: Vec<Option<Step>> = vec![None; k];
+        while pending.iter().any(|p| p.is_some()) {
+            let waiting: Vec<usize> = (0..k).filter(|&c| pending[c].is_some()).collect();
+            let points: Vec<Vec<f64>> = waiting
+                .iter()
+                .map(|&c| pending[c].as_ref().expect("waiting").point.clone())
+                .collect();
+            let evals = d.evaluate_batch(&points, with_grad);
+            for (&c, (log_p, grad)) in waiting.iter().zip(evals) {
+                let p = pending[c].as_mut().expect("waiting");
+                if let Some(step) = kernels[c].advance(&states[c], p, log_p, grad, &mut rngs[c]) {
+                    pending[c] = None;
+                    done[c] = Some(step);
+                }
+            }
+        }
+        for c in 0..k {
+            let st = done[c].take().expect("every transition finished");
+            if it < warmup {
+                kernels[c].adapt(st.accept_stat);
+            }
+            let ch = &mut chains[c];
+            ch.density_evals += st.density_evals;
+            ch.grad_evals += st.grad_evals;
+            if it < warmup {
+                ch.warmup.push(record(&st))
+            } else {
+                ch.draws.push(record(&st))
+            }
+            states[c] = st.state;
+        }
     }
-    Chain {
-        kernel: kernel.name().to_owned(),
-        warmup: w,
-        draws,
-        step_size: kernel.step_size(),
-        density_evals: evals,
-        grad_evals: grads,
+    if warmup + steps == warmup {
+        kernels.iter_mut().for_each(|kn| kn.end_warmup());
     }
+    for (ch, kn) in chains.iter_mut().zip(kernels.iter()) {
+        ch.step_size = kn.step_size();
+    }
+    chains
 }

@@ -51,16 +51,73 @@ pub struct Step {
     pub grad_evals: usize,
 }
 
+/// A transition in progress: the kernel waits for the density (and field) at `point`.
+/// Splitting transitions this way lets many chains be advanced together, their evaluations
+/// batched (one renderer call for all chains' proposals).
+#[derive(Clone, Debug)]
+pub struct Pending {
+    pub point: Vec<f64>,
+    momentum: Vec<f64>,
+    h0: f64,
+    leapfrogs: usize,
+}
+
+impl Pending {
+    fn at(point: Vec<f64>) -> Pending {
+        Pending {
+            point,
+            momentum: vec![],
+            h0: 0.0,
+            leapfrogs: 0,
+        }
+    }
+}
+
 pub trait Kernel {
     fn name(&self) -> &'static str;
     fn needs_grad(&self) -> bool;
-    fn step(&mut self, d: &mut dyn Density, s: &State, rng: &mut Rng) -> Step;
+    /// Starts a transition from `s`.
+    fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending;
+    /// Takes the evaluation at `pending.point` (`grad` present when the kernel needs it) and
+    /// either finishes the transition or moves `pending.point` and asks again (`None`).
+    fn advance(
+        &mut self,
+        s: &State,
+        pending: &mut Pending,
+        log_p: f64,
+        grad: Option<Vec<f64>>,
+        rng: &mut Rng,
+    ) -> Option<Step>;
     /// Warm-up: learn from one transition's acceptance statistic.
     fn adapt(&mut self, _accept_stat: f64) {}
     /// Freeze what warm-up learned.
     fn end_warmup(&mut self) {}
     fn step_size(&self) -> Option<f64> {
         None
+    }
+    /// One whole transition against `d`.
+    fn step(&mut self, d: &mut dyn Density, s: &State, rng: &mut Rng) -> Step {
+        let mut p = self.begin(s, rng);
+        loop {
+            let (lp, g) = evaluate(d, &p.point, self.needs_grad());
+            if let Some(step) = self.advance(s, &mut p, lp, g, rng) {
+                return step;
+            }
+        }
+    }
+}
+
+/// `log p` and, if asked, the field at `x`.
+pub fn evaluate<D: Density + ?Sized>(
+    d: &mut D,
+    x: &[f64],
+    with_grad: bool,
+) -> (f64, Option<Vec<f64>>) {
+    if with_grad {
+        let (lp, g) = d.log_density_and_grad(x);
+        (lp, Some(g))
+    } else {
+        (d.log_density(x), None)
     }
 }
 
@@ -113,18 +170,27 @@ impl Kernel for Mh {
     fn needs_grad(&self) -> bool {
         false
     }
-    fn step(&mut self, d: &mut dyn Density, s: &State, rng: &mut Rng) -> Step {
+    fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending {
         let (idx, std) = &self.blocks[rng.random_range(0..self.blocks.len())];
         let mut x = s.x.clone();
         for (&i, &sd) in idx.iter().zip(std) {
             x[i] += sd * normal(rng);
         }
-        let log_p = d.log_density(&x);
+        Pending::at(x)
+    }
+    fn advance(
+        &mut self,
+        s: &State,
+        p: &mut Pending,
+        log_p: f64,
+        _grad: Option<Vec<f64>>,
+        rng: &mut Rng,
+    ) -> Option<Step> {
         let (ok, stat) = accept(log_p - s.log_p, rng);
-        Step {
+        Some(Step {
             state: if ok {
                 State {
-                    x,
+                    x: std::mem::take(&mut p.point),
                     log_p,
                     grad: None,
                 }
@@ -137,7 +203,7 @@ impl Kernel for Mh {
             impossible: log_p == f64::NEG_INFINITY,
             density_evals: 1,
             grad_evals: 0,
-        }
+        })
     }
 }
 
@@ -180,16 +246,29 @@ impl Kernel for Mala {
     fn needs_grad(&self) -> bool {
         true
     }
-    fn step(&mut self, d: &mut dyn Density, s: &State, rng: &mut Rng) -> Step {
+    fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending {
         let g = s.grad.as_ref().expect("MALA states carry their gradient");
         let e2 = self.eps * self.eps;
-        let x: Vec<f64> = (0..s.x.len())
-            .map(|i| {
-                let s2 = self.scale[i] * self.scale[i];
-                s.x[i] + 0.5 * e2 * s2 * g[i] + self.eps * self.scale[i] * normal(rng)
-            })
-            .collect();
-        let (log_p, g2) = d.log_density_and_grad(&x);
+        Pending::at(
+            (0..s.x.len())
+                .map(|i| {
+                    let s2 = self.scale[i] * self.scale[i];
+                    s.x[i] + 0.5 * e2 * s2 * g[i] + self.eps * self.scale[i] * normal(rng)
+                })
+                .collect(),
+        )
+    }
+    fn advance(
+        &mut self,
+        s: &State,
+        p: &mut Pending,
+        log_p: f64,
+        grad: Option<Vec<f64>>,
+        rng: &mut Rng,
+    ) -> Option<Step> {
+        let g = s.grad.as_ref().expect("MALA states carry their gradient");
+        let g2 = grad.expect("MALA evaluations carry the field");
+        let x = std::mem::take(&mut p.point);
         let impossible = log_p == f64::NEG_INFINITY;
         let log_ratio = if impossible {
             f64::NEG_INFINITY
@@ -197,7 +276,7 @@ impl Kernel for Mala {
             log_p - s.log_p + self.log_q(&s.x, &x, &g2) - self.log_q(&x, &s.x, g)
         };
         let (ok, stat) = accept(log_ratio, rng);
-        Step {
+        Some(Step {
             state: if ok {
                 State {
                     x,
@@ -213,7 +292,7 @@ impl Kernel for Mala {
             impossible,
             density_evals: 1,
             grad_evals: 1,
-        }
+        })
     }
     fn adapt(&mut self, accept_stat: f64) {
         if let Some(a) = &mut self.adapt {
@@ -263,6 +342,15 @@ impl Hmc {
     }
 }
 
+impl Hmc {
+    /// Moves the position a full step with the current momentum: the next point to evaluate.
+    fn drift(&self, x: &mut [f64], p: &[f64]) {
+        for i in 0..x.len() {
+            x[i] += self.eps * self.scale[i] * self.scale[i] * p[i];
+        }
+    }
+}
+
 impl Kernel for Hmc {
     fn name(&self) -> &'static str {
         "hmc"
@@ -270,35 +358,49 @@ impl Kernel for Hmc {
     fn needs_grad(&self) -> bool {
         true
     }
-    fn step(&mut self, d: &mut dyn Density, s: &State, rng: &mut Rng) -> Step {
+    fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending {
         let n = s.x.len();
         // Momentum ~ N(0, M) with M = S^-2.
-        let p0: Vec<f64> = (0..n).map(|i| normal(rng) / self.scale[i]).collect();
-        let h0 = -s.log_p + self.kinetic(&p0);
-        let mut x = s.x.clone();
-        let mut p = p0;
-        let mut g = s.grad.clone().expect("HMC states carry their gradient");
-        let mut log_p = s.log_p;
-        let (mut evals, mut impossible) = (0, false);
-        for _ in 0..self.leapfrog_steps {
-            for i in 0..n {
-                p[i] += 0.5 * self.eps * g[i];
-                x[i] += self.eps * self.scale[i] * self.scale[i] * p[i];
-            }
-            let (lp, g2) = d.log_density_and_grad(&x);
-            evals += 1;
-            log_p = lp;
-            g = g2;
-            if lp == f64::NEG_INFINITY || !lp.is_finite() {
-                impossible = lp == f64::NEG_INFINITY;
-                break;
-            }
-            for i in 0..n {
-                p[i] += 0.5 * self.eps * g[i];
-            }
+        let mut p: Vec<f64> = (0..n).map(|i| normal(rng) / self.scale[i]).collect();
+        let h0 = -s.log_p + self.kinetic(&p);
+        let g = s.grad.as_ref().expect("HMC states carry their gradient");
+        for i in 0..n {
+            p[i] += 0.5 * self.eps * g[i];
         }
-        let h1 = -log_p + self.kinetic(&p);
-        let energy_error = h1 - h0;
+        let mut x = s.x.clone();
+        self.drift(&mut x, &p);
+        Pending {
+            point: x,
+            momentum: p,
+            h0,
+            leapfrogs: 0,
+        }
+    }
+    fn advance(
+        &mut self,
+        s: &State,
+        pd: &mut Pending,
+        log_p: f64,
+        grad: Option<Vec<f64>>,
+        rng: &mut Rng,
+    ) -> Option<Step> {
+        let g = grad.expect("HMC evaluations carry the field");
+        pd.leapfrogs += 1;
+        let impossible = log_p == f64::NEG_INFINITY;
+        let broken = impossible || !log_p.is_finite();
+        for i in 0..g.len() {
+            pd.momentum[i] += 0.5 * self.eps * g[i];
+        }
+        if !broken && pd.leapfrogs < self.leapfrog_steps {
+            for i in 0..g.len() {
+                pd.momentum[i] += 0.5 * self.eps * g[i];
+            }
+            let p = pd.momentum.clone();
+            self.drift(&mut pd.point, &p);
+            return None;
+        }
+        let h1 = -log_p + self.kinetic(&pd.momentum);
+        let energy_error = h1 - pd.h0;
         let divergent =
             !impossible && (!energy_error.is_finite() || energy_error > self.max_energy_error);
         let log_ratio = if impossible || divergent {
@@ -307,10 +409,10 @@ impl Kernel for Hmc {
             -energy_error
         };
         let (ok, stat) = accept(log_ratio, rng);
-        Step {
+        Some(Step {
             state: if ok {
                 State {
-                    x,
+                    x: std::mem::take(&mut pd.point),
                     log_p,
                     grad: Some(g),
                 }
@@ -321,9 +423,9 @@ impl Kernel for Hmc {
             accept_stat: stat,
             divergent,
             impossible,
-            density_evals: evals,
-            grad_evals: evals,
-        }
+            density_evals: pd.leapfrogs,
+            grad_evals: pd.leapfrogs,
+        })
     }
     fn adapt(&mut self, accept_stat: f64) {
         if let Some(a) = &mut self.adapt {

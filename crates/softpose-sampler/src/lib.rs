@@ -13,7 +13,7 @@ pub mod diagnostics;
 pub mod kernels;
 pub mod target;
 
-pub use chain::{Chain, Record, run};
+pub use chain::{Chain, Record, run, run_chains};
 pub use kernels::{Hmc, Kernel, Mala, Mh, State, Step};
 pub use target::{Coordinates, PoseTarget, TargetStats};
 
@@ -23,4 +23,11 @@ pub trait Density {
     fn log_density(&mut self, x: &[f64]) -> f64;
     /// `log p(x)` and the field `g(x)` used as its gradient.
     fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>);
+    /// Several points at once (chains advanced together); densities that can batch their work,
+    /// like the pose target's renders, override this.
+    fn evaluate_batch(&mut self, xs: &[Vec<f64>], with_grad: bool) -> Vec<(f64, Option<Vec<f64>>)> {
+        xs.iter()
+            .map(|x| kernels::evaluate(self, x, with_grad))
+            .collect()
+    }
 }

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use nalgebra::Vector3;
 use softpose_core::{Error, Pose, Result};
 use softpose_physics::Physics;
-use softpose_render::SoftRenderer;
+use softpose_render::{LossGrad, SoftRenderer};
 
 use crate::Density;
 
@@ -110,6 +110,18 @@ impl PoseTarget {
         self.cache.get(&key(u)).and_then(|e| e.settled)
     }
 
+    fn eval_from(&self, g: &LossGrad, settled: Pose) -> Eval {
+        let grad = match self.coords {
+            Coordinates::Lying => g.lying().map(|v| -v / self.tau).to_vec(),
+            Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),
+        };
+        Eval {
+            log_p: -g.loss / self.tau,
+            grad,
+            settled: Some(settled),
+        }
+    }
+
     fn eval(&mut self, u: &[f64]) -> Eval {
         let k = key(u);
         if let Some(e) = self.cache.get(&k) {
@@ -129,18 +141,7 @@ impl PoseTarget {
             Ok(s) => {
                 self.stats.renders += 1;
                 match self.renderer.loss_grad(&[s.pose]) {
-                    Ok(lg) => {
-                        let g = &lg[0];
-                        let grad = match self.coords {
-                            Coordinates::Lying => g.lying().map(|v| -v / self.tau).to_vec(),
-                            Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),
-                        };
-                        Eval {
-                            log_p: -g.loss / self.tau,
-                            grad,
-                            settled: Some(s.pose),
-                        }
-                    }
+                    Ok(lg) => self.eval_from(&lg[0], s.pose),
                     Err(_) => impossible,
                 }
             }
@@ -171,5 +172,53 @@ impl Density for PoseTarget {
     fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
         let e = self.eval(x);
         (e.log_p, e.grad)
+    }
+    /// Settles every new point, then renders all of them in one batch.
+    fn evaluate_batch(&mut self, xs: &[Vec<f64>], with_grad: bool) -> Vec<(f64, Option<Vec<f64>>)> {
+        let mut todo: Vec<(Vec<u64>, Pose)> = vec![];
+        for u in xs {
+            let k = key(u);
+            if self.cache.contains_key(&k) || todo.iter().any(|(t, _)| *t == k) {
+                continue;
+            }
+            let settled = self.pose(u).and_then(|p| {
+                self.stats.settles += 1;
+                self.physics.settle(&p)
+            });
+            match settled {
+                Ok(s) => todo.push((k, s.pose)),
+                Err(_) => {
+                    self.stats.out_of_bin += 1;
+                    let e = Eval {
+                        log_p: f64::NEG_INFINITY,
+                        grad: vec![0.0; u.len()],
+                        settled: None,
+                    };
+                    self.cache.insert(k, e);
+                }
+            }
+        }
+        if !todo.is_empty() {
+            let poses: Vec<Pose> = todo.iter().map(|(_, p)| *p).collect();
+            self.stats.renders += poses.len();
+            let results = self.renderer.loss_grad(&poses);
+            for (i, (k, pose)) in todo.into_iter().enumerate() {
+                let e = match &results {
+                    Ok(lg) => self.eval_from(&lg[i], pose),
+                    Err(_) => Eval {
+                        log_p: f64::NEG_INFINITY,
+                        grad: vec![0.0; self.dim()],
+                        settled: None,
+                    },
+                };
+                self.cache.insert(k, e);
+            }
+        }
+        xs.iter()
+            .map(|u| {
+                let e = self.eval(u);
+                (e.log_p, with_grad.then_some(e.grad))
+            })
+            .collect()
     }
 }

@@ -4,7 +4,7 @@
 
 use softpose_core::rng;
 use softpose_sampler::diagnostics::{ess, split_rhat};
-use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, run};
+use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, run, run_chains};
 
 /// N(0, S) with S = [[1, 0.8 * 2], [0.8 * 2, 4]].
 struct Gaussian {
@@ -211,4 +211,40 @@ fn same_seed_same_chain() {
             .collect::<Vec<_>>()
     };
     assert_eq!(go(&mut d), go(&mut d));
+}
+
+#[test]
+fn chains_run_together_equal_chains_run_alone() {
+    for (name, make) in kernels() {
+        let starts: Vec<Vec<f64>> = (0..3).map(|c| vec![0.2 * c as f64, -0.1]).collect();
+        let alone: Vec<Vec<Vec<f64>>> = (0..3)
+            .map(|c| {
+                let mut k = make();
+                let mut r = rng::seeded(9, c);
+                run(
+                    k.as_mut(),
+                    &mut Banana,
+                    starts[c as usize].clone(),
+                    20,
+                    30,
+                    &mut r,
+                )
+                .draws
+                .iter()
+                .map(|r| r.x.clone())
+                .collect()
+            })
+            .collect();
+        let mut boxed: Vec<Box<dyn Kernel>> = (0..3).map(|_| make()).collect();
+        let mut ks: Vec<&mut dyn Kernel> = boxed
+            .iter_mut()
+            .map(|b| b.as_mut() as &mut dyn Kernel)
+            .collect();
+        let mut rngs: Vec<_> = (0..3).map(|c| rng::seeded(9, c)).collect();
+        let together = run_chains(&mut ks, &mut Banana, &starts, 20, 30, &mut rngs);
+        for c in 0..3 {
+            let xs: Vec<Vec<f64>> = together[c].draws.iter().map(|r| r.x.clone()).collect();
+            assert_eq!(xs, alone[c], "{name} chain {c}");
+        }
+    }
 }

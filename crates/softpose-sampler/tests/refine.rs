@@ -10,7 +10,7 @@ use softpose_core::pose::angle_distance;
 use softpose_core::{SceneConfig, rng};
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
-use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run};
+use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run, run_chains};
 
 #[test]
 fn samplers_improve_yaw_from_a_nearby_start() {
@@ -63,4 +63,62 @@ fn samplers_improve_yaw_from_a_nearby_start() {
         );
         assert!(better >= 8, "{name}: only {better} of {scenes}");
     }
+}
+
+#[test]
+fn batched_chains_equal_chains_run_alone_and_share_renders() {
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let cfg = SceneConfig::default();
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let truth = physics.generate(3, 0).unwrap().settled.pose;
+    let observed = hard.render(Some(&truth)).unwrap();
+    let target = |_: ()| {
+        let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
+        soft.set_observation(&observed).unwrap();
+        PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Lying, truth).unwrap()
+    };
+    let t = truth.translation();
+    let starts: Vec<Vec<f64>> = (0..3)
+        .map(|c| vec![t.x + 0.002 * c as f64, t.y, truth.yaw() + 0.3])
+        .collect();
+    let make = || Hmc::new(vec![0.003, 0.003, 0.1], 0.3, 3);
+    let mut alone = vec![];
+    let mut alone_target = target(());
+    for c in 0..3 {
+        let mut k = make();
+        let mut r = rng::seeded(8, c);
+        alone.push(run(
+            &mut k,
+            &mut alone_target,
+            starts[c as usize].clone(),
+            2,
+            3,
+            &mut r,
+        ));
+    }
+    let mut ks = [make(), make(), make()];
+    let mut refs: Vec<&mut dyn Kernel> = ks.iter_mut().map(|k| k as &mut dyn Kernel).collect();
+    let mut rngs: Vec<_> = (0..3).map(|c| rng::seeded(8, c)).collect();
+    let mut together_target = target(());
+    let together = run_chains(&mut refs, &mut together_target, &starts, 2, 3, &mut rngs);
+    for c in 0..3 {
+        let a: Vec<_> = alone[c]
+            .draws
+            .iter()
+            .map(|r| (r.x.clone(), r.log_p))
+            .collect();
+        let b: Vec<_> = together[c]
+            .draws
+            .iter()
+            .map(|r| (r.x.clone(), r.log_p))
+            .collect();
+        assert_eq!(a, b, "chain {c}");
+    }
+    assert_eq!(
+        alone_target.stats.renders, together_target.stats.renders,
+        "same work, fewer calls"
+    );
 }

@@ -5,7 +5,7 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::{Pose, RgbaImage, rng};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
-use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run as run_chain};
+use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run_chains};
 
 use crate::{Context, SamplerKind, SceneArgs};
 
@@ -77,22 +77,26 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let u0 = target.coordinates(&init);
 
     let t0 = Instant::now();
-    let bar = super::progress(a.chains as u64, "refine");
-    let mut chains: Vec<Chain> = vec![];
-    for c in 0..a.chains {
-        let mut k = kernel(a.sampler, a.leapfrog);
-        let mut r = rng::seeded(a.seed, c as u64);
-        chains.push(run_chain(
-            k.as_mut(),
-            &mut target,
-            u0.clone(),
-            a.warmup,
-            a.steps,
-            &mut r,
-        ));
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
+    // All chains advance together: each round's proposals are settled, then rendered in one batch.
+    let mut boxed: Vec<Box<dyn Kernel>> = (0..a.chains)
+        .map(|_| kernel(a.sampler, a.leapfrog))
+        .collect();
+    let mut kernels: Vec<&mut dyn Kernel> = boxed
+        .iter_mut()
+        .map(|k| k.as_mut() as &mut dyn Kernel)
+        .collect();
+    let mut rngs: Vec<_> = (0..a.chains)
+        .map(|c| rng::seeded(a.seed, c as u64))
+        .collect();
+    let starts = vec![u0.clone(); a.chains];
+    let chains: Vec<Chain> = run_chains(
+        &mut kernels,
+        &mut target,
+        &starts,
+        a.warmup,
+        a.steps,
+        &mut rngs,
+    );
     let seconds = t0.elapsed().as_secs_f64();
 
     let best = chains

@@ -312,6 +312,50 @@ fn refine_switches_samplers_and_rejects_bad_input() {
         let panel = softpose_core::RgbaImage::load_png(&out.join("panel.png")).unwrap();
         assert_eq!((panel.width, panel.height), (960, 240));
     }
+    // The write-up's exact setting (hard renders, MH) and full 6-DoF coordinates.
+    for (extra, sampler, dims) in [
+        (&["--render", "hard"][..], "mh", 3),
+        (&["--coordinates", "full"][..], "mala", 6),
+    ] {
+        let out = d.join(format!("{sampler}-{}", extra[1]));
+        let mut args = vec![
+            "refine",
+            "--observed",
+            s(&observed),
+            "--init",
+            &init,
+            "--sampler",
+            sampler,
+        ];
+        args.extend(extra);
+        args.extend(["--steps", "3", "--warmup", "1", "--out", s(&out)]);
+        ok(&args);
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap())
+                .unwrap();
+        assert_eq!(report["coordinates"].as_array().unwrap().len(), dims);
+        assert_eq!(
+            report["chains"][0]["draws"][0]["x"]
+                .as_array()
+                .unwrap()
+                .len(),
+            dims
+        );
+    }
+    let e = fails(&[
+        "refine",
+        "--observed",
+        s(&observed),
+        "--init",
+        &init,
+        "--sampler",
+        "hmc",
+        "--render",
+        "hard",
+        "--out",
+        s(&d.join("bad")),
+    ]);
+    assert!(e.contains("--render hard") && e.contains("mh"), "{e}");
     let base = ["refine", "--observed", s(&observed), "--init", &init];
     let with = |extra: &[&str]| -> Vec<String> {
         base.iter()

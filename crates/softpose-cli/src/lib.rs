@@ -105,6 +105,14 @@ pub enum Command {
         /// much faster on short chains).
         #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
         tau: f64,
+        /// What scores a settled pose: the soft renderer (default; gives gradients) or the
+        /// camera's raster image (the write-up's exact setting; mh only).
+        #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
+        render: RenderKind,
+        /// Pose coordinates the chains move: lying (x, y, yaw) or full (translation and a
+        /// rotation tangent about --init).
+        #[arg(long, value_enum, default_value_t = CoordinateKind::Lying)]
+        coordinates: CoordinateKind,
         /// HMC leapfrog steps per iteration.
         #[arg(long, default_value_t = 4)]
         leapfrog: usize,
@@ -141,6 +149,18 @@ pub enum SamplerKind {
     Hmc,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RenderKind {
+    Soft,
+    Hard,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CoordinateKind {
+    Lying,
+    Full,
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo {
@@ -174,6 +194,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             warmup,
             chains,
             tau,
+            render,
+            coordinates,
             leapfrog,
             seed,
             background,
@@ -189,6 +211,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             warmup,
             chains,
             tau,
+            render,
+            coordinates,
             leapfrog,
             seed,
             background,

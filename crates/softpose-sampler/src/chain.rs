@@ -24,6 +24,8 @@ pub struct Chain {
     pub step_size: Option<f64>,
     pub density_evals: usize,
     pub grad_evals: usize,
+    /// Wall time of the run (shared by chains advanced together).
+    pub seconds: f64,
 }
 
 impl Chain {
@@ -91,6 +93,7 @@ pub fn run_chains(
     steps: usize,
     rngs: &mut [Rng],
 ) -> Vec<Chain> {
+    let t0 = std::time::Instant::now();
     let k = kernels.len();
     assert!(
         x0.len() == k && rngs.len() == k,
@@ -116,6 +119,7 @@ pub fn run_chains(
             step_size: None,
             density_evals: 1,
             grad_evals: usize::from(with_grad),
+            seconds: 0.0,
         })
         .collect();
     for it in 0..warmup + steps {
@@ -160,8 +164,10 @@ pub fn run_chains(
     if warmup + steps == warmup {
         kernels.iter_mut().for_each(|kn| kn.end_warmup());
     }
+    let seconds = t0.elapsed().as_secs_f64();
     for (ch, kn) in chains.iter_mut().zip(kernels.iter()) {
         ch.step_size = kn.step_size();
+        ch.seconds = seconds;
     }
     chains
 }

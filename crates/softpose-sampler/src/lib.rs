@@ -15,7 +15,7 @@ pub mod target;
 
 pub use chain::{Chain, Record, run, run_chains};
 pub use kernels::{Hmc, Kernel, Mala, Mh, State, Step};
-pub use target::{Coordinates, PoseTarget, TargetStats};
+pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 /// A log density (up to a constant) and a gradient-like field. `-inf` marks impossible states.
 pub trait Density {

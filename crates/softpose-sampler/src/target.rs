@@ -7,9 +7,10 @@
 use std::collections::HashMap;
 
 use nalgebra::Vector3;
+use softpose_core::RgbaImage;
 use softpose_core::{Error, Pose, Result};
 use softpose_physics::Physics;
-use softpose_render::{LossGrad, SoftRenderer};
+use softpose_render::{HardRenderer, LossGrad, SoftRenderer};
 
 use crate::Density;
 
@@ -38,9 +39,48 @@ struct Eval {
     settled: Option<Pose>,
 }
 
+/// What a settled pose is scored with.
+pub enum Likelihood {
+    /// The soft renderer (holding the observation): meanL1 and its pose gradient.
+    Soft(SoftRenderer),
+    /// The camera's raster render against the observation: meanL1 only, the write-up's exact
+    /// setting. Kernels that need a gradient cannot use it.
+    Hard {
+        renderer: HardRenderer,
+        observed: RgbaImage,
+    },
+}
+
+impl Likelihood {
+    pub fn has_gradient(&self) -> bool {
+        matches!(self, Likelihood::Soft(_))
+    }
+
+    fn loss_grad(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
+        match self {
+            Likelihood::Soft(r) => r.loss_grad(poses),
+            Likelihood::Hard { renderer, observed } => poses
+                .iter()
+                .map(|p| {
+                    Ok(LossGrad {
+                        loss: renderer.render(Some(p))?.mean_l1(observed)?,
+                        grad: [0.0; 6],
+                    })
+                })
+                .collect(),
+        }
+    }
+}
+
+impl From<SoftRenderer> for Likelihood {
+    fn from(r: SoftRenderer) -> Self {
+        Likelihood::Soft(r)
+    }
+}
+
 pub struct PoseTarget {
     physics: Physics,
-    renderer: SoftRenderer,
+    renderer: Likelihood,
     tau: f64,
     coords: Coordinates,
     reference: Pose,
@@ -53,7 +93,7 @@ impl PoseTarget {
     /// the rotation the tangent coordinates start from (full).
     pub fn new(
         physics: Physics,
-        renderer: SoftRenderer,
+        renderer: impl Into<Likelihood>,
         tau: f64,
         coords: Coordinates,
         reference: Pose,
@@ -65,13 +105,17 @@ impl PoseTarget {
         }
         Ok(PoseTarget {
             physics,
-            renderer,
+            renderer: renderer.into(),
             tau,
             coords,
             reference,
             cache: HashMap::new(),
             stats: TargetStats::default(),
         })
+    }
+
+    pub fn has_gradient(&self) -> bool {
+        self.renderer.has_gradient()
     }
 
     /// The pre-settle pose of coordinates `u`.

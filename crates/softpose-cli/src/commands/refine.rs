@@ -5,9 +5,11 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::{Pose, RgbaImage, rng};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
-use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run_chains};
+use softpose_sampler::{
+    Chain, Coordinates, Hmc, Kernel, Likelihood, Mala, Mh, PoseTarget, run_chains,
+};
 
-use crate::{Context, SamplerKind, SceneArgs};
+use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 
 pub struct Args {
     pub scene: SceneArgs,
@@ -18,6 +20,8 @@ pub struct Args {
     pub warmup: usize,
     pub chains: usize,
     pub tau: f64,
+    pub render: RenderKind,
+    pub coordinates: CoordinateKind,
     pub leapfrog: usize,
     pub seed: u64,
     pub background: Option<PathBuf>,
@@ -25,13 +29,25 @@ pub struct Args {
     pub force: bool,
 }
 
-/// The kernel of a sampler flag with its default scales for lying coordinates (m, m, rad).
-pub fn kernel(kind: SamplerKind, leapfrog: usize) -> Box<dyn Kernel> {
-    let scale = vec![0.003, 0.003, 0.1];
-    match kind {
-        SamplerKind::Mh => Box::new(Mh::write_up()),
-        SamplerKind::Mala => Box::new(Mala::new(scale, 0.5)),
-        SamplerKind::Hmc => Box::new(Hmc::new(scale, 0.3, leapfrog)),
+/// The kernel of a sampler flag with its default scales: lying (m, m, rad); full (m x3, rad x3).
+/// Full-mode MH moves translation or rotation with probability 1/2 each, translation with the
+/// write-up's variance 0.001 per axis and the rotation tangent with variance (pi/4) / 9 per axis.
+pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: CoordinateKind) -> Box<dyn Kernel> {
+    let scale = match coords {
+        CoordinateKind::Lying => vec![0.003, 0.003, 0.1],
+        CoordinateKind::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
+    };
+    match (kind, coords) {
+        (SamplerKind::Mh, CoordinateKind::Lying) => Box::new(Mh::write_up()),
+        (SamplerKind::Mh, CoordinateKind::Full) => {
+            let t = 0.001f64.sqrt();
+            let r = (std::f64::consts::PI / 4.0).sqrt() / 3.0;
+            Box::new(Mh {
+                blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])],
+            })
+        }
+        (SamplerKind::Mala, _) => Box::new(Mala::new(scale, 0.5)),
+        (SamplerKind::Hmc, _) => Box::new(Hmc::new(scale, 0.3, leapfrog)),
     }
 }
 
@@ -47,6 +63,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if a.leapfrog == 0 {
         anyhow::bail!("--leapfrog must be at least 1");
+    }
+    if a.render == RenderKind::Hard && a.sampler != SamplerKind::Mh {
+        anyhow::bail!(
+            "--render hard scores raster images, which have no gradient: use it with --sampler mh"
+        );
     }
     let ctx = Context::new(&a.scene)?;
     let init = Pose::parse(&a.init).context("--init")?;
@@ -71,15 +92,28 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         Some(p) => RgbaImage::load_png(p)?,
         None => hard.render(None)?,
     };
-    let mut soft = ctx.soft_renderer(&background)?;
-    soft.set_observation(&observed)?;
-    let mut target = PoseTarget::new(ctx.physics.clone(), soft, a.tau, Coordinates::Lying, init)?;
+    let likelihood = match a.render {
+        RenderKind::Soft => {
+            let mut soft = ctx.soft_renderer(&background)?;
+            soft.set_observation(&observed)?;
+            Likelihood::Soft(soft)
+        }
+        RenderKind::Hard => Likelihood::Hard {
+            renderer: ctx.hard_renderer()?,
+            observed: observed.clone(),
+        },
+    };
+    let coords = match a.coordinates {
+        CoordinateKind::Lying => Coordinates::Lying,
+        CoordinateKind::Full => Coordinates::Full,
+    };
+    let mut target = PoseTarget::new(ctx.physics.clone(), likelihood, a.tau, coords, init)?;
     let u0 = target.coordinates(&init);
 
     let t0 = Instant::now();
     // All chains advance together: each round's proposals are settled, then rendered in one batch.
     let mut boxed: Vec<Box<dyn Kernel>> = (0..a.chains)
-        .map(|_| kernel(a.sampler, a.leapfrog))
+        .map(|_| kernel(a.sampler, a.leapfrog, a.coordinates))
         .collect();
     let mut kernels: Vec<&mut dyn Kernel> = boxed
         .iter_mut()
@@ -110,10 +144,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .context("the best state has a settled pose")?;
     let start_lp = softpose_sampler::Density::log_density(&mut target, &u0);
 
-    let names = ["x", "y", "yaw"];
+    let names: &[&str] = match a.coordinates {
+        CoordinateKind::Lying => &["x", "y", "yaw"],
+        CoordinateKind::Full => &["x", "y", "z", "wx", "wy", "wz"],
+    };
     let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
-    let ess: Vec<f64> = (0..3).map(|i| bulk_ess(&series(i))).collect();
-    let rhat: Vec<Option<f64>> = (0..3)
+    let ess: Vec<f64> = (0..names.len()).map(|i| bulk_ess(&series(i))).collect();
+    let rhat: Vec<Option<f64>> = (0..names.len())
         .map(|i| (a.chains > 1).then(|| split_rhat(&series(i))))
         .collect();
     let stats = target.stats;
@@ -137,7 +174,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             ch.step_size.map_or("-".into(), |s| format!("{s:.3}"))
         );
     }
-    for i in 0..3 {
+    for i in 0..names.len() {
         let r = rhat[i].map_or("-".into(), |r| format!("{r:.3}"));
         println!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
     }
@@ -153,6 +190,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
 
     let report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
+        "render": format!("{:?}", a.render).to_lowercase(),
         "tau": a.tau,
         "seed": a.seed,
         "steps": a.steps,

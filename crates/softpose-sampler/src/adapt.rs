@@ -51,3 +51,31 @@ impl DualAveraging {
         self.log_eps_bar.exp()
     }
 }
+
+/// A step size that adapts during warm-up and is frozen after it.
+#[derive(Clone, Debug)]
+pub struct AdaptiveStep {
+    pub eps: f64,
+    adapt: Option<DualAveraging>,
+}
+
+impl AdaptiveStep {
+    pub fn new(eps: f64, target_accept: f64) -> Self {
+        AdaptiveStep {
+            eps,
+            adapt: Some(DualAveraging::new(eps, target_accept)),
+        }
+    }
+
+    pub fn learn(&mut self, accept_stat: f64) {
+        if let Some(a) = &mut self.adapt {
+            self.eps = a.update(accept_stat);
+        }
+    }
+
+    pub fn freeze(&mut self) {
+        if let Some(a) = self.adapt.take() {
+            self.eps = a.final_step();
+        }
+    }
+}

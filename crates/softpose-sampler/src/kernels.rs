@@ -6,7 +6,7 @@ use rand_distr::{Distribution, StandardNormal};
 use softpose_core::rng::Rng;
 
 use crate::Density;
-use crate::adapt::DualAveraging;
+use crate::adapt::AdaptiveStep;
 
 /// A chain state: position, log density and (for gradient kernels) the field at it.
 #[derive(Clone, Debug, PartialEq)]
@@ -212,8 +212,7 @@ impl Kernel for Mh {
 #[derive(Clone, Debug)]
 pub struct Mala {
     pub scale: Vec<f64>,
-    pub eps: f64,
-    adapt: Option<DualAveraging>,
+    pub step: AdaptiveStep,
 }
 
 impl Mala {
@@ -222,13 +221,12 @@ impl Mala {
     pub fn new(scale: Vec<f64>, eps: f64) -> Mala {
         Mala {
             scale,
-            eps,
-            adapt: Some(DualAveraging::new(eps, Self::TARGET_ACCEPT)),
+            step: AdaptiveStep::new(eps, Self::TARGET_ACCEPT),
         }
     }
 
     fn log_q(&self, to: &[f64], from: &[f64], g_from: &[f64]) -> f64 {
-        let e2 = self.eps * self.eps;
+        let e2 = self.step.eps * self.step.eps;
         (0..to.len())
             .map(|i| {
                 let s2 = self.scale[i] * self.scale[i];
@@ -248,12 +246,12 @@ impl Kernel for Mala {
     }
     fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending {
         let g = s.grad.as_ref().expect("MALA states carry their gradient");
-        let e2 = self.eps * self.eps;
+        let e2 = self.step.eps * self.step.eps;
         Pending::at(
             (0..s.x.len())
                 .map(|i| {
                     let s2 = self.scale[i] * self.scale[i];
-                    s.x[i] + 0.5 * e2 * s2 * g[i] + self.eps * self.scale[i] * normal(rng)
+                    s.x[i] + 0.5 * e2 * s2 * g[i] + self.step.eps * self.scale[i] * normal(rng)
                 })
                 .collect(),
         )
@@ -295,17 +293,13 @@ impl Kernel for Mala {
         })
     }
     fn adapt(&mut self, accept_stat: f64) {
-        if let Some(a) = &mut self.adapt {
-            self.eps = a.update(accept_stat);
-        }
+        self.step.learn(accept_stat);
     }
     fn end_warmup(&mut self) {
-        if let Some(a) = self.adapt.take() {
-            self.eps = a.final_step();
-        }
+        self.step.freeze();
     }
     fn step_size(&self) -> Option<f64> {
-        Some(self.eps)
+        Some(self.step.eps)
     }
 }
 
@@ -315,10 +309,9 @@ impl Kernel for Mala {
 #[derive(Clone, Debug)]
 pub struct Hmc {
     pub scale: Vec<f64>,
-    pub eps: f64,
+    pub step: AdaptiveStep,
     pub leapfrog_steps: usize,
     pub max_energy_error: f64,
-    adapt: Option<DualAveraging>,
 }
 
 impl Hmc {
@@ -327,10 +320,9 @@ impl Hmc {
     pub fn new(scale: Vec<f64>, eps: f64, leapfrog_steps: usize) -> Hmc {
         Hmc {
             scale,
-            eps,
+            step: AdaptiveStep::new(eps, Self::TARGET_ACCEPT),
             leapfrog_steps: leapfrog_steps.max(1),
             max_energy_error: 1000.0,
-            adapt: Some(DualAveraging::new(eps, Self::TARGET_ACCEPT)),
         }
     }
 
@@ -346,7 +338,7 @@ impl Hmc {
     /// Moves the position a full step with the current momentum: the next point to evaluate.
     fn drift(&self, x: &mut [f64], p: &[f64]) {
         for i in 0..x.len() {
-            x[i] += self.eps * self.scale[i] * self.scale[i] * p[i];
+            x[i] += self.step.eps * self.scale[i] * self.scale[i] * p[i];
         }
     }
 }
@@ -365,7 +357,7 @@ impl Kernel for Hmc {
         let h0 = -s.log_p + self.kinetic(&p);
         let g = s.grad.as_ref().expect("HMC states carry their gradient");
         for i in 0..n {
-            p[i] += 0.5 * self.eps * g[i];
+            p[i] += 0.5 * self.step.eps * g[i];
         }
         let mut x = s.x.clone();
         self.drift(&mut x, &p);
@@ -389,11 +381,11 @@ impl Kernel for Hmc {
         let impossible = log_p == f64::NEG_INFINITY;
         let broken = impossible || !log_p.is_finite();
         for i in 0..g.len() {
-            pd.momentum[i] += 0.5 * self.eps * g[i];
+            pd.momentum[i] += 0.5 * self.step.eps * g[i];
         }
         if !broken && pd.leapfrogs < self.leapfrog_steps {
             for i in 0..g.len() {
-                pd.momentum[i] += 0.5 * self.eps * g[i];
+                pd.momentum[i] += 0.5 * self.step.eps * g[i];
             }
             let p = pd.momentum.clone();
             self.drift(&mut pd.point, &p);
@@ -428,16 +420,12 @@ impl Kernel for Hmc {
         })
     }
     fn adapt(&mut self, accept_stat: f64) {
-        if let Some(a) = &mut self.adapt {
-            self.eps = a.update(accept_stat);
-        }
+        self.step.learn(accept_stat);
     }
     fn end_warmup(&mut self) {
-        if let Some(a) = self.adapt.take() {
-            self.eps = a.final_step();
-        }
+        self.step.freeze();
     }
     fn step_size(&self) -> Option<f64> {
-        Some(self.eps)
+        Some(self.step.eps)
     }
 }

@@ -84,51 +84,7 @@ pub enum Command {
         scene: SceneArgs,
     },
     /// Refine a pose estimate by physics-settled MCMC against an observed image.
-    Refine {
-        /// The observed camera image (PNG, the camera's size).
-        #[arg(long, value_name = "IMAGE")]
-        observed: PathBuf,
-        /// Starting pose x,y,z,qw,qx,qy,qz; the chain moves its lying coordinates (x, y, yaw).
-        #[arg(long, allow_hyphen_values = true)]
-        init: String,
-        #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
-        sampler: SamplerKind,
-        /// Sampling steps per chain after warm-up (the write-up's chain has 100).
-        #[arg(long, default_value_t = 100)]
-        steps: usize,
-        /// Warm-up steps (step sizes adapt for mala and hmc; recorded, and searched for the answer).
-        #[arg(long, default_value_t = 20)]
-        warmup: usize,
-        #[arg(long, default_value_t = 1)]
-        chains: usize,
-        /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; 0.1 concentrates
-        /// much faster on short chains).
-        #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
-        tau: f64,
-        /// What scores a settled pose: the soft renderer (default; gives gradients) or the
-        /// camera's raster image (the write-up's exact setting; mh only).
-        #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
-        render: RenderKind,
-        /// Pose coordinates the chains move: lying (x, y, yaw) or full (translation and a
-        /// rotation tangent about --init).
-        #[arg(long, value_enum, default_value_t = CoordinateKind::Lying)]
-        coordinates: CoordinateKind,
-        /// HMC leapfrog steps per iteration.
-        #[arg(long, default_value_t = 4)]
-        leapfrog: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// The empty scene seen by the same camera (default: rendered from the scene config).
-        #[arg(long, value_name = "IMAGE")]
-        background: Option<PathBuf>,
-        #[arg(long, default_value = "softpose-refine")]
-        out: PathBuf,
-        /// Overwrite a non-empty output folder.
-        #[arg(long)]
-        force: bool,
-        #[command(flatten)]
-        scene: SceneArgs,
-    },
+    Refine(commands::refine::Args),
     /// Settle a pose with physics and print the resting pose.
     Settle {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
@@ -186,38 +142,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             scene,
         } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out),
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
-        Command::Refine {
-            observed,
-            init,
-            sampler,
-            steps,
-            warmup,
-            chains,
-            tau,
-            render,
-            coordinates,
-            leapfrog,
-            seed,
-            background,
-            out,
-            force,
-            scene,
-        } => commands::refine::run(&commands::refine::Args {
-            scene,
-            observed,
-            init,
-            sampler,
-            steps,
-            warmup,
-            chains,
-            tau,
-            render,
-            coordinates,
-            leapfrog,
-            seed,
-            background,
-            out,
-            force,
-        }),
+        Command::Refine(args) => commands::refine::run(&args),
     }
 }

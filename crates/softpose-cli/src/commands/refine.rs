@@ -11,22 +11,51 @@ use softpose_sampler::{
 
 use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 
+#[derive(clap::Args, Debug)]
 pub struct Args {
-    pub scene: SceneArgs,
+    /// The observed camera image (PNG, the camera's size).
+    #[arg(long, value_name = "IMAGE")]
     pub observed: PathBuf,
+    /// Starting pose x,y,z,qw,qx,qy,qz; the chain moves its lying coordinates (x, y, yaw).
+    #[arg(long, allow_hyphen_values = true)]
     pub init: String,
+    #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
     pub sampler: SamplerKind,
+    /// Sampling steps per chain after warm-up (the write-up's chain has 100).
+    #[arg(long, default_value_t = 100)]
     pub steps: usize,
+    /// Warm-up steps (step sizes adapt for mala and hmc; recorded, and searched for the answer).
+    #[arg(long, default_value_t = 20)]
     pub warmup: usize,
+    #[arg(long, default_value_t = 1)]
     pub chains: usize,
+    /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; 0.1 concentrates
+    /// much faster on short chains).
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     pub tau: f64,
+    /// What scores a settled pose: the soft renderer (default; gives gradients) or the
+    /// camera's raster image (the write-up's exact setting; mh only).
+    #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
     pub render: RenderKind,
+    /// Pose coordinates the chains move: lying (x, y, yaw) or full (translation and a
+    /// rotation tangent about --init).
+    #[arg(long, value_enum, default_value_t = CoordinateKind::Lying)]
     pub coordinates: CoordinateKind,
+    /// HMC leapfrog steps per iteration.
+    #[arg(long, default_value_t = 4)]
     pub leapfrog: usize,
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The empty scene seen by the same camera (default: rendered from the scene config).
+    #[arg(long, value_name = "IMAGE")]
     pub background: Option<PathBuf>,
+    #[arg(long, default_value = "softpose-refine")]
     pub out: PathBuf,
+    /// Overwrite a non-empty output folder.
+    #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub scene: SceneArgs,
 }
 
 /// The kernel of a sampler flag with its default scales: lying (m, m, rad); full (m x3, rad x3).

@@ -237,16 +237,17 @@ pub struct SoftConfig {
     /// Edge sharpness: D = sigmoid(+-d^2 / sigma), d the pixel's distance to a triangle in pixels
     /// (default 0.5 px^2).
     pub sigma: f64,
-    /// Depth-softmax temperature (default 1e-3: the can's front and back, 0.035 apart in
-    /// normalised depth, differ by e^35 in weight). Smaller values follow depth more sharply, and
-    /// the gradient's jumps where interpolated depth has a kink grow like 1/gamma.
+    /// Depth-softmax temperature (default 1e-4, SoftRas's: the can's front and back, up to 0.035
+    /// apart in normalised depth, differ by up to e^350 in weight). The gradient's jumps where
+    /// interpolated depth has a kink grow like 1/gamma; 1e-3 is smoother and still separates
+    /// front from back (e^35).
     pub gamma: f64,
     /// Exponent of the coverage in the colour blend's weights D^k exp(z / gamma) (default 30;
     /// SoftRas uses 1). With k = 1 a triangle that barely reaches a pixel but lies a little
     /// nearer the camera outweighs the triangle that covers it, so colours bleed inwards from
     /// curved silhouettes and jump where triangles leave the cut-off. k = 30 keeps the blend on
-    /// covering triangles (a triangle at the cut-off loses to one up to gamma * k * 9.2 = 28 %
-    /// of the depth range behind it) while the silhouette A keeps the soft edge.
+    /// covering triangles (a triangle at the cut-off loses to one up to gamma * k * 9.2 = 2.8 %
+    /// of the depth range, 54 mm by default, behind it) while the silhouette A keeps the soft edge.
     pub coverage_exponent: f64,
     /// Depth of the background term in the softmax (default 1e-3, just in front of the far plane).
     pub background_depth: f64,

@@ -16,13 +16,8 @@ pub fn bin_mesh(bin: &BinConfig) -> Mesh {
     data.extend(to_u8(bin.wall_color));
     let texture = RgbaImage::new(2, 1, data).expect("2x1 RGBA");
     let mut m = Mesh {
-        name: "bin".into(),
-        positions: vec![],
-        normals: vec![],
-        uvs: vec![],
-        triangles: vec![],
         texture,
-        base_color: [1.0; 4],
+        ..Mesh::empty("bin")
     };
     let (hx, hy) = (bin.inner_half_x as f32, bin.inner_half_y as f32);
     let (z0, z1) = (

@@ -14,19 +14,12 @@ pub(crate) fn load(path: &Path) -> Result<Mesh> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let buffers = gltf::import_buffers(&gltf.document, Some(dir), gltf.blob.clone())
         .map_err(|e| err(format!("its buffers could not be read ({e})")))?;
-    let mut m = Mesh {
-        name: path
-            .file_stem()
+    let mut m = Mesh::empty(
+        path.file_stem()
             .and_then(|s| s.to_str())
             .unwrap_or("mesh")
             .to_owned(),
-        positions: vec![],
-        normals: vec![],
-        uvs: vec![],
-        triangles: vec![],
-        texture: RgbaImage::filled(1, 1, [255; 4]),
-        base_color: [1.0; 4],
-    };
+    );
     let mut texture = None;
     let scene = gltf
         .document

@@ -18,6 +18,19 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// No geometry yet, a 1x1 white texture: what loaders fill in.
+    pub fn empty(name: impl Into<String>) -> Mesh {
+        Mesh {
+            name: name.into(),
+            positions: vec![],
+            normals: vec![],
+            uvs: vec![],
+            triangles: vec![],
+            texture: RgbaImage::filled(1, 1, [255; 4]),
+            base_color: [1.0; 4],
+        }
+    }
+
     /// Loads a `.gltf`, `.glb` or `.obj` file (with its `.mtl` and texture).
     pub fn load(path: &Path) -> Result<Mesh> {
         let ext = path

@@ -45,15 +45,7 @@ pub(crate) fn from_reader<B: BufRead>(
     if models.is_empty() {
         return Err("the OBJ file has no objects".into());
     }
-    let mut m = Mesh {
-        name: models[0].name.clone(),
-        positions: vec![],
-        normals: vec![],
-        uvs: vec![],
-        triangles: vec![],
-        texture: RgbaImage::filled(1, 1, [255; 4]),
-        base_color: [1.0; 4],
-    };
+    let mut m = Mesh::empty(models[0].name.clone());
     let mut material_id = None;
     let mut any_missing_normals = false;
     for model in &models {

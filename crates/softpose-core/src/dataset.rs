@@ -178,6 +178,28 @@ impl BopCamera {
     }
 }
 
+/// Creates `dir` for a command's output; an existing folder that holds anything is refused
+/// unless `overwrite`, so results are never replaced silently.
+pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<()> {
+    if dir.exists() {
+        let non_empty = std::fs::read_dir(dir)
+            .map_err(|source| Error::Read {
+                path: dir.to_owned(),
+                source,
+            })?
+            .next()
+            .is_some();
+        if non_empty && !overwrite {
+            return Err(Error::Other(format!(
+                "output folder {} is not empty; choose a new folder or pass --force to \
+                 overwrite it",
+                dir.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(write_err(dir))
+}
+
 /// Writes one dataset folder (one shard).
 pub struct DatasetWriter {
     dir: PathBuf,
@@ -197,22 +219,7 @@ fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 impl DatasetWriter {
     /// Creates `dir` (which must be absent or empty unless `overwrite`) and writes `dataset.json`.
     pub fn create(dir: &Path, meta: &Meta, camera: &Camera, overwrite: bool) -> Result<Self> {
-        if dir.exists() {
-            let non_empty = std::fs::read_dir(dir)
-                .map_err(|source| Error::Read {
-                    path: dir.to_owned(),
-                    source,
-                })?
-                .next()
-                .is_some();
-            if non_empty && !overwrite {
-                return Err(Error::Other(format!(
-                    "output folder {} is not empty; choose a new folder or pass --force to \
-                     overwrite it",
-                    dir.display()
-                )));
-            }
-        }
+        prepare_output_dir(dir, overwrite)?;
         let rgb = dir.join("rgb");
         std::fs::create_dir_all(&rgb).map_err(write_err(&rgb))?;
         let meta_path = dir.join(META_FILE);

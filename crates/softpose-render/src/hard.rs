@@ -282,7 +282,7 @@ impl HardRenderer {
             },
         );
         self.gpu.queue.submit([enc.finish()]);
-        let data = read_buffer(&self.gpu, &t.readback)?;
+        let data = read_buffers(&self.gpu, &[(&t.readback, t.readback.size())])?.remove(0);
         let mut out = Vec::with_capacity((w * h * 4) as usize);
         for row in data.chunks_exact(t.padded_row as usize) {
             out.extend_from_slice(&row[..(w * 4) as usize]);
@@ -335,23 +335,33 @@ impl Targets {
     }
 }
 
-/// Maps a buffer, copies it out and unmaps it.
-pub(crate) fn read_buffer(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
-    let slice = buffer.slice(..);
-    let (tx, rx) = std::sync::mpsc::channel();
-    slice.map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
+/// Maps the first `len` bytes of each buffer, waits for the GPU once, copies them out and unmaps.
+pub(crate) fn read_buffers(gpu: &Gpu, buffers: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>> {
+    let receivers: Vec<_> = buffers
+        .iter()
+        .map(|(buf, len)| {
+            let (tx, rx) = std::sync::mpsc::channel();
+            buf.slice(..*len).map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            rx
+        })
+        .collect();
     gpu.wait()?;
-    rx.recv()
-        .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
-        .map_err(|e| Error::Gpu(format!("mapping a readback buffer failed: {e}")))?;
-    let data = slice
-        .get_mapped_range()
-        .map_err(|e| Error::Gpu(format!("reading a mapped buffer failed: {e}")))?
-        .to_vec();
-    buffer.unmap();
-    Ok(data)
+    let mut out = Vec::with_capacity(buffers.len());
+    for ((buf, len), rx) in buffers.iter().zip(receivers) {
+        rx.recv()
+            .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
+            .map_err(|e| Error::Gpu(format!("mapping a readback buffer failed: {e}")))?;
+        let data = buf
+            .slice(..*len)
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("reading a mapped buffer failed: {e}")))?
+            .to_vec();
+        buf.unmap();
+        out.push(data);
+    }
+    Ok(out)
 }
 
 fn to_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {

@@ -30,6 +30,8 @@ pub struct TargetStats {
     pub renders: usize,
     pub out_of_bin: usize,
     pub cache_hits: usize,
+    /// Points scored -infinity because the renderer failed (see `PoseTarget::last_error`).
+    pub render_errors: usize,
 }
 
 #[derive(Clone, Debug)]
@@ -86,6 +88,8 @@ pub struct PoseTarget {
     reference: Pose,
     cache: HashMap<Vec<u64>, Eval>,
     pub stats: TargetStats,
+    /// The last renderer error, if any: a failing GPU must not pass for a bad pose.
+    pub last_error: Option<String>,
 }
 
 impl PoseTarget {
@@ -111,6 +115,7 @@ impl PoseTarget {
             reference,
             cache: HashMap::new(),
             stats: TargetStats::default(),
+            last_error: None,
         })
     }
 
@@ -166,36 +171,60 @@ impl PoseTarget {
         }
     }
 
-    fn eval(&mut self, u: &[f64]) -> Eval {
-        let k = key(u);
-        if let Some(e) = self.cache.get(&k) {
-            self.stats.cache_hits += 1;
-            return e.clone();
-        }
-        let n = u.len();
-        let impossible = Eval {
-            log_p: f64::NEG_INFINITY,
-            grad: vec![0.0; n],
-            settled: None,
-        };
-        let e = match self.pose(u).and_then(|p| {
-            self.stats.settles += 1;
-            self.physics.settle(&p)
-        }) {
-            Ok(s) => {
-                self.stats.renders += 1;
-                match self.renderer.loss_grad(&[s.pose]) {
-                    Ok(lg) => self.eval_from(&lg[0], s.pose),
-                    Err(_) => impossible,
+    /// Settles every point not seen before, then scores all of them in one renderer call.
+    fn fill(&mut self, xs: &[Vec<f64>]) {
+        let mut todo: Vec<(Vec<u64>, Pose)> = vec![];
+        for u in xs {
+            let k = key(u);
+            if self.cache.contains_key(&k) {
+                self.stats.cache_hits += 1;
+                continue;
+            }
+            if todo.iter().any(|(t, _)| *t == k) {
+                continue;
+            }
+            let settled = self.pose(u).and_then(|p| {
+                self.stats.settles += 1;
+                self.physics.settle(&p)
+            });
+            match settled {
+                Ok(s) => todo.push((k, s.pose)),
+                Err(_) => {
+                    self.stats.out_of_bin += 1;
+                    self.cache.insert(k, self.impossible());
                 }
             }
-            Err(_) => {
-                self.stats.out_of_bin += 1;
-                impossible
-            }
-        };
-        self.cache.insert(k, e.clone());
-        e
+        }
+        if todo.is_empty() {
+            return;
+        }
+        let poses: Vec<Pose> = todo.iter().map(|(_, p)| *p).collect();
+        self.stats.renders += poses.len();
+        let results = self.renderer.loss_grad(&poses);
+        if let Err(e) = &results {
+            self.stats.render_errors += poses.len();
+            self.last_error = Some(e.to_string());
+        }
+        for (i, (k, pose)) in todo.into_iter().enumerate() {
+            let e = match &results {
+                Ok(lg) => self.eval_from(&lg[i], pose),
+                Err(_) => self.impossible(),
+            };
+            self.cache.insert(k, e);
+        }
+    }
+
+    fn impossible(&self) -> Eval {
+        Eval {
+            log_p: f64::NEG_INFINITY,
+            grad: vec![0.0; self.dim()],
+            settled: None,
+        }
+    }
+
+    fn eval(&mut self, u: &[f64]) -> Eval {
+        self.fill(&[u.to_vec()]);
+        self.cache[&key(u)].clone()
     }
 }
 
@@ -219,49 +248,11 @@ impl Density for PoseTarget {
     }
     /// Settles every new point, then renders all of them in one batch.
     fn evaluate_batch(&mut self, xs: &[Vec<f64>], with_grad: bool) -> Vec<(f64, Option<Vec<f64>>)> {
-        let mut todo: Vec<(Vec<u64>, Pose)> = vec![];
-        for u in xs {
-            let k = key(u);
-            if self.cache.contains_key(&k) || todo.iter().any(|(t, _)| *t == k) {
-                continue;
-            }
-            let settled = self.pose(u).and_then(|p| {
-                self.stats.settles += 1;
-                self.physics.settle(&p)
-            });
-            match settled {
-                Ok(s) => todo.push((k, s.pose)),
-                Err(_) => {
-                    self.stats.out_of_bin += 1;
-                    let e = Eval {
-                        log_p: f64::NEG_INFINITY,
-                        grad: vec![0.0; u.len()],
-                        settled: None,
-                    };
-                    self.cache.insert(k, e);
-                }
-            }
-        }
-        if !todo.is_empty() {
-            let poses: Vec<Pose> = todo.iter().map(|(_, p)| *p).collect();
-            self.stats.renders += poses.len();
-            let results = self.renderer.loss_grad(&poses);
-            for (i, (k, pose)) in todo.into_iter().enumerate() {
-                let e = match &results {
-                    Ok(lg) => self.eval_from(&lg[i], pose),
-                    Err(_) => Eval {
-                        log_p: f64::NEG_INFINITY,
-                        grad: vec![0.0; self.dim()],
-                        settled: None,
-                    },
-                };
-                self.cache.insert(k, e);
-            }
-        }
+        self.fill(xs);
         xs.iter()
             .map(|u| {
-                let e = self.eval(u);
-                (e.log_p, with_grad.then_some(e.grad))
+                let e = &self.cache[&key(u)];
+                (e.log_p, with_grad.then(|| e.grad.clone()))
             })
             .collect()
     }

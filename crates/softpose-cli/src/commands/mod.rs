@@ -19,12 +19,5 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
 
 /// Creates `out` unless it holds files and `force` is not set.
 pub fn prepare_output(out: &std::path::Path, force: bool) -> anyhow::Result<()> {
-    if out.exists() && std::fs::read_dir(out)?.next().is_some() && !force {
-        anyhow::bail!(
-            "output folder {} is not empty; choose a new folder or pass --force to overwrite it",
-            out.display()
-        );
-    }
-    std::fs::create_dir_all(out)
-        .map_err(|e| anyhow::anyhow!("cannot create output folder {}: {e}", out.display()))
+    Ok(softpose_core::dataset::prepare_output_dir(out, force)?)
 }

@@ -161,6 +161,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &mut rngs,
     );
     let seconds = t0.elapsed().as_secs_f64();
+    if let Some(e) = &target.last_error {
+        anyhow::bail!(
+            "the renderer failed on {} proposals: {e}",
+            target.stats.render_errors
+        );
+    }
 
     let best = chains
         .iter()

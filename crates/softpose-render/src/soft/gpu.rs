@@ -12,7 +12,7 @@ use wgpu::util::DeviceExt;
 use super::model::{SoftModel, WEIGHT_CUTOFF};
 use super::{LossGrad, SoftImage};
 use crate::gpu::Gpu;
-use crate::hard::read_buffer;
+use crate::hard::read_buffers;
 use crate::shaders;
 
 /// Screen tile size in pixels; `shaders/soft_common.wgsl` declares the same.
@@ -443,12 +443,10 @@ impl SoftRenderer {
             enc.copy_buffer_to_buffer(src, 0, dst, 0, bytes);
             enc.copy_buffer_to_buffer(&s.head, 0, &s.read_head, 0, 16);
             q.submit([enc.finish()]);
-            let head = read_buffer(&self.gpu, &s.read_head)?;
-            let head: &[u32] = bytemuck::cast_slice(&head);
+            let mut read = read_buffers(&self.gpu, &[(&s.read_head, 16), (dst, bytes)])?;
+            let head: &[u32] = bytemuck::cast_slice(&read[0]);
             if head[1] == 0 {
-                let mut data = read_buffer(&self.gpu, dst)?;
-                data.truncate(bytes as usize);
-                return Ok(data);
+                return Ok(read.remove(1));
             }
             pool = (head[0] as u64 + 1024).next_power_of_two().max(2 * s.pool);
         }

@@ -85,6 +85,10 @@ pub enum Command {
     },
     /// Refine a pose estimate by physics-settled MCMC against an observed image.
     Refine(commands::refine::Args),
+    /// Train the pose interpreter network on datasets written by `generate`.
+    Train(commands::train::Args),
+    /// The network's pose estimate for a camera image.
+    Estimate(commands::estimate::Args),
     /// Settle a pose with physics and print the resting pose.
     Settle {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
@@ -143,5 +147,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out),
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
         Command::Refine(args) => commands::refine::run(&args),
+        Command::Train(args) => commands::train::run(&args),
+        Command::Estimate(args) => commands::estimate::run(&args),
     }
 }

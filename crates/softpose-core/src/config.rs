@@ -257,6 +257,12 @@ pub struct SoftConfig {
     /// Mip level of the texture the soft renderer samples (bilinear); `None` picks the level whose
     /// texels best match the soft image's pixels.
     pub texture_level: Option<u32>,
+    /// Meshes with more triangles are simplified for the soft renderer by vertex clustering to at
+    /// most this many (default 1500; 0 = never). The soft renderer's cost grows with the
+    /// triangles that reach each pixel, and a 16k-triangle scan puts hundreds of sub-pixel
+    /// triangles on every pixel of a 128x128 likelihood image. The camera renderer keeps the
+    /// full mesh.
+    pub max_triangles: usize,
 }
 
 impl Default for SoftConfig {
@@ -270,6 +276,7 @@ impl Default for SoftConfig {
             background_depth: 1e-3,
             cutoff_probability: 1e-4,
             texture_level: None,
+            max_triangles: 1500,
         }
     }
 }

@@ -1,7 +1,9 @@
 pub mod demo;
+pub mod estimate;
 pub mod generate;
 pub mod refine;
 pub mod render;
+pub mod train;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

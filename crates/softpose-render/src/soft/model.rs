@@ -39,6 +39,10 @@ pub struct SoftModel {
     /// The mip level sampled bilinearly, base colour multiplied in.
     pub texture: RgbaImage,
     pub texture_level: u32,
+    /// Triangles of the mesh given, and the clustering cell (metres) that simplified it to
+    /// `triangles` (0 when it was used as given); see `SoftConfig::max_triangles`.
+    pub source_triangles: usize,
+    pub lod_cell: f32,
     /// The empty scene at the soft size.
     pub background: RgbaImage,
 }
@@ -50,6 +54,12 @@ impl SoftModel {
         mesh.validate()
             .map_err(|msg| Error::Other(format!("mesh {:?}: {msg}", mesh.name)))?;
         let s = &scene.soft;
+        let source_triangles = mesh.triangles.len();
+        let (lod, lod_cell) = match s.max_triangles {
+            0 => (mesh.clone(), 0.0),
+            max => softpose_assets::simplify::simplify_to(mesh, max),
+        };
+        let mesh = &lod;
         let camera = scene.camera()?.resized(s.width, s.height);
         let background = fit_to(background, s.width, s.height, "background image")?;
         let l = Vector3::from(scene.lights.direction)
@@ -100,6 +110,8 @@ impl SoftModel {
             triangles: mesh.triangles.clone(),
             texture,
             texture_level,
+            source_triangles,
+            lod_cell,
             background,
         })
     }

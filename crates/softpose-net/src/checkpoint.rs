@@ -1,0 +1,191 @@
+//! A checkpoint is two files side by side: `NAME.bpk`, the parameters in burn's burnpack record
+//! format (optionally stored in half precision), and `NAME.json`, what the network expects
+//! (input size and normalisation, position standardisation, the camera size it was trained
+//! at) and how it was made.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::{Module, ModuleMapper, Param};
+use burn::store::ModuleRecord;
+use burn::tensor::{DType, Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::input::InputSpec;
+use crate::model::PoseNet;
+use crate::{Error, Result};
+
+pub const FORMAT: &str = "softpose-posenet";
+pub const VERSION: u32 = 1;
+pub const ARCHITECTURE: &str = "pointwise-conv4to3+resnet18(1000)+mlp256+heads(3,4)";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    F32,
+    F16,
+}
+
+/// The `.json` half of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointMeta {
+    pub format: String,
+    pub version: u32,
+    pub architecture: String,
+    pub parameters: usize,
+    pub precision: Precision,
+    pub input: InputSpec,
+    /// Camera image size the network was trained on (the input is this box-filtered down).
+    pub source_width: u32,
+    pub source_height: u32,
+    pub position_mean: [f32; 3],
+    pub position_std: [f32; 3],
+    /// How it was trained (free-form record: data, seed, epochs, alpha, best epoch, errors).
+    pub training: serde_json::Value,
+}
+
+/// A network with everything needed to run it.
+#[derive(Debug)]
+pub struct Checkpoint {
+    pub meta: CheckpointMeta,
+    pub model: PoseNet,
+}
+
+/// Paths of the two files for `path` given as `NAME`, `NAME.json` or `NAME.bpk`, or a folder
+/// holding `posenet.json`.
+pub fn checkpoint_paths(path: &Path) -> (PathBuf, PathBuf) {
+    let base = if path.is_dir() {
+        path.join("posenet")
+    } else if matches!(
+        path.extension().and_then(|e| e.to_str()),
+        Some("json" | "bpk")
+    ) {
+        path.with_extension("")
+    } else {
+        path.to_path_buf()
+    };
+    (base.with_extension("json"), base.with_extension("bpk"))
+}
+
+struct CastFloats(DType);
+
+impl ModuleMapper for CastFloats {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let dtype = self.0;
+        param.map(|t| t.cast(dtype))
+    }
+}
+
+impl Checkpoint {
+    /// Writes `NAME.json` and `NAME.bpk`; returns the json path.
+    pub fn save(&self, path: &Path) -> Result<PathBuf> {
+        let (json, bpk) = checkpoint_paths(path);
+        let err = |p: &Path, msg: String| Error::Checkpoint {
+            path: p.to_path_buf(),
+            msg,
+        };
+        if let Some(dir) = json.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| err(dir, format!("cannot create folder: {e}")))?;
+        }
+        let model = self.model.valid();
+        let model = match self.meta.precision {
+            Precision::F32 => model,
+            Precision::F16 => model.map(&mut CastFloats(DType::F16)),
+        };
+        model
+            .into_record()
+            .save(&bpk)
+            .map_err(|e| err(&bpk, e.to_string()))?;
+        let text = serde_json::to_string_pretty(&self.meta).expect("meta serialises");
+        std::fs::write(&json, text + "\n").map_err(|e| err(&json, format!("cannot write: {e}")))?;
+        Ok(json)
+    }
+
+    /// Loads and checks a checkpoint; every mismatch is an error naming the file and the fix.
+    pub fn load(path: &Path, device: &Device) -> Result<Checkpoint> {
+        let (json, bpk) = checkpoint_paths(path);
+        let err = |p: &Path, msg: String| Error::Checkpoint {
+            path: p.to_path_buf(),
+            msg,
+        };
+        let text = std::fs::read_to_string(&json).map_err(|e| {
+            err(&json, format!("cannot read ({e}); a checkpoint is NAME.json + NAME.bpk as written by `softpose train`"))
+        })?;
+        let meta: CheckpointMeta = serde_json::from_str(&text)
+            .map_err(|e| err(&json, format!("not a softpose network description ({e})")))?;
+        if meta.format != FORMAT {
+            return Err(err(
+                &json,
+                format!("format is {:?}, expected {FORMAT:?}", meta.format),
+            ));
+        }
+        if meta.version != VERSION {
+            return Err(err(
+                &json,
+                format!(
+                    "version {} but this softpose reads version {VERSION}; retrain with `softpose train` or use the softpose that wrote it",
+                    meta.version
+                ),
+            ));
+        }
+        if meta.architecture != ARCHITECTURE {
+            return Err(err(
+                &json,
+                format!(
+                    "architecture {:?}, this softpose builds {ARCHITECTURE:?}",
+                    meta.architecture
+                ),
+            ));
+        }
+        let input = &meta.input;
+        if input.width == 0 || input.height == 0 || input.width > 1024 || input.height > 1024 {
+            return Err(err(
+                &json,
+                format!(
+                    "input size {}x{} is outside 1..=1024",
+                    input.width, input.height
+                ),
+            ));
+        }
+        if input
+            .std
+            .iter()
+            .chain(&meta.position_std)
+            .any(|s| !(s.is_finite() && *s > 0.0))
+            || input
+                .mean
+                .iter()
+                .chain(&meta.position_mean)
+                .any(|m| !m.is_finite())
+        {
+            return Err(err(
+                &json,
+                "normalisation statistics must be finite, standard deviations positive".into(),
+            ));
+        }
+        let record = ModuleRecord::load(&bpk).map_err(|e| {
+            err(
+                &bpk,
+                format!(
+                    "{e} (is it a burnpack file written with {json:?}?)",
+                    json = json.file_name().unwrap_or_default()
+                ),
+            )
+        })?;
+        let model = PoseNet::new(device)
+            .try_load_record(record.cast_to_module_dtype())
+            .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?;
+        let count = model.parameter_count();
+        if count != meta.parameters {
+            return Err(err(
+                &json,
+                format!(
+                    "says {} parameters, the network has {count}",
+                    meta.parameters
+                ),
+            ));
+        }
+        Ok(Checkpoint { meta, model })
+    }
+}

@@ -1,0 +1,67 @@
+//! The network as a pose estimator for camera images.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use softpose_core::{Pose, RgbaImage};
+
+use crate::checkpoint::Checkpoint;
+use crate::eval::{predict_rows, row_to_pose};
+use crate::{Error, Result};
+
+pub struct PoseEstimator {
+    pub checkpoint: Checkpoint,
+    device: Device,
+}
+
+impl PoseEstimator {
+    pub fn load(path: &Path) -> Result<Self> {
+        let device = crate::inference_device();
+        Ok(PoseEstimator {
+            checkpoint: Checkpoint::load(path, &device)?,
+            device,
+        })
+    }
+
+    pub fn from_checkpoint(checkpoint: Checkpoint) -> Self {
+        PoseEstimator {
+            checkpoint,
+            device: crate::inference_device(),
+        }
+    }
+
+    /// One pose per camera image; every image must have the camera size the network was
+    /// trained on.
+    pub fn estimate(&self, images: &[&RgbaImage]) -> Result<Vec<Pose>> {
+        let meta = &self.checkpoint.meta;
+        let mut small = Vec::with_capacity(images.len());
+        for img in images {
+            if (img.width, img.height) != (meta.source_width, meta.source_height) {
+                return Err(Error::Input(format!(
+                    "the image is {}x{} but the network was trained on {}x{} camera images; \
+                     render or resize the observation to {}x{}",
+                    img.width,
+                    img.height,
+                    meta.source_width,
+                    meta.source_height,
+                    meta.source_width,
+                    meta.source_height
+                )));
+            }
+            small.push(meta.input.resize(img)?);
+        }
+        let refs: Vec<&RgbaImage> = small.iter().collect();
+        let rows = predict_rows(
+            &self.checkpoint.model,
+            &meta.input,
+            (&meta.position_mean, &meta.position_std),
+            &refs,
+            &self.device,
+        );
+        rows.iter().map(row_to_pose).collect()
+    }
+
+    pub fn estimate_one(&self, image: &RgbaImage) -> Result<Pose> {
+        Ok(self.estimate(&[image])?.remove(0))
+    }
+}

@@ -1,0 +1,170 @@
+//! Running a network over images and scoring it against labels.
+
+use burn::module::Module;
+use burn::tensor::Device;
+use softpose_core::pose::angle_distance;
+use softpose_core::{Pose, RgbaImage};
+
+use crate::checkpoint::CheckpointMeta;
+use crate::data::input_tensor;
+use crate::input::InputSpec;
+use crate::loss::pose_loss_per_sample;
+use crate::model::PoseNet;
+use crate::{Error, Result};
+
+/// Images per forward pass when predicting many.
+pub const PREDICT_BATCH: usize = 50;
+
+/// Predicted poses (7-vectors as f32 rows) for images already at input size.
+pub fn predict_rows(
+    model: &PoseNet,
+    meta_input: &InputSpec,
+    position: (&[f32; 3], &[f32; 3]),
+    images: &[&RgbaImage],
+    device: &Device,
+) -> Vec<[f32; 7]> {
+    let model = model.valid();
+    let device = device.clone().inner();
+    let model = model.to_device(&device);
+    let mut rows = Vec::with_capacity(images.len());
+    for chunk in images.chunks(PREDICT_BATCH) {
+        let out = model.forward(
+            input_tensor(meta_input, chunk, &device),
+            position.0,
+            position.1,
+        );
+        let p = out
+            .position
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 output");
+        let q = out
+            .quaternion
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 output");
+        for i in 0..chunk.len() {
+            rows.push([
+                p[3 * i],
+                p[3 * i + 1],
+                p[3 * i + 2],
+                q[4 * i],
+                q[4 * i + 1],
+                q[4 * i + 2],
+                q[4 * i + 3],
+            ]);
+        }
+    }
+    rows
+}
+
+/// A network output row as a pose (quaternion renormalised in f64, w >= 0).
+pub fn row_to_pose(row: &[f32; 7]) -> Result<Pose> {
+    let v: Vec<f64> = row.iter().map(|&x| x as f64).collect();
+    let n = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+    if !(n.is_finite() && n > 1e-6) || v.iter().any(|x| !x.is_finite()) {
+        return Err(Error::Input(format!(
+            "the network produced a non-finite pose {row:?}; the checkpoint may be damaged"
+        )));
+    }
+    let mut q = [v[3] / n, v[4] / n, v[5] / n, v[6] / n];
+    if q[0] < 0.0 {
+        q = q.map(|x| -x);
+    }
+    Ok(Pose::from_vec7(&[
+        v[0], v[1], v[2], q[0], q[1], q[2], q[3],
+    ])?)
+}
+
+/// Errors of one prediction against the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PoseErrors {
+    /// Euclidean distance of the positions (m).
+    pub position: f64,
+    /// Geodesic angle between the rotations (rad, [0, pi]).
+    pub rotation: f64,
+    /// Yaw difference wrapped to [0, pi] (rad).
+    pub yaw: f64,
+    /// Yaw difference modulo the can's half-turn symmetry, [0, pi/2] (rad).
+    pub yaw_symmetric: f64,
+}
+
+impl PoseErrors {
+    pub fn between(estimate: &Pose, truth: &Pose) -> Self {
+        let yaw = angle_distance(estimate.yaw(), truth.yaw());
+        PoseErrors {
+            position: (estimate.translation() - truth.translation()).norm(),
+            rotation: estimate.rotation().angle_to(&truth.rotation()),
+            yaw,
+            yaw_symmetric: yaw.min(std::f64::consts::PI - yaw),
+        }
+    }
+}
+
+/// Means over a labelled set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct EvalSummary {
+    pub count: usize,
+    pub loss: f64,
+    pub mean: PoseErrors,
+}
+
+/// Scores `model` on images at input size with their true poses.
+pub fn evaluate(
+    model: &PoseNet,
+    meta: &CheckpointMeta,
+    images: &[&RgbaImage],
+    truth: &[Pose],
+    alpha: f64,
+    device: &Device,
+) -> Result<EvalSummary> {
+    let rows = predict_rows(
+        model,
+        &meta.input,
+        (&meta.position_mean, &meta.position_std),
+        images,
+        device,
+    );
+    let mut sum = PoseErrors::default();
+    let mut loss = 0.0;
+    let plain = device.clone().inner();
+    for (chunk_rows, chunk_truth) in rows.chunks(PREDICT_BATCH).zip(truth.chunks(PREDICT_BATCH)) {
+        let (p, q) = crate::data::label_tensors(chunk_truth, &plain);
+        let (pp, pq): (Vec<f32>, Vec<f32>) = (
+            chunk_rows.iter().flat_map(|r| r[..3].to_vec()).collect(),
+            chunk_rows.iter().flat_map(|r| r[3..].to_vec()).collect(),
+        );
+        let n = chunk_rows.len();
+        let out = crate::model::PoseOutput {
+            position: burn::tensor::Tensor::from_data(
+                burn::tensor::TensorData::new(pp, [n, 3]),
+                &plain,
+            ),
+            quaternion: burn::tensor::Tensor::from_data(
+                burn::tensor::TensorData::new(pq, [n, 4]),
+                &plain,
+            ),
+        };
+        loss += pose_loss_per_sample(&out, p, q, alpha)
+            .sum()
+            .into_scalar::<f32>() as f64;
+    }
+    for (row, t) in rows.iter().zip(truth) {
+        let e = PoseErrors::between(&row_to_pose(row)?, t);
+        sum.position += e.position;
+        sum.rotation += e.rotation;
+        sum.yaw += e.yaw;
+        sum.yaw_symmetric += e.yaw_symmetric;
+    }
+    let n = rows.len().max(1) as f64;
+    Ok(EvalSummary {
+        count: rows.len(),
+        loss: loss / n,
+        mean: PoseErrors {
+            position: sum.position / n,
+            rotation: sum.rotation / n,
+            yaw: sum.yaw / n,
+            yaw_symmetric: sum.yaw_symmetric / n,
+        },
+    })
+}

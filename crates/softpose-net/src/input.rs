@@ -1,0 +1,86 @@
+//! What the network sees: the camera image box-filtered down by an integer factor to
+//! `width x height`, RGBA scaled to [0, 1], then standardised per channel with the training
+//! set's mean and standard deviation. The checkpoint stores all of it.
+
+use serde::{Deserialize, Serialize};
+use softpose_core::RgbaImage;
+
+use crate::{Error, Result};
+
+/// Smallest standard deviation used for a channel (the alpha of our renders is constant).
+const MIN_STD: f32 = 1e-3;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSpec {
+    pub width: u32,
+    pub height: u32,
+    /// Per-channel mean of the [0, 1]-scaled RGBA input.
+    pub mean: [f32; 4],
+    /// Per-channel standard deviation (at least 1e-3).
+    pub std: [f32; 4],
+}
+
+impl InputSpec {
+    /// Identity normalisation at the given size; [`InputSpec::with_statistics`] fills it in.
+    pub fn new(width: u32, height: u32) -> Self {
+        InputSpec {
+            width,
+            height,
+            mean: [0.0; 4],
+            std: [1.0; 4],
+        }
+    }
+
+    /// The image at input size (RGBA u8, row-major), box-filtered by an integer factor.
+    pub fn resize(&self, image: &RgbaImage) -> Result<RgbaImage> {
+        if image.width == self.width && image.height == self.height {
+            return Ok(image.clone());
+        }
+        let fits = image.width % self.width == 0
+            && image.height % self.height == 0
+            && image.width / self.width == image.height / self.height;
+        if !fits {
+            return Err(Error::Input(format!(
+                "a {}x{} image cannot be box-filtered to the network's {}x{} input by one integer \
+                 factor; give an image whose size is an integer multiple of {}x{} (for example \
+                 the camera size the network was trained on)",
+                image.width, image.height, self.width, self.height, self.width, self.height
+            )));
+        }
+        Ok(image.downsampled(self.width, self.height)?)
+    }
+
+    /// Standardised CHW floats of an image already at input size.
+    pub fn normalise_into(&self, image: &RgbaImage, out: &mut Vec<f32>) {
+        let n = (self.width * self.height) as usize;
+        for c in 0..4 {
+            let (m, s) = (self.mean[c], self.std[c]);
+            out.extend((0..n).map(|i| (image.data[4 * i + c] as f32 / 255.0 - m) / s));
+        }
+    }
+
+    /// Per-channel mean and standard deviation over `images` (all at input size).
+    pub fn with_statistics<'a>(mut self, images: impl IntoIterator<Item = &'a RgbaImage>) -> Self {
+        let (mut sum, mut sq, mut count) = ([0f64; 4], [0f64; 4], 0f64);
+        for img in images {
+            for px in img.data.chunks_exact(4) {
+                for c in 0..4 {
+                    let v = px[c] as f64 / 255.0;
+                    sum[c] += v;
+                    sq[c] += v * v;
+                }
+                count += 1.0;
+            }
+        }
+        if count > 0.0 {
+            for c in 0..4 {
+                let mean = sum[c] / count;
+                let var = (sq[c] / count - mean * mean).max(0.0);
+                self.mean[c] = mean as f32;
+                self.std[c] = (var.sqrt() as f32).max(MIN_STD);
+            }
+        }
+        self
+    }
+}

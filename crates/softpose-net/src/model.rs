@@ -1,0 +1,76 @@
+//! The pose interpreter network of the write-up (after Wu et al. 2018): a point-wise 1x1
+//! convolution 4 -> 3 with ReLU, ResNet18 (1000 outputs), a 256-unit layer with ReLU, and two
+//! parallel heads: position (3) and a quaternion (4) divided by its L2 norm.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::resnet::ResNet18;
+
+/// Network outputs for a batch: positions `[B, 3]` (metres, world frame) and unit quaternions
+/// `[B, 4]` as (w, x, y, z).
+#[derive(Clone, Debug)]
+pub struct PoseOutput {
+    pub position: Tensor<2>,
+    pub quaternion: Tensor<2>,
+}
+
+#[derive(Module, Debug)]
+pub struct PoseNet {
+    pointwise: Conv2d,
+    backbone: ResNet18,
+    hidden: Linear,
+    position_head: Linear,
+    quaternion_head: Linear,
+}
+
+/// Keeps the quaternion division finite for an all-zero head output.
+const QUATERNION_EPS: f32 = 1e-8;
+
+impl PoseNet {
+    pub fn new(device: &Device) -> Self {
+        PoseNet {
+            pointwise: Conv2dConfig::new([4, 3], [1, 1]).init(device),
+            backbone: ResNet18::new(1000, device),
+            hidden: LinearConfig::new(1000, 256).init(device),
+            position_head: LinearConfig::new(256, 3).init(device),
+            quaternion_head: LinearConfig::new(256, 4).init(device),
+        }
+    }
+
+    /// `input`: normalised RGBA `[B, 4, H, W]`. The position head predicts standardised
+    /// coordinates; `position_mean` and `position_std` (`[3]`, from the training labels) map them
+    /// to metres, so the loss is in the write-up's units while the head works near unit scale.
+    pub fn forward(
+        &self,
+        input: Tensor<4>,
+        position_mean: &[f32; 3],
+        position_std: &[f32; 3],
+    ) -> PoseOutput {
+        let device = input.device();
+        let x = relu(self.pointwise.forward(input));
+        let x = relu(self.hidden.forward(self.backbone.forward(x)));
+        let mean = Tensor::<1>::from_data(TensorData::new(position_mean.to_vec(), [3]), &device)
+            .unsqueeze_dim::<2>(0);
+        let std = Tensor::<1>::from_data(TensorData::new(position_std.to_vec(), [3]), &device)
+            .unsqueeze_dim::<2>(0);
+        let position = self.position_head.forward(x.clone()) * std + mean;
+        let q = self.quaternion_head.forward(x);
+        let norm = (q.clone() * q.clone())
+            .sum_dim(1)
+            .sqrt()
+            .add_scalar(QUATERNION_EPS);
+        PoseOutput {
+            position,
+            quaternion: q / norm,
+        }
+    }
+
+    /// Number of scalar parameters (weights, biases, batch-norm scales and shifts).
+    pub fn parameter_count(&self) -> usize {
+        self.num_params()
+    }
+}

@@ -1,0 +1,236 @@
+//! Training with Adam on loss (2): seeded initialisation and shuffling, a validation pass per
+//! epoch, a CSV log, and the checkpoint of the epoch with the lowest validation loss.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use rand::seq::SliceRandom;
+use serde::Serialize;
+use softpose_core::{RgbaImage, rng};
+
+use crate::checkpoint::{ARCHITECTURE, Checkpoint, CheckpointMeta, FORMAT, Precision, VERSION};
+use crate::data::{PoseDataset, input_tensor, label_tensors};
+use crate::eval::{EvalSummary, evaluate};
+use crate::input::InputSpec;
+use crate::loss::pose_loss;
+use crate::model::PoseNet;
+use crate::{Error, Result};
+
+/// Every training knob, with the write-up's defaults where it gives them.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainConfig {
+    /// Passes over the training set (write-up: 10).
+    pub epochs: usize,
+    /// Images per step (write-up: 10).
+    pub batch: usize,
+    /// Adam learning rate (default 1e-3, PyTorch's Adam default the write-up used).
+    pub lr: f64,
+    /// Weight of the quaternion term of loss (2) (default 0.1: the position term is in metres).
+    pub alpha: f64,
+    /// Network input size; the camera image is box-filtered down to it by an integer factor
+    /// (default 80x60, a quarter of the 320x240 camera).
+    pub width: u32,
+    pub height: u32,
+    /// Seeds parameter initialisation and the shuffling of every epoch.
+    pub seed: u64,
+    /// Precision of the saved parameters (training is always f32).
+    pub precision: Precision,
+    /// Stop each epoch after this many steps (for smoke tests); `None` = whole epochs.
+    pub max_steps_per_epoch: Option<usize>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 10,
+            batch: 10,
+            lr: 1e-3,
+            alpha: 0.1,
+            width: 80,
+            height: 60,
+            seed: 0,
+            precision: Precision::F16,
+            max_steps_per_epoch: None,
+        }
+    }
+}
+
+/// One row of the training log.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val: EvalSummary,
+    pub seconds: f64,
+    pub best: bool,
+}
+
+pub enum TrainEvent<'a> {
+    Step {
+        epoch: usize,
+        step: usize,
+        steps: usize,
+        running_loss: f64,
+    },
+    Epoch(&'a EpochRecord),
+}
+
+pub struct TrainReport {
+    pub epochs: Vec<EpochRecord>,
+    pub checkpoint: PathBuf,
+    pub log: PathBuf,
+}
+
+pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
+
+/// Trains on `train`, validates on `val` and writes `out/posenet.{json,bpk}` (best epoch) and
+/// `out/train_log.csv`.
+pub fn train(
+    cfg: &TrainConfig,
+    train: &PoseDataset,
+    val: &PoseDataset,
+    out: &Path,
+    mut on_event: impl FnMut(TrainEvent),
+) -> Result<TrainReport> {
+    if cfg.epochs == 0 || cfg.batch == 0 {
+        return Err(Error::Training(
+            "epochs and batch must be at least 1".into(),
+        ));
+    }
+    if !(cfg.lr.is_finite() && cfg.lr > 0.0) || !(cfg.alpha.is_finite() && cfg.alpha >= 0.0) {
+        return Err(Error::Training(format!(
+            "lr must be positive and alpha non-negative, got lr {} alpha {}",
+            cfg.lr, cfg.alpha
+        )));
+    }
+    if train.source_size != val.source_size {
+        return Err(Error::Training(format!(
+            "training images are {}x{}, validation images {}x{}; use one camera",
+            train.source_size.0, train.source_size.1, val.source_size.0, val.source_size.1
+        )));
+    }
+    let spec = InputSpec::new(cfg.width, cfg.height).with_statistics(&train.images);
+    let (position_mean, position_std) = train.position_statistics();
+    let device = crate::training_device();
+    device.seed(cfg.seed);
+    let mut model = PoseNet::new(&device);
+    let mut optim = AdamConfig::new().init();
+    let mut rng = rng::seeded(cfg.seed, 0x7472_6169_6e);
+
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::Training(format!("cannot create {}: {e}", out.display())))?;
+    let log_path = out.join("train_log.csv");
+    let mut log = std::fs::File::create(&log_path)
+        .map_err(|e| Error::Training(format!("cannot write {}: {e}", log_path.display())))?;
+    writeln!(log, "{LOG_HEADER}").map_err(|e| Error::Training(e.to_string()))?;
+
+    let meta_for = |epoch: usize, val_summary: &EvalSummary, parameters: usize| CheckpointMeta {
+        format: FORMAT.into(),
+        version: VERSION,
+        architecture: ARCHITECTURE.into(),
+        parameters,
+        precision: cfg.precision,
+        input: spec.clone(),
+        source_width: train.source_size.0,
+        source_height: train.source_size.1,
+        position_mean,
+        position_std,
+        training: serde_json::json!({
+            "config": cfg,
+            "train_data": train.dir,
+            "train_images": train.len(),
+            "val_data": val.dir,
+            "val_images": val.len(),
+            "best_epoch": epoch,
+            "val": val_summary,
+        }),
+    };
+
+    let val_images: Vec<&RgbaImage> = val.images.iter().collect();
+    let mut order: Vec<usize> = (0..train.len()).collect();
+    let steps =
+        (train.len().div_ceil(cfg.batch)).min(cfg.max_steps_per_epoch.unwrap_or(usize::MAX));
+    let mut records = Vec::new();
+    let mut best_loss = f64::INFINITY;
+    let ckpt_path = out.join("posenet");
+    for epoch in 1..=cfg.epochs {
+        let start = Instant::now();
+        order.shuffle(&mut rng);
+        let mut sum = 0.0;
+        for (step, idx) in order.chunks(cfg.batch).take(steps).enumerate() {
+            let images: Vec<&RgbaImage> = idx.iter().map(|&i| &train.images[i]).collect();
+            let poses: Vec<_> = idx.iter().map(|&i| train.poses[i]).collect();
+            let x = input_tensor(&spec, &images, &device);
+            let (p, q) = label_tensors(&poses, &device);
+            let output = model.forward(x, &position_mean, &position_std);
+            let loss = pose_loss(&output, p, q, cfg.alpha);
+            let value = loss.clone().into_scalar::<f32>() as f64;
+            if !value.is_finite() {
+                return Err(Error::Training(format!(
+                    "loss became {value} at epoch {epoch} step {}; lower --lr",
+                    step + 1
+                )));
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(cfg.lr, model, grads);
+            sum += value;
+            on_event(TrainEvent::Step {
+                epoch,
+                step: step + 1,
+                steps,
+                running_loss: sum / (step + 1) as f64,
+            });
+        }
+        let meta = meta_for(epoch, &EvalSummary::default(), model.parameter_count());
+        let val_summary = evaluate(
+            &model.valid(),
+            &meta,
+            &val_images,
+            &val.poses,
+            cfg.alpha,
+            &device,
+        )?;
+        let best = val_summary.loss < best_loss;
+        if best {
+            best_loss = val_summary.loss;
+            let ckpt = Checkpoint {
+                meta: meta_for(epoch, &val_summary, model.parameter_count()),
+                model: model.valid(),
+            };
+            ckpt.save(&ckpt_path)?;
+        }
+        let record = EpochRecord {
+            epoch,
+            train_loss: sum / steps as f64,
+            val: val_summary,
+            seconds: start.elapsed().as_secs_f64(),
+            best,
+        };
+        let m = &record.val.mean;
+        writeln!(
+            log,
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.1},{}",
+            epoch,
+            record.train_loss,
+            record.val.loss,
+            m.position,
+            m.rotation,
+            m.yaw,
+            m.yaw_symmetric,
+            record.seconds,
+            best
+        )
+        .and_then(|_| log.flush())
+        .map_err(|e| Error::Training(e.to_string()))?;
+        on_event(TrainEvent::Epoch(&record));
+        records.push(record);
+    }
+    Ok(TrainReport {
+        epochs: records,
+        checkpoint: ckpt_path.with_extension("json"),
+        log: log_path,
+    })
+}

@@ -19,7 +19,9 @@ fn meshes() -> Vec<(&'static str, Mesh)> {
         let m = Mesh::load(&ycb)
             .unwrap()
             .transformed(&softpose_assets::ycb::object_from_gltf());
-        v.push(("ycb_can", m));
+        v.push(("ycb_can", m.clone()));
+        // The same mesh without simplification (soft.max_triangles = 0), as the baseline.
+        v.push(("ycb_can_full", m));
     } else {
         eprintln!("skipping the YCB benches: {} not found", ycb.display());
     }
@@ -41,7 +43,19 @@ fn soft(c: &mut Criterion) {
     ];
     for (mesh_name, mesh) in meshes() {
         for (size_name, cam, soft_size) in sizes {
+            let full = mesh_name.ends_with("_full");
+            if full && size_name != "128x128" {
+                continue;
+            }
             let mut cfg = SceneConfig::default();
+            if full {
+                cfg.soft.max_triangles = 0;
+            }
+            if let Ok(v) = std::env::var("SOFTPOSE_BENCH_MAX_TRIANGLES") {
+                if !full {
+                    cfg.soft.max_triangles = v.parse().unwrap();
+                }
+            }
             (cfg.camera.width, cfg.camera.height) = cam;
             (cfg.soft.width, cfg.soft.height) = soft_size;
             let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
@@ -52,6 +66,9 @@ fn soft(c: &mut Criterion) {
             r.set_observation(&hard.render(Some(&truth)).unwrap())
                 .unwrap();
             for batch in [1usize, 16] {
+                if full && batch == 1 {
+                    continue;
+                }
                 let poses: Vec<Pose> = (0..batch)
                     .map(|k| {
                         truth.perturbed(

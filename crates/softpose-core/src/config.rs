@@ -258,7 +258,7 @@ pub struct SoftConfig {
     /// texels best match the soft image's pixels.
     pub texture_level: Option<u32>,
     /// Meshes with more triangles are simplified for the soft renderer by vertex clustering to at
-    /// most this many (default 1500; 0 = never). The soft renderer's cost grows with the
+    /// most this many (default 1000; 0 = never). The soft renderer's cost grows with the
     /// triangles that reach each pixel, and a 16k-triangle scan puts hundreds of sub-pixel
     /// triangles on every pixel of a 128x128 likelihood image. The camera renderer keeps the
     /// full mesh.
@@ -276,7 +276,7 @@ impl Default for SoftConfig {
             background_depth: 1e-3,
             cutoff_probability: 1e-4,
             texture_level: None,
-            max_triangles: 1500,
+            max_triangles: 1000,
         }
     }
 }

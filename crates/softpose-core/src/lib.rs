@@ -6,6 +6,7 @@ pub mod config;
 pub mod dataset;
 pub mod error;
 pub mod image;
+pub mod metrics;
 pub mod pose;
 pub mod rng;
 

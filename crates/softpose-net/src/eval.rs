@@ -2,7 +2,7 @@
 
 use burn::module::Module;
 use burn::tensor::Device;
-use softpose_core::pose::angle_distance;
+pub use softpose_core::metrics::PoseErrors;
 use softpose_core::{Pose, RgbaImage};
 
 use crate::checkpoint::CheckpointMeta;
@@ -74,31 +74,6 @@ pub fn row_to_pose(row: &[f32; 7]) -> Result<Pose> {
     Ok(Pose::from_vec7(&[
         v[0], v[1], v[2], q[0], q[1], q[2], q[3],
     ])?)
-}
-
-/// Errors of one prediction against the truth.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
-pub struct PoseErrors {
-    /// Euclidean distance of the positions (m).
-    pub position: f64,
-    /// Geodesic angle between the rotations (rad, [0, pi]).
-    pub rotation: f64,
-    /// Yaw difference wrapped to [0, pi] (rad).
-    pub yaw: f64,
-    /// Yaw difference modulo the can's half-turn symmetry, [0, pi/2] (rad).
-    pub yaw_symmetric: f64,
-}
-
-impl PoseErrors {
-    pub fn between(estimate: &Pose, truth: &Pose) -> Self {
-        let yaw = angle_distance(estimate.yaw(), truth.yaw());
-        PoseErrors {
-            position: (estimate.translation() - truth.translation()).norm(),
-            rotation: estimate.rotation().angle_to(&truth.rotation()),
-            yaw,
-            yaw_symmetric: yaw.min(std::f64::consts::PI - yaw),
-        }
-    }
 }
 
 /// Means over a labelled set.

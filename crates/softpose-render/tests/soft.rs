@@ -273,3 +273,40 @@ fn bad_input_gives_errors_not_panics() {
         .to_string();
     assert!(e.contains("no triangles"), "{e}");
 }
+
+#[test]
+fn simplified_ycb_mesh_renders_like_the_full_one() {
+    let Some(m) = ycb() else { return };
+    let cfg = scene(160, 120);
+    let mut full_cfg = cfg.clone();
+    full_cfg.soft.max_triangles = 0;
+    let (mut lod, mut hard) = setup(&cfg, &m);
+    let (mut full, _) = setup(&full_cfg, &m);
+    assert_eq!(lod.model().source_triangles, m.triangles.len());
+    assert!(lod.model().triangles.len() <= cfg.soft.max_triangles && lod.model().lod_cell > 0.0);
+    assert_eq!(full.model().triangles.len(), m.triangles.len());
+    let poses = random_poses(4, 11, &cfg);
+    let a = lod.render(&poses).unwrap();
+    let b = full.render(&poses).unwrap();
+    let mut worst: f64 = 0.0;
+    let mut worst_vs_hard: f64 = 0.0;
+    for ((x, y), p) in a.iter().zip(&b).zip(&poses) {
+        // Over the whole image (the can covers about 3 % of it) and against the camera's render.
+        let d = x.to_rgba8().mean_l1(&y.to_rgba8()).unwrap();
+        let h = hard.render(Some(p)).unwrap();
+        let h = softpose_core::RgbaImage::new(h.width, h.height, h.data).unwrap();
+        let dh = x.to_rgba8().mean_l1(&lod.model().fit_observation(&h).unwrap()).unwrap();
+        let dfull = y.to_rgba8().mean_l1(&full.model().fit_observation(&h).unwrap()).unwrap();
+        worst = worst.max(d);
+        worst_vs_hard = worst_vs_hard.max(dh - dfull);
+    }
+    eprintln!(
+        "YCB {} -> {} triangles (cell {:.1} mm): mean abs difference to the full mesh's soft render at most {worst:.3} (0-255); \
+         distance to the camera render grows by at most {worst_vs_hard:.3}",
+        m.triangles.len(),
+        lod.model().triangles.len(),
+        lod.model().lod_cell * 1000.0
+    );
+    assert!(worst < 0.5, "{worst}");
+    assert!(worst_vs_hard < 0.25, "{worst_vs_hard}");
+}

@@ -14,6 +14,11 @@ pub struct Record {
     pub accepted: bool,
     pub divergent: bool,
     pub impossible: bool,
+    /// The chain's density and gradient evaluations so far, start included.
+    pub density_evals: usize,
+    pub grad_evals: usize,
+    /// Wall time since the run began, at the end of this iteration.
+    pub seconds: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -79,6 +84,9 @@ fn record(st: &Step) -> Record {
         accepted: st.accepted,
         divergent: st.divergent,
         impossible: st.impossible,
+        density_evals: 0,
+        grad_evals: 0,
+        seconds: 0.0,
     }
 }
 
@@ -92,6 +100,20 @@ pub fn run_chains(
     warmup: usize,
     steps: usize,
     rngs: &mut [Rng],
+) -> Vec<Chain> {
+    run_chains_until(kernels, d, x0, warmup, steps, rngs, &mut |_| false)
+}
+
+/// [`run_chains`] that also ends early, after any iteration at which `stop` (shown the chains so
+/// far) says so: how equal-budget comparisons cut runs at a render count or a wall time.
+pub fn run_chains_until(
+    kernels: &mut [&mut dyn Kernel],
+    d: &mut dyn Density,
+    x0: &[Vec<f64>],
+    warmup: usize,
+    steps: usize,
+    rngs: &mut [Rng],
+    stop: &mut dyn FnMut(&[Chain]) -> bool,
 ) -> Vec<Chain> {
     let t0 = std::time::Instant::now();
     let k = kernels.len();
@@ -153,12 +175,17 @@ pub fn run_chains(
             let ch = &mut chains[c];
             ch.density_evals += st.density_evals;
             ch.grad_evals += st.grad_evals;
+            let mut r = record(&st);
+            (r.density_evals, r.grad_evals, r.seconds) = (ch.density_evals, ch.grad_evals, t0.elapsed().as_secs_f64());
             if it < warmup {
-                ch.warmup.push(record(&st))
+                ch.warmup.push(r)
             } else {
-                ch.draws.push(record(&st))
+                ch.draws.push(r)
             }
             states[c] = st.state;
+        }
+        if stop(&chains) {
+            break;
         }
     }
     if warmup + steps == warmup {

@@ -13,7 +13,7 @@ pub mod diagnostics;
 pub mod kernels;
 pub mod target;
 
-pub use chain::{Chain, Record, run, run_chains};
+pub use chain::{Chain, Record, run, run_chains, run_chains_until};
 pub use kernels::{Hmc, Kernel, Mala, Mh, State, Step};
 pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 

@@ -27,7 +27,9 @@ pub enum Coordinates {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TargetStats {
     pub settles: usize,
+    /// Soft or raster evaluations; `gradients` of them also computed the pose gradient.
     pub renders: usize,
+    pub gradients: usize,
     pub out_of_bin: usize,
     pub cache_hits: usize,
     /// Points scored -infinity because the renderer failed (see `PoseTarget::last_error`).
@@ -38,6 +40,8 @@ pub struct TargetStats {
 struct Eval {
     log_p: f64,
     grad: Vec<f64>,
+    /// Whether `grad` was computed (a forward-only evaluation leaves it zero).
+    has_grad: bool,
     settled: Option<Pose>,
 }
 
@@ -56,6 +60,18 @@ pub enum Likelihood {
 impl Likelihood {
     pub fn has_gradient(&self) -> bool {
         matches!(self, Likelihood::Soft(_))
+    }
+
+    /// meanL1 only: the soft renderer's forward pass, or the raster image.
+    fn loss(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
+        match self {
+            Likelihood::Soft(r) => Ok(r
+                .loss(poses)?
+                .into_iter()
+                .map(|loss| LossGrad { loss, grad: [0.0; 6] })
+                .collect()),
+            Likelihood::Hard { .. } => self.loss_grad(poses),
+        }
     }
 
     fn loss_grad(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
@@ -123,6 +139,11 @@ impl PoseTarget {
         self.renderer.has_gradient()
     }
 
+    /// The renderer back, to score another observation without building it again.
+    pub fn into_likelihood(self) -> Likelihood {
+        self.renderer
+    }
+
     /// The pre-settle pose of coordinates `u`.
     pub fn pose(&self, u: &[f64]) -> Result<Pose> {
         match self.coords {
@@ -167,16 +188,21 @@ impl PoseTarget {
         Eval {
             log_p: -g.loss / self.tau,
             grad,
+            has_grad: true,
             settled: Some(settled),
         }
     }
 
     /// Settles every point not seen before, then scores all of them in one renderer call.
-    fn fill(&mut self, xs: &[Vec<f64>]) {
+    fn fill(&mut self, xs: &[Vec<f64>], with_grad: bool) {
         let mut todo: Vec<(Vec<u64>, Pose)> = vec![];
         for u in xs {
             let k = key(u);
-            if self.cache.contains_key(&k) {
+            if self
+                .cache
+                .get(&k)
+                .is_some_and(|e| e.has_grad || !with_grad || e.settled.is_none())
+            {
                 self.stats.cache_hits += 1;
                 continue;
             }
@@ -200,14 +226,19 @@ impl PoseTarget {
         }
         let poses: Vec<Pose> = todo.iter().map(|(_, p)| *p).collect();
         self.stats.renders += poses.len();
-        let results = self.renderer.loss_grad(&poses);
+        let results = if with_grad {
+            self.stats.gradients += poses.len();
+            self.renderer.loss_grad(&poses)
+        } else {
+            self.renderer.loss(&poses)
+        };
         if let Err(e) = &results {
             self.stats.render_errors += poses.len();
             self.last_error = Some(e.to_string());
         }
         for (i, (k, pose)) in todo.into_iter().enumerate() {
             let e = match &results {
-                Ok(lg) => self.eval_from(&lg[i], pose),
+                Ok(lg) => Eval { has_grad: with_grad, ..self.eval_from(&lg[i], pose) },
                 Err(_) => self.impossible(),
             };
             self.cache.insert(k, e);
@@ -218,12 +249,13 @@ impl PoseTarget {
         Eval {
             log_p: f64::NEG_INFINITY,
             grad: vec![0.0; self.dim()],
+            has_grad: true,
             settled: None,
         }
     }
 
-    fn eval(&mut self, u: &[f64]) -> Eval {
-        self.fill(&[u.to_vec()]);
+    fn eval(&mut self, u: &[f64], with_grad: bool) -> Eval {
+        self.fill(&[u.to_vec()], with_grad);
         self.cache[&key(u)].clone()
     }
 }
@@ -240,15 +272,15 @@ impl Density for PoseTarget {
         }
     }
     fn log_density(&mut self, x: &[f64]) -> f64 {
-        self.eval(x).log_p
+        self.eval(x, false).log_p
     }
     fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
-        let e = self.eval(x);
+        let e = self.eval(x, true);
         (e.log_p, e.grad)
     }
     /// Settles every new point, then renders all of them in one batch.
     fn evaluate_batch(&mut self, xs: &[Vec<f64>], with_grad: bool) -> Vec<(f64, Option<Vec<f64>>)> {
-        self.fill(xs);
+        self.fill(xs, with_grad);
         xs.iter()
             .map(|u| {
                 let e = &self.cache[&key(u)];

@@ -62,6 +62,8 @@ pub struct SoftRenderer {
     background: wgpu::Buffer,
     observed: wgpu::Buffer,
     has_observation: bool,
+    /// The observation at the soft size, for the forward-only loss.
+    observed_image: Option<RgbaImage>,
     tiles: (u32, u32),
     scratch: Option<Scratch>,
 }
@@ -147,6 +149,7 @@ impl SoftRenderer {
             ),
             observed: storage("soft observed", bytemuck::cast_slice(&blank)),
             has_observation: false,
+            observed_image: None,
             tiles,
             scratch: None,
             pipelines,
@@ -168,6 +171,7 @@ impl SoftRenderer {
             .queue
             .write_buffer(&self.observed, 0, bytemuck::cast_slice(&packed(&img)));
         self.has_observation = true;
+        self.observed_image = Some(img);
         Ok(())
     }
 
@@ -185,6 +189,28 @@ impl SoftRenderer {
             }));
         }
         Ok(out)
+    }
+
+    /// meanL1 against the observation without its gradient: the forward pass only, the loss
+    /// summed on the host (what a sampler that needs no gradient pays).
+    pub fn loss(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
+        let Some(obs) = self.observed_image.clone() else {
+            return Err(Error::Other("no observation set: call set_observation first".into()));
+        };
+        let scale = 255.0 / (3.0 * obs.width as f64 * obs.height as f64);
+        Ok(self
+            .render(poses)?
+            .iter()
+            .map(|img| {
+                let mut sum = 0.0f64;
+                for (c, o) in img.data.chunks_exact(4).zip(obs.data.chunks_exact(4)) {
+                    for k in 0..3 {
+                        sum += (c[k] as f64 - o[k] as f64 / 255.0).abs();
+                    }
+                }
+                sum * scale
+            })
+            .collect())
     }
 
     /// meanL1 against the observation and its pose gradient, for a batch of poses.

@@ -1,0 +1,288 @@
+//! Samplers against each other at equal budgets: the same scenes and starts, every run cut at the
+//! same render budget (a gradient evaluation counted at its measured cost in forward renders) or
+//! wall time, and the best-so-far error traced over the budget.
+
+use std::path::Path;
+
+use serde::Serialize;
+use softpose_core::metrics::PoseErrors;
+use softpose_core::rng;
+use softpose_sampler::Coordinates;
+use softpose_sampler::diagnostics::bulk_ess;
+
+use crate::plot::{Band, Panel, save_panels};
+use crate::refine::{RefineSettings, SamplerKind};
+use crate::workbench::{InitMode, Workbench};
+use crate::{Error, Result, stats};
+
+/// Yaw error (rad) and position error (m) a run must get under to count as converged.
+pub const YAW_TOLERANCE: f64 = 0.1;
+pub const POSITION_TOLERANCE: f64 = 0.003;
+const START_STREAM: u64 = 0x5354_4152_5400_0000;
+const CHAIN_SALT: u64 = 0x434f_4d50_4152_4500;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Budget {
+    /// Forward-render equivalents.
+    Renders(f64),
+    Seconds(f64),
+}
+
+impl Budget {
+    /// "500" (renders) or "20s" (seconds).
+    pub fn parse(s: &str) -> Result<Budget> {
+        let s = s.trim();
+        let (num, secs) = match s.strip_suffix('s') {
+            Some(n) => (n, true),
+            None => (s, false),
+        };
+        match num.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(if secs { Budget::Seconds(v) } else { Budget::Renders(v) }),
+            _ => Err(Error::Other(format!("--budget must be a positive number of renders (500) or seconds (20s), got {s:?}"))),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CompareConfig {
+    pub samplers: Vec<SamplerKind>,
+    pub trials: usize,
+    pub budget: Budget,
+    pub seed: u64,
+    pub warmup: usize,
+    pub tau: f64,
+    pub leapfrog: usize,
+    pub init: InitMode,
+    /// Hard cap on iterations per run.
+    pub max_steps: usize,
+}
+
+/// Measured cost of the likelihood at batch 1.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct CostModel {
+    pub forward_seconds: f64,
+    pub gradient_seconds: f64,
+    /// A gradient evaluation counts as this many forward renders.
+    pub gradient_cost: f64,
+}
+
+/// One row of traces.csv.
+#[derive(Clone, Debug, Serialize)]
+pub struct TraceRow {
+    pub sampler: SamplerKind,
+    pub trial: usize,
+    pub step: usize,
+    pub renders: f64,
+    pub seconds: f64,
+    pub best_l1: f64,
+    pub position_error: f64,
+    pub yaw_error: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    pub sampler: SamplerKind,
+    pub trial: usize,
+    pub start: PoseErrors,
+    pub last: PoseErrors,
+    pub renders: f64,
+    pub seconds: f64,
+    pub converged_renders: Option<f64>,
+    pub converged_seconds: Option<f64>,
+    pub acceptance: f64,
+    pub ess_per_second: f64,
+}
+
+pub struct CompareResult {
+    pub cost: CostModel,
+    pub rows: Vec<TraceRow>,
+    pub runs: Vec<RunSummary>,
+}
+
+fn render_equivalents(density: usize, grad: usize, cost: &CostModel) -> f64 {
+    (density.saturating_sub(grad)) as f64 + cost.gradient_cost * grad as f64
+}
+
+pub fn run(cfg: &CompareConfig, bench: &mut Workbench, mut on_run: impl FnMut(&RunSummary)) -> Result<CompareResult> {
+    if cfg.trials == 0 || cfg.samplers.is_empty() {
+        return Err(Error::Other("compare needs at least one trial and one sampler".into()));
+    }
+    // Cost of a gradient, measured on the first scene.
+    let (scene, observed) = bench.scene(cfg.seed, 0)?;
+    let (fwd, grad) = bench.measure_costs(&observed, &scene.settled.pose, 15)?;
+    let cost = CostModel { forward_seconds: fwd, gradient_seconds: grad, gradient_cost: grad / fwd };
+    let mut rows = Vec::new();
+    let mut runs = Vec::new();
+    for trial in 0..cfg.trials {
+        let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
+        let truth = scene.settled.pose;
+        let network = bench.estimator.estimate_one(&observed)?;
+        let start = bench.start(&network, cfg.init, &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64))?;
+        for &sampler in &cfg.samplers {
+            let settings = RefineSettings {
+                sampler,
+                warmup: cfg.warmup,
+                steps: cfg.max_steps,
+                chains: 1,
+                tau: cfg.tau,
+                leapfrog: cfg.leapfrog,
+                coordinates: Coordinates::Lying,
+            };
+            let budget = cfg.budget;
+            let mut stop = |chains: &[softpose_sampler::Chain]| {
+                let c = &chains[0];
+                let Some(last) = c.draws.last().or(c.warmup.last()) else { return false };
+                match budget {
+                    Budget::Renders(b) => render_equivalents(last.density_evals, last.grad_evals, &cost) >= b,
+                    Budget::Seconds(b) => last.seconds >= b,
+                }
+            };
+            let r = bench.refine(&observed, &start, &settings, cfg.seed ^ CHAIN_SALT ^ trial as u64, &mut stop)?;
+            let start_err = PoseErrors::between(&start, &truth);
+            rows.push(TraceRow {
+                sampler,
+                trial,
+                step: 0,
+                renders: 0.0,
+                seconds: 0.0,
+                best_l1: r.start_mean_l1,
+                position_error: start_err.position,
+                yaw_error: start_err.yaw,
+            });
+            let (mut conv_r, mut conv_s) = (None, None);
+            let mut last = start_err;
+            for t in &r.trace {
+                let e = PoseErrors::between(&t.best, &truth);
+                let renders = render_equivalents(t.density_evals, t.grad_evals, &cost);
+                if conv_r.is_none() && e.yaw < YAW_TOLERANCE && e.position < POSITION_TOLERANCE {
+                    conv_r = Some(renders);
+                    conv_s = Some(t.seconds);
+                }
+                rows.push(TraceRow {
+                    sampler,
+                    trial,
+                    step: t.iteration,
+                    renders,
+                    seconds: t.seconds,
+                    best_l1: t.best_mean_l1,
+                    position_error: e.position,
+                    yaw_error: e.yaw,
+                });
+                last = e;
+            }
+            let chain = &r.chains[0];
+            let yaw: Vec<f64> = chain.draws.iter().map(|d| d.x[2]).collect();
+            let ess = if yaw.len() >= 8 { bulk_ess(&[yaw]) } else { f64::NAN };
+            let end = r.trace.last();
+            let run = RunSummary {
+                sampler,
+                trial,
+                start: start_err,
+                last,
+                renders: end.map_or(0.0, |t| render_equivalents(t.density_evals, t.grad_evals, &cost)),
+                seconds: r.seconds,
+                converged_renders: conv_r,
+                converged_seconds: conv_s,
+                acceptance: chain.acceptance_rate(),
+                ess_per_second: ess / r.seconds.max(1e-9),
+            };
+            on_run(&run);
+            runs.push(run);
+        }
+    }
+    Ok(CompareResult { cost, rows, runs })
+}
+
+pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
+    let mut s = String::from("sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error\n");
+    for r in rows {
+        s += &format!(
+            "{},{},{},{:.3},{:.4},{:.6},{:.6},{:.6}\n",
+            r.sampler.name(),
+            r.trial,
+            r.step,
+            r.renders,
+            r.seconds,
+            r.best_l1,
+            r.position_error,
+            r.yaw_error
+        );
+    }
+    std::fs::write(path, s).map_err(|e| Error::Other(format!("cannot write {}: {e}", path.display())))
+}
+
+/// Markdown summary, one row per sampler.
+pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
+    let mut t = String::from(
+        "| sampler | runs | median final yaw error (rad) | median final position error (m) | converged | median renders to converge | median seconds to converge | acceptance | median ESS/s (yaw) |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for &s in &cfg.samplers {
+        let mine: Vec<&RunSummary> = runs.iter().filter(|r| r.sampler == s).collect();
+        let col = |f: &dyn Fn(&RunSummary) -> f64| mine.iter().map(|r| f(r)).collect::<Vec<f64>>();
+        let conv_r: Vec<f64> = mine.iter().filter_map(|r| r.converged_renders).collect();
+        let conv_s: Vec<f64> = mine.iter().filter_map(|r| r.converged_seconds).collect();
+        let fmt = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".into() };
+        t += &format!(
+            "| {} | {} | {} | {} | {}/{} | {} | {} | {} | {} |\n",
+            s.name(),
+            mine.len(),
+            fmt(stats::median(&col(&|r| r.last.yaw)), 3),
+            fmt(stats::median(&col(&|r| r.last.position)), 4),
+            conv_r.len(),
+            mine.len(),
+            fmt(stats::median(&conv_r), 0),
+            fmt(stats::median(&conv_s), 2),
+            fmt(stats::mean(&col(&|r| r.acceptance)), 2),
+            fmt(stats::median(&col(&|r| r.ess_per_second).into_iter().filter(|v| v.is_finite()).collect::<Vec<_>>()), 2),
+        );
+    }
+    t
+}
+
+/// Best-so-far value of each run at `grid` points of `x` (a step function; the start before the
+/// first step), then quartiles across runs.
+fn bands(cfg: &CompareConfig, rows: &[TraceRow], x: fn(&TraceRow) -> f64, y: fn(&TraceRow) -> f64, x_max: f64) -> Vec<Band> {
+    const POINTS: usize = 60;
+    cfg.samplers
+        .iter()
+        .map(|&s| {
+            let mut per_run: Vec<Vec<&TraceRow>> = vec![];
+            for trial in 0..cfg.trials {
+                let v: Vec<&TraceRow> = rows.iter().filter(|r| r.sampler == s && r.trial == trial).collect();
+                if !v.is_empty() {
+                    per_run.push(v);
+                }
+            }
+            let points = (0..=POINTS)
+                .map(|i| {
+                    let g = x_max * i as f64 / POINTS as f64;
+                    let vals: Vec<f64> = per_run
+                        .iter()
+                        .map(|run| y(run.iter().rev().find(|r| x(r) <= g).copied().unwrap_or(run[0])))
+                        .collect();
+                    (g, stats::quantile(&vals, 0.25), stats::median(&vals), stats::quantile(&vals, 0.75))
+                })
+                .collect();
+            Band { name: s.name().to_uppercase(), points }
+        })
+        .collect()
+}
+
+/// convergence.png: median and interquartile range of yaw error and best meanL1 against
+/// renders and against seconds.
+pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
+    let max_r = rows.iter().map(|r| r.renders).fold(0.0, f64::max);
+    let max_s = rows.iter().map(|r| r.seconds).fold(0.0, f64::max);
+    let (rx, sx): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.renders, |r| r.seconds);
+    let (yaw, l1): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.yaw_error, |r| r.best_l1);
+    let panel = |title: &str, xl: &str, yl: &str, b| Panel { title: title.into(), x_label: xl.into(), y_label: yl.into(), bands: b };
+    let panels = [
+        panel("yaw error of the best state", "renders (gradient at its measured cost)", "yaw error (rad)", bands(cfg, rows, rx, yaw, max_r)),
+        panel("yaw error of the best state", "seconds", "yaw error (rad)", bands(cfg, rows, sx, yaw, max_s)),
+        panel("best meanL1", "renders (gradient at its measured cost)", "meanL1 (0-255)", bands(cfg, rows, rx, l1, max_r)),
+        panel("best meanL1", "seconds", "meanL1 (0-255)", bands(cfg, rows, sx, l1, max_s)),
+    ];
+    save_panels(path, &panels, 2, (560, 380))
+}

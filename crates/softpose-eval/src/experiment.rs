@@ -1,0 +1,206 @@
+//! The write-up's experiment: per trial a fresh seeded scene, the network's start, refinement,
+//! and the errors before and after.
+
+use serde::{Deserialize, Serialize};
+use softpose_core::metrics::PoseErrors;
+use softpose_core::{Pose, RgbaImage, rng};
+use softpose_sampler::Coordinates;
+
+use crate::refine::{RefineSettings, SamplerKind};
+use crate::workbench::{InitMode, Workbench, vstack};
+use crate::{Result, stats};
+
+/// Starts further than this from the truth are counted apart in the table, as in the write-up.
+pub const FAR_START_M: f64 = 0.1;
+const START_STREAM: u64 = 0x5354_4152_5400_0000;
+const CHAIN_SALT: u64 = 0x4348_4149_4e00_0000;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ExperimentConfig {
+    pub trials: usize,
+    pub samplers: Vec<SamplerKind>,
+    /// Seeds the scenes (scene i is `generate(seed, i)`), the random start yaws and the chains.
+    pub seed: u64,
+    pub steps: usize,
+    pub warmup: usize,
+    pub tau: f64,
+    pub leapfrog: usize,
+    pub init: InitMode,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        ExperimentConfig {
+            trials: 50,
+            samplers: SamplerKind::ALL.to_vec(),
+            seed: 0,
+            steps: 100,
+            warmup: 20,
+            tau: 1.0,
+            leapfrog: 4,
+            init: InitMode::NetworkPosition,
+        }
+    }
+}
+
+/// One trial with one sampler.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrialRecord {
+    pub trial: usize,
+    pub sampler: SamplerKind,
+    pub truth: Pose,
+    pub network: Pose,
+    pub start: Pose,
+    pub refined: Pose,
+    pub network_errors: PoseErrors,
+    pub start_errors: PoseErrors,
+    pub refined_errors: PoseErrors,
+    pub start_mean_l1: f64,
+    pub refined_mean_l1: f64,
+    pub seconds: f64,
+    pub renders: usize,
+    pub gradients: usize,
+    pub acceptance: f64,
+}
+
+impl TrialRecord {
+    pub fn far_start(&self) -> bool {
+        self.start_errors.position > FAR_START_M
+    }
+}
+
+/// Panels for the figure: observed | start | refined of one trial.
+pub struct TrialImages {
+    pub observed: RgbaImage,
+    pub start: RgbaImage,
+    pub refined: RgbaImage,
+}
+
+/// Runs every trial for every sampler; `on_record` sees each record as it is made, with the
+/// images of the first three trials.
+pub fn run(cfg: &ExperimentConfig, bench: &mut Workbench, mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>)) -> Result<Vec<TrialRecord>> {
+    let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
+    for trial in 0..cfg.trials {
+        let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
+        let truth = scene.settled.pose;
+        let network = bench.estimator.estimate_one(&observed)?;
+        let start = bench.start(&network, cfg.init, &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64))?;
+        for &sampler in &cfg.samplers {
+            let settings = RefineSettings {
+                sampler,
+                warmup: cfg.warmup,
+                steps: cfg.steps,
+                chains: 1,
+                tau: cfg.tau,
+                leapfrog: cfg.leapfrog,
+                coordinates: Coordinates::Lying,
+            };
+            let r = bench.refine(&observed, &start, &settings, cfg.seed ^ CHAIN_SALT ^ trial as u64, &mut |_| false)?;
+            let rec = TrialRecord {
+                trial,
+                sampler,
+                truth,
+                network,
+                start,
+                refined: r.answer,
+                network_errors: PoseErrors::between(&network, &truth),
+                start_errors: PoseErrors::between(&start, &truth),
+                refined_errors: PoseErrors::between(&r.answer, &truth),
+                start_mean_l1: r.start_mean_l1,
+                refined_mean_l1: r.answer_mean_l1,
+                seconds: r.seconds,
+                renders: r.stats.renders,
+                gradients: r.stats.gradients,
+                acceptance: r.chains[0].acceptance_rate(),
+            };
+            let images = if trial < 3 {
+                Some(TrialImages {
+                    observed: observed.clone(),
+                    start: bench.hard.render(Some(&start))?,
+                    refined: bench.hard.render(Some(&r.answer))?,
+                })
+            } else {
+                None
+            };
+            on_record(&rec, images);
+            out.push(rec);
+        }
+    }
+    Ok(out)
+}
+
+/// Means of one sampler's records, over the trials whose start is within [`FAR_START_M`].
+#[derive(Clone, Debug, Serialize)]
+pub struct SamplerSummary {
+    pub sampler: SamplerKind,
+    pub trials: usize,
+    pub far_starts: usize,
+    pub start: PoseErrors,
+    pub refined: PoseErrors,
+    pub network: PoseErrors,
+    pub median_seconds: f64,
+    pub mean_acceptance: f64,
+}
+
+pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
+    let mut samplers: Vec<SamplerKind> = vec![];
+    for r in records {
+        if !samplers.contains(&r.sampler) {
+            samplers.push(r.sampler);
+        }
+    }
+    samplers
+        .into_iter()
+        .map(|s| {
+            let all: Vec<&TrialRecord> = records.iter().filter(|r| r.sampler == s).collect();
+            let near: Vec<&TrialRecord> = all.iter().copied().filter(|r| !r.far_start()).collect();
+            SamplerSummary {
+                sampler: s,
+                trials: near.len(),
+                far_starts: all.len() - near.len(),
+                start: PoseErrors::mean(near.iter().map(|r| &r.start_errors)),
+                refined: PoseErrors::mean(near.iter().map(|r| &r.refined_errors)),
+                network: PoseErrors::mean(all.iter().map(|r| &r.network_errors)),
+                median_seconds: stats::median(&all.iter().map(|r| r.seconds).collect::<Vec<_>>()),
+                mean_acceptance: stats::mean(&all.iter().map(|r| r.acceptance).collect::<Vec<_>>()),
+            }
+        })
+        .collect()
+}
+
+/// The Markdown table of the write-up's Table 1, one block of rows per sampler.
+pub fn table(summaries: &[SamplerSummary]) -> String {
+    let mut t = String::from(
+        "| sampler | | yaw error (rad) | yaw error mod pi (rad) | position error (m) | trials (start within 0.1 m) | starts > 0.1 m | median s/trial | acceptance |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for s in summaries {
+        t += &format!(
+            "| {} | start | {:.3} | {:.3} | {:.4} | {} | {} | | |\n",
+            s.sampler.name(),
+            s.start.yaw,
+            s.start.yaw_symmetric,
+            s.start.position,
+            s.trials,
+            s.far_starts
+        );
+        t += &format!(
+            "| {} | refined | {:.3} | {:.3} | {:.4} | {} | {} | {:.2} | {:.2} |\n",
+            s.sampler.name(),
+            s.refined.yaw,
+            s.refined.yaw_symmetric,
+            s.refined.position,
+            s.trials,
+            s.far_starts,
+            s.median_seconds,
+            s.mean_acceptance
+        );
+    }
+    t
+}
+
+/// Fig. 2 of the write-up: rows of observed | start | refined.
+pub fn figure(rows: &[TrialImages]) -> RgbaImage {
+    let rows: Vec<RgbaImage> = rows.iter().map(|r| RgbaImage::hstack(&[&r.observed, &r.start, &r.refined])).collect();
+    vstack(&rows)
+}

@@ -1,0 +1,178 @@
+//! Refining a start pose against an observation with one of the samplers.
+
+use serde::{Deserialize, Serialize};
+use softpose_core::{Pose, rng};
+use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, TargetStats, run_chains_until};
+
+use crate::{Error, Result};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SamplerKind {
+    /// Random-walk Metropolis-Hastings, the write-up's proposal.
+    Mh,
+    /// Metropolis-adjusted Langevin.
+    Mala,
+    /// Hamiltonian Monte Carlo.
+    Hmc,
+}
+
+impl SamplerKind {
+    pub const ALL: [SamplerKind; 3] = [SamplerKind::Mh, SamplerKind::Mala, SamplerKind::Hmc];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplerKind::Mh => "mh",
+            SamplerKind::Mala => "mala",
+            SamplerKind::Hmc => "hmc",
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<SamplerKind> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "mh" => Ok(SamplerKind::Mh),
+            "mala" => Ok(SamplerKind::Mala),
+            "hmc" => Ok(SamplerKind::Hmc),
+            other => Err(Error::Other(format!("unknown sampler {other:?}: use mh, mala or hmc"))),
+        }
+    }
+
+    /// A list like "mh,mala,hmc" or "all".
+    pub fn parse_list(s: &str) -> Result<Vec<SamplerKind>> {
+        if s.trim() == "all" {
+            return Ok(Self::ALL.to_vec());
+        }
+        let v = s.split(',').map(Self::parse).collect::<Result<Vec<_>>>()?;
+        if v.is_empty() {
+            return Err(Error::Other("no sampler given".into()));
+        }
+        Ok(v)
+    }
+}
+
+/// The kernel of a sampler with its default scales: lying (m, m, rad); full (m x3, rad x3).
+/// Full-mode MH moves translation or rotation with probability 1/2 each, translation with the
+/// write-up's variance 0.001 per axis and the rotation tangent with variance (pi/4) / 9 per axis.
+pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
+    let scale = match coords {
+        Coordinates::Lying => vec![0.003, 0.003, 0.1],
+        Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
+    };
+    match (kind, coords) {
+        (SamplerKind::Mh, Coordinates::Lying) => Box::new(Mh::write_up()),
+        (SamplerKind::Mh, Coordinates::Full) => {
+            let t = 0.001f64.sqrt();
+            let r = (std::f64::consts::PI / 4.0).sqrt() / 3.0;
+            Box::new(Mh { blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])] })
+        }
+        (SamplerKind::Mala, _) => Box::new(Mala::new(scale, 0.5)),
+        (SamplerKind::Hmc, _) => Box::new(Hmc::new(scale, 0.3, leapfrog)),
+    }
+}
+
+/// How to refine.
+#[derive(Clone, Debug, Serialize)]
+pub struct RefineSettings {
+    pub sampler: SamplerKind,
+    pub warmup: usize,
+    pub steps: usize,
+    pub chains: usize,
+    /// log p = -meanL1 / tau.
+    pub tau: f64,
+    pub leapfrog: usize,
+    #[serde(skip)]
+    pub coordinates: Coordinates,
+}
+
+impl RefineSettings {
+    pub fn validate(&self) -> Result<()> {
+        if self.steps == 0 || self.chains == 0 || self.leapfrog == 0 {
+            return Err(Error::Other("steps, chains and leapfrog must be at least 1".into()));
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0) {
+            return Err(Error::Other(format!("tau must be a positive number, got {}", self.tau)));
+        }
+        Ok(())
+    }
+}
+
+/// The best state so far after one iteration (all chains together).
+#[derive(Clone, Debug, Serialize)]
+pub struct TracePoint {
+    pub iteration: usize,
+    /// Evaluations so far, summed over chains: all of them, and those with a gradient.
+    pub density_evals: usize,
+    pub grad_evals: usize,
+    pub seconds: f64,
+    pub best_mean_l1: f64,
+    /// Settled pose of the best state.
+    pub best: Pose,
+}
+
+pub struct Refined {
+    /// Settled pose of the highest-density state: the answer.
+    pub answer: Pose,
+    pub answer_mean_l1: f64,
+    pub start_mean_l1: f64,
+    pub chains: Vec<Chain>,
+    pub stats: TargetStats,
+    pub seconds: f64,
+    pub trace: Vec<TracePoint>,
+}
+
+/// Runs the chains from `start` on `target` (which holds the observation); `stop` may end the
+/// run after any iteration.
+pub fn refine(
+    target: &mut PoseTarget,
+    start: &Pose,
+    s: &RefineSettings,
+    seed: u64,
+    stop: &mut dyn FnMut(&[Chain]) -> bool,
+) -> Result<Refined> {
+    s.validate()?;
+    let u0 = target.coordinates(start);
+    let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains).map(|_| kernel(s.sampler, s.leapfrog, s.coordinates)).collect();
+    let mut kernels: Vec<&mut dyn Kernel> = boxed.iter_mut().map(|k| k.as_mut() as &mut dyn Kernel).collect();
+    let mut rngs: Vec<_> = (0..s.chains).map(|c| rng::seeded(seed, c as u64)).collect();
+    let t0 = std::time::Instant::now();
+    let chains = run_chains_until(&mut kernels, target, &vec![u0.clone(); s.chains], s.warmup, s.steps, &mut rngs, stop);
+    let seconds = t0.elapsed().as_secs_f64();
+    if let Some(e) = &target.last_error {
+        return Err(Error::Other(format!("the renderer failed on {} proposals: {e}", target.stats.render_errors)));
+    }
+    let start_lp = softpose_sampler::Density::log_density(target, &u0);
+    let tau = s.tau;
+    // Best-so-far trace over iterations, all chains together.
+    let iterations = chains.iter().map(|c| c.warmup.len() + c.draws.len()).max().unwrap_or(0);
+    let mut trace = Vec::with_capacity(iterations);
+    let mut best: Option<(f64, Vec<f64>)> = start_lp.is_finite().then(|| (start_lp, u0.clone()));
+    for it in 0..iterations {
+        let (mut de, mut ge, mut secs) = (0, 0, 0.0f64);
+        for c in &chains {
+            if let Some(r) = c.warmup.iter().chain(&c.draws).nth(it) {
+                de += r.density_evals;
+                ge += r.grad_evals;
+                secs = secs.max(r.seconds);
+                if r.log_p.is_finite() && best.as_ref().is_none_or(|(lp, _)| r.log_p > *lp) {
+                    best = Some((r.log_p, r.x.clone()));
+                }
+            }
+        }
+        if let Some((lp, x)) = &best
+            && let Some(pose) = target.settled(x)
+        {
+            trace.push(TracePoint { iteration: it + 1, density_evals: de, grad_evals: ge, seconds: secs, best_mean_l1: -lp * tau, best: pose });
+        }
+    }
+    let (best_lp, best_x) = best.ok_or_else(|| Error::Other("every state of every chain left the bin; start closer to the object".into()))?;
+    let answer = target.settled(&best_x).ok_or_else(|| Error::Other("the best state has no settled pose".into()))?;
+    Ok(Refined {
+        answer,
+        answer_mean_l1: -best_lp * tau,
+        start_mean_l1: -start_lp * tau,
+        chains,
+        stats: target.stats,
+        seconds,
+        trace,
+    })
+}

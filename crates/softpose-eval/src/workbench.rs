@@ -1,0 +1,125 @@
+//! Everything one trial needs, built once: physics, the camera renderer (observations), the soft
+//! renderer (likelihood), the empty-bin background and the network.
+
+use std::sync::Arc;
+
+use softpose_assets::Mesh;
+use softpose_core::{Pose, RgbaImage, SceneConfig};
+use softpose_net::PoseEstimator;
+use softpose_physics::Physics;
+use softpose_physics::scene::Scene;
+use softpose_render::{Gpu, HardRenderer, SoftRenderer};
+use softpose_sampler::{Chain, Likelihood, PoseTarget};
+
+use crate::refine::{RefineSettings, Refined, refine};
+use crate::{Error, Result};
+
+/// Where a trial's chain starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitMode {
+    /// The network's full estimate, settled.
+    Network,
+    /// The network's position, lying at a uniform random yaw in [0, 2 pi), settled: the
+    /// write-up's main test.
+    NetworkPosition,
+}
+
+impl InitMode {
+    pub fn parse(s: &str) -> Result<InitMode> {
+        match s {
+            "network" => Ok(InitMode::Network),
+            "network-position" => Ok(InitMode::NetworkPosition),
+            o => Err(Error::Other(format!("unknown --init {o:?}: use network or network-position"))),
+        }
+    }
+}
+
+pub struct Workbench {
+    pub physics: Physics,
+    pub hard: HardRenderer,
+    soft: Option<SoftRenderer>,
+    pub background: RgbaImage,
+    pub estimator: PoseEstimator,
+}
+
+impl Workbench {
+    pub fn new(config: &SceneConfig, mesh: &Mesh, gpu: Arc<Gpu>, estimator: PoseEstimator) -> Result<Self> {
+        let physics = Physics::new(config)?;
+        let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
+        let background = hard.render(None)?;
+        let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
+        Ok(Workbench { physics, hard, soft: Some(soft), background, estimator })
+    }
+
+    /// Scene `index` of `seed` and the camera's image of it.
+    pub fn scene(&mut self, seed: u64, index: u64) -> Result<(Scene, RgbaImage)> {
+        let scene = self.physics.generate(seed, index)?;
+        let observed = self.hard.render(Some(&scene.settled.pose))?;
+        Ok((scene, observed))
+    }
+
+    /// The settled start for a network estimate. An estimate physics cannot settle (outside the
+    /// bin) is used as it is; the chain then settles its own proposals.
+    pub fn start(&self, network: &Pose, init: InitMode, rng: &mut impl rand::Rng) -> Result<Pose> {
+        let raw = match init {
+            InitMode::Network => *network,
+            InitMode::NetworkPosition => {
+                let t = network.translation();
+                let z = self.physics.config().resting_height() + self.physics.config().spawn.drop_height;
+                Pose::lying(t.x, t.y, z, rng.random_range(0.0..std::f64::consts::TAU))?
+            }
+        };
+        Ok(self.physics.settle(&raw).map(|s| s.pose).unwrap_or(raw))
+    }
+
+    /// Refines `start` against `observed` with the soft likelihood.
+    pub fn refine(&mut self, observed: &RgbaImage, start: &Pose, s: &RefineSettings, seed: u64, stop: &mut dyn FnMut(&[Chain]) -> bool) -> Result<Refined> {
+        let mut soft = self.soft.take().ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
+        if let Err(e) = soft.set_observation(observed) {
+            self.soft = Some(soft);
+            return Err(e.into());
+        }
+        let mut target = PoseTarget::new(self.physics.clone(), Likelihood::Soft(soft), s.tau, s.coordinates, *start)?;
+        let out = refine(&mut target, start, s, seed, stop);
+        if let Likelihood::Soft(r) = target.into_likelihood() {
+            self.soft = Some(r);
+        }
+        out
+    }
+
+    /// Seconds per evaluation of the soft likelihood at batch 1 on `observed` near `pose`:
+    /// (forward only, with gradient), medians of `n` calls each.
+    pub fn measure_costs(&mut self, observed: &RgbaImage, pose: &Pose, n: usize) -> Result<(f64, f64)> {
+        let soft = self.soft.as_mut().ok_or_else(|| Error::Other("no soft renderer".into()))?;
+        soft.set_observation(observed)?;
+        let mut fwd = Vec::new();
+        let mut grad = Vec::new();
+        for _ in 0..n {
+            let t = std::time::Instant::now();
+            soft.loss(std::slice::from_ref(pose))?;
+            fwd.push(t.elapsed().as_secs_f64());
+            let t = std::time::Instant::now();
+            soft.loss_grad(std::slice::from_ref(pose))?;
+            grad.push(t.elapsed().as_secs_f64());
+        }
+        Ok((crate::stats::median(&fwd), crate::stats::median(&grad)))
+    }
+}
+
+/// Images stacked top to bottom (widths must match; narrower rows are padded black).
+pub fn vstack(rows: &[RgbaImage]) -> RgbaImage {
+    let w = rows.iter().map(|r| r.width).max().unwrap_or(0);
+    let h: u32 = rows.iter().map(|r| r.height).sum();
+    let mut out = RgbaImage::filled(w, h, [0, 0, 0, 255]);
+    let mut y0 = 0;
+    for r in rows {
+        for y in 0..r.height {
+            let src = &r.data[(4 * y * r.width) as usize..(4 * (y + 1) * r.width) as usize];
+            let o = (4 * (y0 + y) * w) as usize;
+            out.data[o..o + src.len()].copy_from_slice(src);
+        }
+        y0 += r.height;
+    }
+    out
+}

@@ -45,23 +45,44 @@ fn files(dir: &Path) -> Vec<PathBuf> {
 }
 
 #[test]
-fn demo_writes_image_and_pose() {
+fn demo_runs_the_whole_pipeline() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let stdout = ok(&["demo", "--seed", "3", "--out", s(&out)]);
-    assert!(stdout.contains("true pose"), "{stdout}");
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
-    assert_eq!(scene["pose"].as_array().unwrap().len(), 7);
-    assert!(scene["pose"][3].as_f64().unwrap() >= 0.0, "qw >= 0");
-    for f in ["observed.png", "background.png"] {
-        let img = softpose_core::RgbaImage::load_png(&out.join(f)).unwrap();
-        assert_eq!((img.width, img.height), (320, 240));
+    let stdout = ok(&[
+        "demo",
+        "--seed",
+        "3",
+        "--steps",
+        "20",
+        "--warmup",
+        "5",
+        "--out",
+        s(&out),
+    ]);
+    for want in [
+        "true pose",
+        "network pose",
+        "refined pose",
+        "position error",
+    ] {
+        assert!(stdout.contains(want), "{want}: {stdout}");
     }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
+    for k in ["truth", "network", "start", "refined"] {
+        assert_eq!(r[k].as_array().unwrap().len(), 7, "{k}");
+        assert!(r[k][3].as_f64().unwrap() >= 0.0, "qw >= 0");
+    }
+    // The shipped network puts the can within a few centimetres.
+    assert!(
+        r["errors"]["network"]["position"].as_f64().unwrap() < 0.05,
+        "{r}"
+    );
+    let panel = softpose_core::RgbaImage::load_png(&out.join("panel.png")).unwrap();
+    assert_eq!((panel.width, panel.height), (3 * 320, 240));
     // A second run into the same folder must not silently overwrite it.
     let e = fails(&["demo", "--seed", "3", "--out", s(&out)]);
     assert!(e.contains("not empty") && e.contains("--force"), "{e}");
-    ok(&["demo", "--seed", "3", "--out", s(&out), "--force"]);
 }
 
 #[test]
@@ -199,18 +220,37 @@ fn bad_input_fails_with_clear_errors() {
 }
 
 #[test]
-fn same_seed_same_scene() {
+fn same_seed_same_result() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a");
     let b = dir.path().join("b");
-    ok(&["demo", "--seed", "42", "--out", s(&a)]);
-    ok(&["demo", "--seed", "42", "--out", s(&b)]);
-    for f in ["observed.png", "scene.json"] {
-        assert_eq!(
-            std::fs::read(a.join(f)).unwrap(),
-            std::fs::read(b.join(f)).unwrap(),
-            "{f}"
-        );
+    let args = |o: &Path| {
+        vec![
+            "demo".to_string(),
+            "--seed".into(),
+            "42".into(),
+            "--steps".into(),
+            "15".into(),
+            "--warmup".into(),
+            "5".into(),
+            "--out".into(),
+            s(o).into(),
+        ]
+    };
+    for o in [&a, &b] {
+        let v = args(o);
+        ok(&v.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+    assert_eq!(
+        std::fs::read(a.join("observed.png")).unwrap(),
+        std::fs::read(b.join("observed.png")).unwrap()
+    );
+    let ja: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("result.json")).unwrap()).unwrap();
+    let jb: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("result.json")).unwrap()).unwrap();
+    for k in ["truth", "network", "start", "refined", "mean_l1", "renders"] {
+        assert_eq!(ja[k], jb[k], "{k}");
     }
 }
 
@@ -257,10 +297,20 @@ fn refine_switches_samplers_and_rejects_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let demo = d.join("demo");
-    ok(&["demo", "--seed", "4", "--out", s(&demo)]);
+    ok(&[
+        "demo",
+        "--seed",
+        "4",
+        "--steps",
+        "2",
+        "--warmup",
+        "0",
+        "--out",
+        s(&demo),
+    ]);
     let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(demo.join("scene.json")).unwrap()).unwrap();
-    let truth: Vec<f64> = scene["pose"]
+        serde_json::from_str(&std::fs::read_to_string(demo.join("result.json")).unwrap()).unwrap();
+    let truth: Vec<f64> = scene["truth"]
         .as_array()
         .unwrap()
         .iter()
@@ -407,4 +457,299 @@ fn refine_switches_samplers_and_rejects_bad_input() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("mh, mala, hmc"));
+}
+
+/// A network trained for one epoch on 24 images at 16x12: tiny, but a real checkpoint.
+fn tiny_checkpoint() -> PathBuf {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    let dir = DIR.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        ok(&[
+            "generate",
+            "--count",
+            "24",
+            "--seed",
+            "5",
+            "--out",
+            s(&d.path().join("train")),
+        ]);
+        ok(&[
+            "generate",
+            "--count",
+            "8",
+            "--seed",
+            "6",
+            "--out",
+            s(&d.path().join("val")),
+        ]);
+        let out = ok(&[
+            "train",
+            "--data",
+            s(&d.path().join("train")),
+            "--val",
+            s(&d.path().join("val")),
+            "--epochs",
+            "2",
+            "--size",
+            "16x12",
+            "--seed",
+            "1",
+            "--out",
+            s(&d.path().join("net")),
+        ]);
+        assert!(out.contains("epoch  2"), "{out}");
+        d
+    });
+    dir.path().join("net/posenet.json")
+}
+
+#[test]
+fn train_writes_a_checkpoint_and_estimate_reads_it() {
+    let ck = tiny_checkpoint();
+    let log = std::fs::read_to_string(ck.with_file_name("train_log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 3, "{log}");
+    assert!(
+        log.starts_with("epoch,train_loss,val_loss,val_position_error_m"),
+        "{log}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    ok(&[
+        "render",
+        "--pose",
+        "0.01,0.02,0.034,0.5,0.5,-0.5,-0.5",
+        "--out",
+        s(&dir.path().join("obs.png")),
+    ]);
+    let est = ok(&[
+        "estimate",
+        "--observed",
+        s(&dir.path().join("obs.png")),
+        "--checkpoint",
+        s(&ck),
+    ]);
+    let v: Vec<f64> = est.trim().split(',').map(|x| x.parse().unwrap()).collect();
+    assert_eq!(v.len(), 7, "{est}");
+    let q = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+    assert!((q - 1.0).abs() < 1e-6 && v[3] >= 0.0, "{est}");
+    // The write-up's variant: the network's position, the can lying at a random yaw.
+    let pos = ok(&[
+        "estimate",
+        "--observed",
+        s(&dir.path().join("obs.png")),
+        "--checkpoint",
+        s(&ck),
+        "--position-only",
+    ]);
+    let p: Vec<f64> = pos.trim().split(',').map(|x| x.parse().unwrap()).collect();
+    assert_eq!(&p[..2], &v[..2]);
+    let pose = softpose_core::Pose::from_vec7(&p).unwrap();
+    assert!(pose.tilt() < 1e-6, "lying: {pos}");
+
+    // Bad input: a missing checkpoint, an image of the wrong size, nonsense training flags.
+    let e = fails(&[
+        "estimate",
+        "--observed",
+        s(&dir.path().join("obs.png")),
+        "--checkpoint",
+        s(&dir.path().join("none.json")),
+    ]);
+    assert!(
+        e.contains("none.json") && e.contains("softpose train"),
+        "{e}"
+    );
+    softpose_core::RgbaImage::filled(100, 80, [0, 0, 0, 255])
+        .save_png(&dir.path().join("small.png"))
+        .unwrap();
+    let e = fails(&[
+        "estimate",
+        "--observed",
+        s(&dir.path().join("small.png")),
+        "--checkpoint",
+        s(&ck),
+    ]);
+    assert!(e.contains("100x80") && e.contains("320x240"), "{e}");
+    let e = fails(&[
+        "train",
+        "--data",
+        s(&dir.path()),
+        "--val",
+        s(&dir.path()),
+        "--size",
+        "80by60",
+        "--out",
+        s(&dir.path().join("n")),
+    ]);
+    assert!(e.contains("--size"), "{e}");
+    let e = fails(&[
+        "train",
+        "--data",
+        s(&dir.path().join("nothing")),
+        "--val",
+        s(&dir.path()),
+        "--out",
+        s(&dir.path().join("n2")),
+    ]);
+    assert!(e.contains("labels.jsonl"), "{e}");
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn experiment_table_matches_its_records_and_repeats() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |o: &str| {
+        ok(&[
+            "experiment",
+            "--trials",
+            "3",
+            "--sampler",
+            "mh,mala",
+            "--steps",
+            "6",
+            "--warmup",
+            "2",
+            "--seed",
+            "9",
+            "--out",
+            s(&dir.path().join(o)),
+        ])
+    };
+    run("a");
+    run("b");
+    let a = dir.path().join("a");
+    let j = json(&a.join("trials.json"));
+    let trials = j["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 6);
+    let table = std::fs::read_to_string(a.join("table.md")).unwrap();
+    for sampler in ["mh", "mala"] {
+        let mine: Vec<&serde_json::Value> = trials
+            .iter()
+            .filter(|t| {
+                t["sampler"] == sampler && t["start_errors"]["position"].as_f64().unwrap() <= 0.1
+            })
+            .collect();
+        assert!(!mine.is_empty());
+        let mean = |k: &str, f: &str| {
+            mine.iter().map(|t| t[k][f].as_f64().unwrap()).sum::<f64>() / mine.len() as f64
+        };
+        let row = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {sampler} | refined")))
+            .unwrap();
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!(
+            cells[3],
+            format!("{:.3}", mean("refined_errors", "yaw")),
+            "{row}"
+        );
+        assert_eq!(
+            cells[4],
+            format!("{:.3}", mean("refined_errors", "yaw_symmetric")),
+            "{row}"
+        );
+        assert_eq!(
+            cells[5],
+            format!("{:.4}", mean("refined_errors", "position")),
+            "{row}"
+        );
+        let srow = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {sampler} | start")))
+            .unwrap();
+        let scells: Vec<&str> = srow.split('|').map(str::trim).collect();
+        assert_eq!(
+            scells[3],
+            format!("{:.3}", mean("start_errors", "yaw")),
+            "{srow}"
+        );
+    }
+    // Same seed, same trials (wall times aside).
+    let strip = |v: &serde_json::Value| {
+        v["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| {
+                (
+                    t["truth"].clone(),
+                    t["start"].clone(),
+                    t["refined"].clone(),
+                    t["refined_mean_l1"].clone(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&j), strip(&json(&dir.path().join("b/trials.json"))));
+    let fig = softpose_core::RgbaImage::load_png(&a.join("figure.png")).unwrap();
+    assert_eq!((fig.width, fig.height), (3 * 320, 3 * 240));
+}
+
+#[test]
+fn compare_cuts_every_sampler_at_the_same_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("c");
+    let stdout = ok(&[
+        "compare",
+        "--samplers",
+        "mh,mala,hmc",
+        "--trials",
+        "2",
+        "--budget",
+        "40",
+        "--warmup",
+        "3",
+        "--out",
+        s(&out),
+    ]);
+    assert!(stdout.contains("a gradient counts as"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("traces.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error"
+    );
+    let runs = json(&out.join("runs.json"));
+    let cost = runs["cost"]["gradient_cost"].as_f64().unwrap();
+    assert!(cost > 0.5 && cost < 20.0, "{cost}");
+    let mut last: std::collections::HashMap<(String, String), (f64, f64)> = Default::default();
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        let (renders, best) = (c[3].parse::<f64>().unwrap(), c[5].parse::<f64>().unwrap());
+        let e = last
+            .entry((c[0].into(), c[1].into()))
+            .or_insert((0.0, f64::INFINITY));
+        // Best-so-far never gets worse; renders only grow.
+        assert!(best <= e.1 + 1e-12 && renders >= e.0, "{l}");
+        *e = (renders, best);
+    }
+    assert_eq!(last.len(), 6);
+    for ((sampler, _), (renders, _)) in &last {
+        // Each run stops at the first iteration past the budget: at most one iteration over.
+        // Two chains (the default) advance per iteration.
+        let step = 2.0 * match sampler.as_str() {
+            "mh" => 1.0,
+            "mala" => cost,
+            _ => 4.0 * cost,
+        };
+        assert!(
+            *renders >= 40.0 && *renders < 40.0 + step + 1e-9,
+            "{sampler}: {renders}"
+        );
+    }
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    for sampler in ["mh", "mala", "hmc"] {
+        assert!(summary.contains(&format!("| {sampler} | 2 |")), "{summary}");
+    }
+    let png = softpose_core::RgbaImage::load_png(&out.join("convergence.png")).unwrap();
+    assert_eq!((png.width, png.height), (1120, 760));
+    let e = fails(&[
+        "compare",
+        "--budget",
+        "lots",
+        "--out",
+        s(&dir.path().join("d")),
+    ]);
+    assert!(e.contains("--budget"), "{e}");
 }

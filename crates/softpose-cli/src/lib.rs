@@ -35,18 +35,9 @@ pub struct SceneArgs {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// The main job on the embedded default: make one seeded scene, write its image and pose.
-    Demo {
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, default_value = "softpose-demo")]
-        out: PathBuf,
-        /// Overwrite a non-empty output folder.
-        #[arg(long)]
-        force: bool,
-        #[command(flatten)]
-        scene: SceneArgs,
-    },
+    /// The main job on the embedded default: one seeded scene, the shipped network's estimate,
+    /// refinement, the errors and the observed | start | refined panel.
+    Demo(commands::demo::Args),
     /// Write a dataset: images, the write-up's 7-vector labels and the BOP layout.
     Generate {
         #[arg(long)]
@@ -89,6 +80,10 @@ pub enum Command {
     Train(commands::train::Args),
     /// The network's pose estimate for a camera image.
     Estimate(commands::estimate::Args),
+    /// The write-up's experiment: fresh scenes, network starts, refinement, errors before and after.
+    Experiment(commands::experiment::Args),
+    /// Samplers at equal budgets on the same scenes and starts: traces, summary and plots.
+    Compare(commands::compare::Args),
     /// Settle a pose with physics and print the resting pose.
     Settle {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
@@ -123,12 +118,7 @@ pub enum CoordinateKind {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Demo {
-            seed,
-            out,
-            force,
-            scene,
-        } => commands::demo::run(&scene, seed, &out, force),
+        Command::Demo(args) => commands::demo::run(&args),
         Command::Generate {
             count,
             seed,
@@ -148,6 +138,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
         Command::Refine(args) => commands::refine::run(&args),
         Command::Train(args) => commands::train::run(&args),
+        Command::Experiment(args) => commands::experiment::run(&args),
+        Command::Compare(args) => commands::compare::run(&args),
         Command::Estimate(args) => commands::estimate::run(&args),
     }
 }

@@ -38,8 +38,14 @@ impl Budget {
             None => (s, false),
         };
         match num.parse::<f64>() {
-            Ok(v) if v.is_finite() && v > 0.0 => Ok(if secs { Budget::Seconds(v) } else { Budget::Renders(v) }),
-            _ => Err(Error::Other(format!("--budget must be a positive number of renders (500) or seconds (20s), got {s:?}"))),
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(if secs {
+                Budget::Seconds(v)
+            } else {
+                Budget::Renders(v)
+            }),
+            _ => Err(Error::Other(format!(
+                "--budget must be a positive number of renders (500) or seconds (20s), got {s:?}"
+            ))),
         }
     }
 }
@@ -53,6 +59,10 @@ pub struct CompareConfig {
     pub warmup: usize,
     pub tau: f64,
     pub leapfrog: usize,
+    /// Probability of a half-turn yaw jump per iteration.
+    pub jump: f64,
+    /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
+    pub chains: usize,
     pub init: InitMode,
     /// Hard cap on iterations per run.
     pub max_steps: usize,
@@ -104,41 +114,68 @@ fn render_equivalents(density: usize, grad: usize, cost: &CostModel) -> f64 {
     (density.saturating_sub(grad)) as f64 + cost.gradient_cost * grad as f64
 }
 
-pub fn run(cfg: &CompareConfig, bench: &mut Workbench, mut on_run: impl FnMut(&RunSummary)) -> Result<CompareResult> {
+pub fn run(
+    cfg: &CompareConfig,
+    bench: &mut Workbench,
+    mut on_run: impl FnMut(&RunSummary),
+) -> Result<CompareResult> {
     if cfg.trials == 0 || cfg.samplers.is_empty() {
-        return Err(Error::Other("compare needs at least one trial and one sampler".into()));
+        return Err(Error::Other(
+            "compare needs at least one trial and one sampler".into(),
+        ));
     }
     // Cost of a gradient, measured on the first scene.
     let (scene, observed) = bench.scene(cfg.seed, 0)?;
     let (fwd, grad) = bench.measure_costs(&observed, &scene.settled.pose, 15)?;
-    let cost = CostModel { forward_seconds: fwd, gradient_seconds: grad, gradient_cost: grad / fwd };
+    let cost = CostModel {
+        forward_seconds: fwd,
+        gradient_seconds: grad,
+        gradient_cost: grad / fwd,
+    };
     let mut rows = Vec::new();
     let mut runs = Vec::new();
     for trial in 0..cfg.trials {
         let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
         let truth = scene.settled.pose;
         let network = bench.estimator.estimate_one(&observed)?;
-        let start = bench.start(&network, cfg.init, &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64))?;
+        let start = bench.start(
+            &network,
+            cfg.init,
+            &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64),
+        )?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
                 warmup: cfg.warmup,
                 steps: cfg.max_steps,
-                chains: 1,
+                chains: cfg.chains,
                 tau: cfg.tau,
                 leapfrog: cfg.leapfrog,
+                jump: cfg.jump,
                 coordinates: Coordinates::Lying,
             };
             let budget = cfg.budget;
             let mut stop = |chains: &[softpose_sampler::Chain]| {
-                let c = &chains[0];
-                let Some(last) = c.draws.last().or(c.warmup.last()) else { return false };
+                let (mut de, mut ge, mut secs) = (0, 0, 0.0f64);
+                for c in chains {
+                    if let Some(last) = c.draws.last().or(c.warmup.last()) {
+                        de += last.density_evals;
+                        ge += last.grad_evals;
+                        secs = secs.max(last.seconds);
+                    }
+                }
                 match budget {
-                    Budget::Renders(b) => render_equivalents(last.density_evals, last.grad_evals, &cost) >= b,
-                    Budget::Seconds(b) => last.seconds >= b,
+                    Budget::Renders(b) => render_equivalents(de, ge, &cost) >= b,
+                    Budget::Seconds(b) => secs >= b,
                 }
             };
-            let r = bench.refine(&observed, &start, &settings, cfg.seed ^ CHAIN_SALT ^ trial as u64, &mut stop)?;
+            let r = bench.refine(
+                &observed,
+                &start,
+                &settings,
+                cfg.seed ^ CHAIN_SALT ^ trial as u64,
+                &mut stop,
+            )?;
             let start_err = PoseErrors::between(&start, &truth);
             rows.push(TraceRow {
                 sampler,
@@ -171,20 +208,30 @@ pub fn run(cfg: &CompareConfig, bench: &mut Workbench, mut on_run: impl FnMut(&R
                 });
                 last = e;
             }
-            let chain = &r.chains[0];
-            let yaw: Vec<f64> = chain.draws.iter().map(|d| d.x[2]).collect();
-            let ess = if yaw.len() >= 8 { bulk_ess(&[yaw]) } else { f64::NAN };
+            // ESS of yaw per chain, summed: the chains start in different basins on purpose, so
+            // a pooled (R-hat style) estimate would measure that instead of mixing.
+            let ess: f64 = r
+                .chains
+                .iter()
+                .map(|c| {
+                    let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[2]).collect();
+                    if yaw.len() >= 8 { bulk_ess(&[yaw]) } else { f64::NAN }
+                })
+                .sum();
+            let acceptance = stats::mean(&r.chains.iter().map(|c| c.acceptance_rate()).collect::<Vec<_>>());
             let end = r.trace.last();
             let run = RunSummary {
                 sampler,
                 trial,
                 start: start_err,
                 last,
-                renders: end.map_or(0.0, |t| render_equivalents(t.density_evals, t.grad_evals, &cost)),
+                renders: end.map_or(0.0, |t| {
+                    render_equivalents(t.density_evals, t.grad_evals, &cost)
+                }),
                 seconds: r.seconds,
                 converged_renders: conv_r,
                 converged_seconds: conv_s,
-                acceptance: chain.acceptance_rate(),
+                acceptance,
                 ess_per_second: ess / r.seconds.max(1e-9),
             };
             on_run(&run);
@@ -195,7 +242,8 @@ pub fn run(cfg: &CompareConfig, bench: &mut Workbench, mut on_run: impl FnMut(&R
 }
 
 pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
-    let mut s = String::from("sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error\n");
+    let mut s =
+        String::from("sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error\n");
     for r in rows {
         s += &format!(
             "{},{},{},{:.3},{:.4},{:.6},{:.6},{:.6}\n",
@@ -209,7 +257,8 @@ pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
             r.yaw_error
         );
     }
-    std::fs::write(path, s).map_err(|e| Error::Other(format!("cannot write {}: {e}", path.display())))
+    std::fs::write(path, s)
+        .map_err(|e| Error::Other(format!("cannot write {}: {e}", path.display())))
 }
 
 /// Markdown summary, one row per sampler.
@@ -223,7 +272,13 @@ pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
         let col = |f: &dyn Fn(&RunSummary) -> f64| mine.iter().map(|r| f(r)).collect::<Vec<f64>>();
         let conv_r: Vec<f64> = mine.iter().filter_map(|r| r.converged_renders).collect();
         let conv_s: Vec<f64> = mine.iter().filter_map(|r| r.converged_seconds).collect();
-        let fmt = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".into() };
+        let fmt = |v: f64, d: usize| {
+            if v.is_finite() {
+                format!("{v:.d$}")
+            } else {
+                "-".into()
+            }
+        };
         t += &format!(
             "| {} | {} | {} | {} | {}/{} | {} | {} | {} | {} |\n",
             s.name(),
@@ -235,7 +290,15 @@ pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
             fmt(stats::median(&conv_r), 0),
             fmt(stats::median(&conv_s), 2),
             fmt(stats::mean(&col(&|r| r.acceptance)), 2),
-            fmt(stats::median(&col(&|r| r.ess_per_second).into_iter().filter(|v| v.is_finite()).collect::<Vec<_>>()), 2),
+            fmt(
+                stats::median(
+                    &col(&|r| r.ess_per_second)
+                        .into_iter()
+                        .filter(|v| v.is_finite())
+                        .collect::<Vec<_>>()
+                ),
+                2
+            ),
         );
     }
     t
@@ -243,14 +306,23 @@ pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
 
 /// Best-so-far value of each run at `grid` points of `x` (a step function; the start before the
 /// first step), then quartiles across runs.
-fn bands(cfg: &CompareConfig, rows: &[TraceRow], x: fn(&TraceRow) -> f64, y: fn(&TraceRow) -> f64, x_max: f64) -> Vec<Band> {
+fn bands(
+    cfg: &CompareConfig,
+    rows: &[TraceRow],
+    x: fn(&TraceRow) -> f64,
+    y: fn(&TraceRow) -> f64,
+    x_max: f64,
+) -> Vec<Band> {
     const POINTS: usize = 60;
     cfg.samplers
         .iter()
         .map(|&s| {
             let mut per_run: Vec<Vec<&TraceRow>> = vec![];
             for trial in 0..cfg.trials {
-                let v: Vec<&TraceRow> = rows.iter().filter(|r| r.sampler == s && r.trial == trial).collect();
+                let v: Vec<&TraceRow> = rows
+                    .iter()
+                    .filter(|r| r.sampler == s && r.trial == trial)
+                    .collect();
                 if !v.is_empty() {
                     per_run.push(v);
                 }
@@ -260,12 +332,27 @@ fn bands(cfg: &CompareConfig, rows: &[TraceRow], x: fn(&TraceRow) -> f64, y: fn(
                     let g = x_max * i as f64 / POINTS as f64;
                     let vals: Vec<f64> = per_run
                         .iter()
-                        .map(|run| y(run.iter().rev().find(|r| x(r) <= g).copied().unwrap_or(run[0])))
+                        .map(|run| {
+                            y(run
+                                .iter()
+                                .rev()
+                                .find(|r| x(r) <= g)
+                                .copied()
+                                .unwrap_or(run[0]))
+                        })
                         .collect();
-                    (g, stats::quantile(&vals, 0.25), stats::median(&vals), stats::quantile(&vals, 0.75))
+                    (
+                        g,
+                        stats::quantile(&vals, 0.25),
+                        stats::median(&vals),
+                        stats::quantile(&vals, 0.75),
+                    )
                 })
                 .collect();
-            Band { name: s.name().to_uppercase(), points }
+            Band {
+                name: s.name().to_uppercase(),
+                points,
+            }
         })
         .collect()
 }
@@ -277,12 +364,37 @@ pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
     let max_s = rows.iter().map(|r| r.seconds).fold(0.0, f64::max);
     let (rx, sx): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.renders, |r| r.seconds);
     let (yaw, l1): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.yaw_error, |r| r.best_l1);
-    let panel = |title: &str, xl: &str, yl: &str, b| Panel { title: title.into(), x_label: xl.into(), y_label: yl.into(), bands: b };
+    let panel = |title: &str, xl: &str, yl: &str, b| Panel {
+        title: title.into(),
+        x_label: xl.into(),
+        y_label: yl.into(),
+        bands: b,
+    };
     let panels = [
-        panel("yaw error of the best state", "renders (gradient at its measured cost)", "yaw error (rad)", bands(cfg, rows, rx, yaw, max_r)),
-        panel("yaw error of the best state", "seconds", "yaw error (rad)", bands(cfg, rows, sx, yaw, max_s)),
-        panel("best meanL1", "renders (gradient at its measured cost)", "meanL1 (0-255)", bands(cfg, rows, rx, l1, max_r)),
-        panel("best meanL1", "seconds", "meanL1 (0-255)", bands(cfg, rows, sx, l1, max_s)),
+        panel(
+            "yaw error of the best state",
+            "renders (gradient at its measured cost)",
+            "yaw error (rad)",
+            bands(cfg, rows, rx, yaw, max_r),
+        ),
+        panel(
+            "yaw error of the best state",
+            "seconds",
+            "yaw error (rad)",
+            bands(cfg, rows, sx, yaw, max_s),
+        ),
+        panel(
+            "best meanL1",
+            "renders (gradient at its measured cost)",
+            "meanL1 (0-255)",
+            bands(cfg, rows, rx, l1, max_r),
+        ),
+        panel(
+            "best meanL1",
+            "seconds",
+            "meanL1 (0-255)",
+            bands(cfg, rows, sx, l1, max_s),
+        ),
     ];
     save_panels(path, &panels, 2, (560, 380))
 }

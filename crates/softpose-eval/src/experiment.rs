@@ -25,6 +25,10 @@ pub struct ExperimentConfig {
     pub warmup: usize,
     pub tau: f64,
     pub leapfrog: usize,
+    /// Probability of a half-turn yaw jump per iteration.
+    pub jump: f64,
+    /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
+    pub chains: usize,
     pub init: InitMode,
 }
 
@@ -38,6 +42,8 @@ impl Default for ExperimentConfig {
             warmup: 20,
             tau: 1.0,
             leapfrog: 4,
+            jump: crate::refine::DEFAULT_JUMP,
+            chains: crate::refine::DEFAULT_CHAINS,
             init: InitMode::NetworkPosition,
         }
     }
@@ -78,24 +84,39 @@ pub struct TrialImages {
 
 /// Runs every trial for every sampler; `on_record` sees each record as it is made, with the
 /// images of the first three trials.
-pub fn run(cfg: &ExperimentConfig, bench: &mut Workbench, mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>)) -> Result<Vec<TrialRecord>> {
+pub fn run(
+    cfg: &ExperimentConfig,
+    bench: &mut Workbench,
+    mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>),
+) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
     for trial in 0..cfg.trials {
         let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
         let truth = scene.settled.pose;
         let network = bench.estimator.estimate_one(&observed)?;
-        let start = bench.start(&network, cfg.init, &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64))?;
+        let start = bench.start(
+            &network,
+            cfg.init,
+            &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64),
+        )?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
                 warmup: cfg.warmup,
                 steps: cfg.steps,
-                chains: 1,
+                chains: cfg.chains,
                 tau: cfg.tau,
                 leapfrog: cfg.leapfrog,
+                jump: cfg.jump,
                 coordinates: Coordinates::Lying,
             };
-            let r = bench.refine(&observed, &start, &settings, cfg.seed ^ CHAIN_SALT ^ trial as u64, &mut |_| false)?;
+            let r = bench.refine(
+                &observed,
+                &start,
+                &settings,
+                cfg.seed ^ CHAIN_SALT ^ trial as u64,
+                &mut |_| false,
+            )?;
             let rec = TrialRecord {
                 trial,
                 sampler,
@@ -111,7 +132,7 @@ pub fn run(cfg: &ExperimentConfig, bench: &mut Workbench, mut on_record: impl Fn
                 seconds: r.seconds,
                 renders: r.stats.renders,
                 gradients: r.stats.gradients,
-                acceptance: r.chains[0].acceptance_rate(),
+                acceptance: stats::mean(&r.chains.iter().map(|c| c.acceptance_rate()).collect::<Vec<_>>()),
             };
             let images = if trial < 3 {
                 Some(TrialImages {
@@ -201,6 +222,9 @@ pub fn table(summaries: &[SamplerSummary]) -> String {
 
 /// Fig. 2 of the write-up: rows of observed | start | refined.
 pub fn figure(rows: &[TrialImages]) -> RgbaImage {
-    let rows: Vec<RgbaImage> = rows.iter().map(|r| RgbaImage::hstack(&[&r.observed, &r.start, &r.refined])).collect();
+    let rows: Vec<RgbaImage> = rows
+        .iter()
+        .map(|r| RgbaImage::hstack(&[&r.observed, &r.start, &r.refined]))
+        .collect();
     vstack(&rows)
 }

@@ -30,7 +30,12 @@ pub struct Panel {
     pub bands: Vec<Band>,
 }
 
-const COLORS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+const COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
 
 /// Panels in a grid of `cols` columns, each `cell` pixels, written as one PNG.
 pub fn save_panels(path: &Path, panels: &[Panel], cols: usize, cell: (u32, u32)) -> Result<()> {
@@ -61,13 +66,27 @@ fn plot_err<E: std::fmt::Debug>(e: E) -> Error {
 
 fn draw_panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, p: &Panel) -> Result<()> {
     let xs = p.bands.iter().flat_map(|b| b.points.iter().map(|q| q.0));
-    let ys = p.bands.iter().flat_map(|b| b.points.iter().flat_map(|q| [q.1, q.3]));
-    let (x0, x1) = xs.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-    let (y0, y1) = ys.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let ys = p
+        .bands
+        .iter()
+        .flat_map(|b| b.points.iter().flat_map(|q| [q.1, q.3]));
+    let (x0, x1) = xs
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    let (y0, y1) = ys
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if !(x0.is_finite() && y0.is_finite()) {
         return Ok(());
     }
-    let (x1, y1) = (if x1 > x0 { x1 } else { x0 + 1.0 }, if y1 > y0 { y1 } else { y0 + 1.0 });
+    let (x1, y1) = (
+        if x1 > x0 { x1 } else { x0 + 1.0 },
+        if y1 > y0 { y1 } else { y0 + 1.0 },
+    );
     let y0 = y0.min(0.0);
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, ("sans-serif", 18))
@@ -88,12 +107,22 @@ fn draw_panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, p: &Pan
         let color = COLORS[i % COLORS.len()];
         let mut poly: Vec<(f64, f64)> = b.points.iter().map(|q| (q.0, q.3)).collect();
         poly.extend(b.points.iter().rev().map(|q| (q.0, q.1)));
-        chart.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.18).filled()))).map_err(plot_err)?;
         chart
-            .draw_series(LineSeries::new(b.points.iter().map(|q| (q.0, q.2)), color.stroke_width(2)))
+            .draw_series(std::iter::once(Polygon::new(
+                poly,
+                color.mix(0.18).filled(),
+            )))
+            .map_err(plot_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                b.points.iter().map(|q| (q.0, q.2)),
+                color.stroke_width(2),
+            ))
             .map_err(plot_err)?
             .label(b.name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()

@@ -2,7 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 use softpose_core::{Pose, rng};
-use softpose_sampler::{Chain, Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, TargetStats, run_chains_until};
+use softpose_sampler::{
+    Chain, Coordinates, Hmc, Kernel, Mala, Mh, ModeJump, PoseTarget, TargetStats, run_chains_until,
+};
 
 use crate::{Error, Result};
 
@@ -33,7 +35,9 @@ impl SamplerKind {
             "mh" => Ok(SamplerKind::Mh),
             "mala" => Ok(SamplerKind::Mala),
             "hmc" => Ok(SamplerKind::Hmc),
-            other => Err(Error::Other(format!("unknown sampler {other:?}: use mh, mala or hmc"))),
+            other => Err(Error::Other(format!(
+                "unknown sampler {other:?}: use mh, mala or hmc"
+            ))),
         }
     }
 
@@ -50,10 +54,29 @@ impl SamplerKind {
     }
 }
 
+/// Default probability of a half-turn yaw jump per iteration (lying mode): off, because the
+/// flipped pose that fits best is also shifted along the can's axis (the label's red end must
+/// land on red), so a jump in yaw alone is almost always rejected; spread starts do the job.
+pub const DEFAULT_JUMP: f64 = 0.0;
+
+/// Default chains per refinement: two, started half a turn apart in yaw.
+pub const DEFAULT_CHAINS: usize = 2;
+
+/// [`base_kernel`], mixed in lying mode with half-turn yaw jumps of probability `jump`
+/// (see `softpose_sampler::ModeJump`; 0 gives the plain kernel).
+pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates, jump: f64) -> Box<dyn Kernel> {
+    let k = base_kernel(kind, leapfrog, coords);
+    if jump > 0.0 && coords == Coordinates::Lying {
+        Box::new(ModeJump::new(k, 2, std::f64::consts::PI, jump))
+    } else {
+        k
+    }
+}
+
 /// The kernel of a sampler with its default scales: lying (m, m, rad); full (m x3, rad x3).
 /// Full-mode MH moves translation or rotation with probability 1/2 each, translation with the
 /// write-up's variance 0.001 per axis and the rotation tangent with variance (pi/4) / 9 per axis.
-pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
+pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
     let scale = match coords {
         Coordinates::Lying => vec![0.003, 0.003, 0.1],
         Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
@@ -63,7 +86,9 @@ pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dy
         (SamplerKind::Mh, Coordinates::Full) => {
             let t = 0.001f64.sqrt();
             let r = (std::f64::consts::PI / 4.0).sqrt() / 3.0;
-            Box::new(Mh { blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])] })
+            Box::new(Mh {
+                blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])],
+            })
         }
         (SamplerKind::Mala, _) => Box::new(Mala::new(scale, 0.5)),
         (SamplerKind::Hmc, _) => Box::new(Hmc::new(scale, 0.3, leapfrog)),
@@ -76,10 +101,15 @@ pub struct RefineSettings {
     pub sampler: SamplerKind,
     pub warmup: usize,
     pub steps: usize,
+    /// Chains, advanced together (one batched render per round). In lying mode chain c starts
+    /// at the start's yaw plus c 2 pi / chains: local moves from one yaw reach the truth or the
+    /// silhouette's half-turn twin, so two chains half a turn apart reach both.
     pub chains: usize,
     /// log p = -meanL1 / tau.
     pub tau: f64,
     pub leapfrog: usize,
+    /// Probability of a half-turn yaw jump per iteration (lying mode).
+    pub jump: f64,
     #[serde(skip)]
     pub coordinates: Coordinates,
 }
@@ -87,10 +117,18 @@ pub struct RefineSettings {
 impl RefineSettings {
     pub fn validate(&self) -> Result<()> {
         if self.steps == 0 || self.chains == 0 || self.leapfrog == 0 {
-            return Err(Error::Other("steps, chains and leapfrog must be at least 1".into()));
+            return Err(Error::Other(
+                "steps, chains and leapfrog must be at least 1".into(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.jump) {
+            return Err(Error::Other(format!("jump probability must be in [0, 1], got {}", self.jump)));
         }
         if !(self.tau.is_finite() && self.tau > 0.0) {
-            return Err(Error::Other(format!("tau must be a positive number, got {}", self.tau)));
+            return Err(Error::Other(format!(
+                "tau must be a positive number, got {}",
+                self.tau
+            )));
         }
         Ok(())
     }
@@ -131,19 +169,48 @@ pub fn refine(
 ) -> Result<Refined> {
     s.validate()?;
     let u0 = target.coordinates(start);
-    let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains).map(|_| kernel(s.sampler, s.leapfrog, s.coordinates)).collect();
-    let mut kernels: Vec<&mut dyn Kernel> = boxed.iter_mut().map(|k| k.as_mut() as &mut dyn Kernel).collect();
+    let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains)
+        .map(|_| kernel(s.sampler, s.leapfrog, s.coordinates, s.jump))
+        .collect();
+    let mut kernels: Vec<&mut dyn Kernel> = boxed
+        .iter_mut()
+        .map(|k| k.as_mut() as &mut dyn Kernel)
+        .collect();
     let mut rngs: Vec<_> = (0..s.chains).map(|c| rng::seeded(seed, c as u64)).collect();
     let t0 = std::time::Instant::now();
-    let chains = run_chains_until(&mut kernels, target, &vec![u0.clone(); s.chains], s.warmup, s.steps, &mut rngs, stop);
+    let starts: Vec<Vec<f64>> = (0..s.chains)
+        .map(|c| {
+            let mut u = u0.clone();
+            if s.coordinates == Coordinates::Lying {
+                u[2] += std::f64::consts::TAU * c as f64 / s.chains as f64;
+            }
+            u
+        })
+        .collect();
+    let chains = run_chains_until(
+        &mut kernels,
+        target,
+        &starts,
+        s.warmup,
+        s.steps,
+        &mut rngs,
+        stop,
+    );
     let seconds = t0.elapsed().as_secs_f64();
     if let Some(e) = &target.last_error {
-        return Err(Error::Other(format!("the renderer failed on {} proposals: {e}", target.stats.render_errors)));
+        return Err(Error::Other(format!(
+            "the renderer failed on {} proposals: {e}",
+            target.stats.render_errors
+        )));
     }
     let start_lp = softpose_sampler::Density::log_density(target, &u0);
     let tau = s.tau;
     // Best-so-far trace over iterations, all chains together.
-    let iterations = chains.iter().map(|c| c.warmup.len() + c.draws.len()).max().unwrap_or(0);
+    let iterations = chains
+        .iter()
+        .map(|c| c.warmup.len() + c.draws.len())
+        .max()
+        .unwrap_or(0);
     let mut trace = Vec::with_capacity(iterations);
     let mut best: Option<(f64, Vec<f64>)> = start_lp.is_finite().then(|| (start_lp, u0.clone()));
     for it in 0..iterations {
@@ -161,11 +228,22 @@ pub fn refine(
         if let Some((lp, x)) = &best
             && let Some(pose) = target.settled(x)
         {
-            trace.push(TracePoint { iteration: it + 1, density_evals: de, grad_evals: ge, seconds: secs, best_mean_l1: -lp * tau, best: pose });
+            trace.push(TracePoint {
+                iteration: it + 1,
+                density_evals: de,
+                grad_evals: ge,
+                seconds: secs,
+                best_mean_l1: -lp * tau,
+                best: pose,
+            });
         }
     }
-    let (best_lp, best_x) = best.ok_or_else(|| Error::Other("every state of every chain left the bin; start closer to the object".into()))?;
-    let answer = target.settled(&best_x).ok_or_else(|| Error::Other("the best state has no settled pose".into()))?;
+    let (best_lp, best_x) = best.ok_or_else(|| {
+        Error::Other("every state of every chain left the bin; start closer to the object".into())
+    })?;
+    let answer = target
+        .settled(&best_x)
+        .ok_or_else(|| Error::Other("the best state has no settled pose".into()))?;
     Ok(Refined {
         answer,
         answer_mean_l1: -best_lp * tau,

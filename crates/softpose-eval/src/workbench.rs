@@ -30,7 +30,9 @@ impl InitMode {
         match s {
             "network" => Ok(InitMode::Network),
             "network-position" => Ok(InitMode::NetworkPosition),
-            o => Err(Error::Other(format!("unknown --init {o:?}: use network or network-position"))),
+            o => Err(Error::Other(format!(
+                "unknown --init {o:?}: use network or network-position"
+            ))),
         }
     }
 }
@@ -44,12 +46,23 @@ pub struct Workbench {
 }
 
 impl Workbench {
-    pub fn new(config: &SceneConfig, mesh: &Mesh, gpu: Arc<Gpu>, estimator: PoseEstimator) -> Result<Self> {
+    pub fn new(
+        config: &SceneConfig,
+        mesh: &Mesh,
+        gpu: Arc<Gpu>,
+        estimator: PoseEstimator,
+    ) -> Result<Self> {
         let physics = Physics::new(config)?;
         let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
         let background = hard.render(None)?;
         let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
-        Ok(Workbench { physics, hard, soft: Some(soft), background, estimator })
+        Ok(Workbench {
+            physics,
+            hard,
+            soft: Some(soft),
+            background,
+            estimator,
+        })
     }
 
     /// Scene `index` of `seed` and the camera's image of it.
@@ -66,7 +79,8 @@ impl Workbench {
             InitMode::Network => *network,
             InitMode::NetworkPosition => {
                 let t = network.translation();
-                let z = self.physics.config().resting_height() + self.physics.config().spawn.drop_height;
+                let z = self.physics.config().resting_height()
+                    + self.physics.config().spawn.drop_height;
                 Pose::lying(t.x, t.y, z, rng.random_range(0.0..std::f64::consts::TAU))?
             }
         };
@@ -74,13 +88,29 @@ impl Workbench {
     }
 
     /// Refines `start` against `observed` with the soft likelihood.
-    pub fn refine(&mut self, observed: &RgbaImage, start: &Pose, s: &RefineSettings, seed: u64, stop: &mut dyn FnMut(&[Chain]) -> bool) -> Result<Refined> {
-        let mut soft = self.soft.take().ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
+    pub fn refine(
+        &mut self,
+        observed: &RgbaImage,
+        start: &Pose,
+        s: &RefineSettings,
+        seed: u64,
+        stop: &mut dyn FnMut(&[Chain]) -> bool,
+    ) -> Result<Refined> {
+        let mut soft = self
+            .soft
+            .take()
+            .ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
         if let Err(e) = soft.set_observation(observed) {
             self.soft = Some(soft);
             return Err(e.into());
         }
-        let mut target = PoseTarget::new(self.physics.clone(), Likelihood::Soft(soft), s.tau, s.coordinates, *start)?;
+        let mut target = PoseTarget::new(
+            self.physics.clone(),
+            Likelihood::Soft(soft),
+            s.tau,
+            s.coordinates,
+            *start,
+        )?;
         let out = refine(&mut target, start, s, seed, stop);
         if let Likelihood::Soft(r) = target.into_likelihood() {
             self.soft = Some(r);
@@ -90,8 +120,16 @@ impl Workbench {
 
     /// Seconds per evaluation of the soft likelihood at batch 1 on `observed` near `pose`:
     /// (forward only, with gradient), medians of `n` calls each.
-    pub fn measure_costs(&mut self, observed: &RgbaImage, pose: &Pose, n: usize) -> Result<(f64, f64)> {
-        let soft = self.soft.as_mut().ok_or_else(|| Error::Other("no soft renderer".into()))?;
+    pub fn measure_costs(
+        &mut self,
+        observed: &RgbaImage,
+        pose: &Pose,
+        n: usize,
+    ) -> Result<(f64, f64)> {
+        let soft = self
+            .soft
+            .as_mut()
+            .ok_or_else(|| Error::Other("no soft renderer".into()))?;
         soft.set_observation(observed)?;
         let mut fwd = Vec::new();
         let mut grad = Vec::new();

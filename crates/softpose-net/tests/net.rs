@@ -51,7 +51,12 @@ fn synthetic(n: usize, seed: u64) -> PoseDataset {
         images.push(blob_image(x, y));
         poses.push(Pose::lying(x, y, 0.034, rng.random_range(0.0..6.28)).unwrap());
     }
-    PoseDataset { dir: "synthetic".into(), images, poses, source_size: (W, H) }
+    PoseDataset {
+        dir: "synthetic".into(),
+        images,
+        poses,
+        source_size: (W, H),
+    }
 }
 
 fn meta(model: &PoseNet, precision: Precision) -> CheckpointMeta {
@@ -79,7 +84,11 @@ fn outputs_have_the_right_shapes_and_unit_quaternions() {
     assert!((11_900_000..12_000_000).contains(&count), "{count}");
     let ds = synthetic(3, 1);
     let refs: Vec<&RgbaImage> = ds.images.iter().collect();
-    let out = model.forward(input_tensor(&InputSpec::new(W, H), &refs, &d), &[0.0; 3], &[1.0; 3]);
+    let out = model.forward(
+        input_tensor(&InputSpec::new(W, H), &refs, &d),
+        &[0.0; 3],
+        &[1.0; 3],
+    );
     assert_eq!(out.position.dims(), [3, 3]);
     assert_eq!(out.quaternion.dims(), [3, 4]);
     let q = out.quaternion.into_data().try_to_vec::<f32>().unwrap();
@@ -118,46 +127,76 @@ fn checkpoints_round_trip_and_reject_what_does_not_fit() {
     let spec = InputSpec::new(W, H);
     let out = |m: &PoseNet| {
         let o = m.forward(input_tensor(&spec, &refs, &d), &[0.0; 3], &[1.0; 3]);
-        (o.position.into_data().try_to_vec::<f32>().unwrap(), o.quaternion.into_data().try_to_vec::<f32>().unwrap())
+        (
+            o.position.into_data().try_to_vec::<f32>().unwrap(),
+            o.quaternion.into_data().try_to_vec::<f32>().unwrap(),
+        )
     };
     let model = PoseNet::new(&d);
     let before = out(&model);
 
     // Full precision: identical outputs.
-    let ck = Checkpoint { meta: meta(&model, Precision::F32), model };
+    let ck = Checkpoint {
+        meta: meta(&model, Precision::F32),
+        model,
+    };
     let json = ck.save(&dir.path().join("full")).unwrap();
     let loaded = Checkpoint::load(&json, &d).unwrap();
     assert_eq!(loaded.meta, ck.meta);
     assert_eq!(out(&loaded.model), before);
 
     // Half precision: half the file, outputs within f16 rounding.
-    let ck16 = Checkpoint { meta: meta(&ck.model, Precision::F16), model: ck.model };
+    let ck16 = Checkpoint {
+        meta: meta(&ck.model, Precision::F16),
+        model: ck.model,
+    };
     ck16.save(&dir.path().join("half")).unwrap();
     let size = |n: &str| std::fs::metadata(dir.path().join(n)).unwrap().len() as f64;
-    assert!(size("half.bpk") < 0.55 * size("full.bpk"), "{} vs {}", size("half.bpk"), size("full.bpk"));
+    assert!(
+        size("half.bpk") < 0.55 * size("full.bpk"),
+        "{} vs {}",
+        size("half.bpk"),
+        size("full.bpk")
+    );
     let half = Checkpoint::load(&dir.path().join("half.json"), &d).unwrap();
     let (p16, _) = out(&half.model);
-    let worst = p16.iter().zip(&before.0).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    let worst = p16
+        .iter()
+        .zip(&before.0)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
     assert!(worst < 0.05, "f16 changed a position output by {worst}");
 
     // A wrong version, a truncated parameter file, a parameter count that does not match.
     let text = std::fs::read_to_string(&json).unwrap();
-    std::fs::write(dir.path().join("v9.json"), text.replace("\"version\": 1", "\"version\": 9")).unwrap();
+    std::fs::write(
+        dir.path().join("v9.json"),
+        text.replace("\"version\": 1", "\"version\": 9"),
+    )
+    .unwrap();
     std::fs::copy(dir.path().join("full.bpk"), dir.path().join("v9.bpk")).unwrap();
-    let e = Checkpoint::load(&dir.path().join("v9.json"), &d).unwrap_err().to_string();
+    let e = Checkpoint::load(&dir.path().join("v9.json"), &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("version 9"), "{e}");
 
     let bytes = std::fs::read(dir.path().join("full.bpk")).unwrap();
     std::fs::write(dir.path().join("cut.bpk"), &bytes[..bytes.len() / 3]).unwrap();
     std::fs::write(dir.path().join("cut.json"), &text).unwrap();
-    let e = Checkpoint::load(&dir.path().join("cut.json"), &d).unwrap_err().to_string();
+    let e = Checkpoint::load(&dir.path().join("cut.json"), &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cut.bpk"), "{e}");
 
     std::fs::write(dir.path().join("junk.json"), "{\"format\": 3}").unwrap();
-    let e = Checkpoint::load(&dir.path().join("junk.json"), &d).unwrap_err().to_string();
+    let e = Checkpoint::load(&dir.path().join("junk.json"), &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not a softpose network description"), "{e}");
 
-    let e = Checkpoint::load(&dir.path().join("missing.json"), &d).unwrap_err().to_string();
+    let e = Checkpoint::load(&dir.path().join("missing.json"), &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cannot read"), "{e}");
 }
 
@@ -166,7 +205,14 @@ fn training_on_a_tiny_set_lowers_the_loss() {
     let train = synthetic(40, 3);
     let val = synthetic(20, 4);
     let out = tempfile::tempdir().unwrap();
-    let cfg = TrainConfig { epochs: 3, width: W, height: H, alpha: 0.1, seed: 5, ..TrainConfig::default() };
+    let cfg = TrainConfig {
+        epochs: 3,
+        width: W,
+        height: H,
+        alpha: 0.1,
+        seed: 5,
+        ..TrainConfig::default()
+    };
     let mut first_step_loss = None;
     let report = softpose_net::train(&cfg, &train, &val, out.path(), |e| {
         if let softpose_net::train::TrainEvent::Step { running_loss, .. } = e {
@@ -181,6 +227,10 @@ fn training_on_a_tiny_set_lowers_the_loss() {
     assert_eq!(log.lines().count(), 1 + cfg.epochs, "{log}");
     // The saved checkpoint is the best epoch's and loads.
     let ck = Checkpoint::load(&report.checkpoint, &device()).unwrap();
-    let best = report.epochs.iter().map(|r| r.val.loss).fold(f64::INFINITY, f64::min);
+    let best = report
+        .epochs
+        .iter()
+        .map(|r| r.val.loss)
+        .fold(f64::INFINITY, f64::min);
     assert_eq!(ck.meta.training["val"]["loss"].as_f64().unwrap(), best);
 }

@@ -295,8 +295,14 @@ fn simplified_ycb_mesh_renders_like_the_full_one() {
         let d = x.to_rgba8().mean_l1(&y.to_rgba8()).unwrap();
         let h = hard.render(Some(p)).unwrap();
         let h = softpose_core::RgbaImage::new(h.width, h.height, h.data).unwrap();
-        let dh = x.to_rgba8().mean_l1(&lod.model().fit_observation(&h).unwrap()).unwrap();
-        let dfull = y.to_rgba8().mean_l1(&full.model().fit_observation(&h).unwrap()).unwrap();
+        let dh = x
+            .to_rgba8()
+            .mean_l1(&lod.model().fit_observation(&h).unwrap())
+            .unwrap();
+        let dfull = y
+            .to_rgba8()
+            .mean_l1(&full.model().fit_observation(&h).unwrap())
+            .unwrap();
         worst = worst.max(d);
         worst_vs_hard = worst_vs_hard.max(dh - dfull);
     }

@@ -176,7 +176,8 @@ pub fn run_chains_until(
             ch.density_evals += st.density_evals;
             ch.grad_evals += st.grad_evals;
             let mut r = record(&st);
-            (r.density_evals, r.grad_evals, r.seconds) = (ch.density_evals, ch.grad_evals, t0.elapsed().as_secs_f64());
+            (r.density_evals, r.grad_evals, r.seconds) =
+                (ch.density_evals, ch.grad_evals, t0.elapsed().as_secs_f64());
             if it < warmup {
                 ch.warmup.push(r)
             } else {

@@ -429,3 +429,79 @@ impl Kernel for Hmc {
         Some(self.step.eps)
     }
 }
+
+/// Any kernel mixed with a mode jump: with probability `probability` the transition instead
+/// proposes `x[coordinate] +- offset` (sign by a fair coin, so the proposal is symmetric) and
+/// accepts it by the Metropolis ratio. Both moves leave the target invariant, so the mixture does
+/// too. In lying mode a half-turn in yaw (offset pi) jumps between the two silhouettes' basins that
+/// only the label tells apart, which local gradient moves rarely cross.
+pub struct ModeJump {
+    pub inner: Box<dyn Kernel>,
+    pub coordinate: usize,
+    pub offset: f64,
+    pub probability: f64,
+    jumping: bool,
+    last_was_jump: bool,
+}
+
+impl ModeJump {
+    pub fn new(inner: Box<dyn Kernel>, coordinate: usize, offset: f64, probability: f64) -> Self {
+        assert!((0.0..=1.0).contains(&probability), "jump probability in [0, 1]");
+        ModeJump { inner, coordinate, offset, probability, jumping: false, last_was_jump: false }
+    }
+}
+
+impl Kernel for ModeJump {
+    fn name(&self) -> &'static str {
+        match self.inner.name() {
+            "mh" => "mh+jump",
+            "mala" => "mala+jump",
+            "hmc" => "hmc+jump",
+            _ => "jump mixture",
+        }
+    }
+    fn needs_grad(&self) -> bool {
+        self.inner.needs_grad()
+    }
+    fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending {
+        self.jumping = self.probability > 0.0 && rng.random::<f64>() < self.probability;
+        self.last_was_jump = self.jumping;
+        if !self.jumping {
+            return self.inner.begin(s, rng);
+        }
+        let mut x = s.x.clone();
+        x[self.coordinate] += if rng.random::<bool>() { self.offset } else { -self.offset };
+        Pending::at(x)
+    }
+    fn advance(&mut self, s: &State, pending: &mut Pending, log_p: f64, grad: Option<Vec<f64>>, rng: &mut Rng) -> Option<Step> {
+        if !self.jumping {
+            return self.inner.advance(s, pending, log_p, grad, rng);
+        }
+        let ratio = (log_p - s.log_p).exp();
+        let accept_stat = if ratio.is_nan() { 0.0 } else { ratio.min(1.0) };
+        let accepted = log_p.is_finite() && rng.random::<f64>() < accept_stat;
+        let grad_evals = usize::from(grad.is_some());
+        let state = if accepted { State { x: pending.point.clone(), log_p, grad } } else { s.clone() };
+        Some(Step {
+            state,
+            accepted,
+            accept_stat,
+            divergent: false,
+            impossible: !log_p.is_finite(),
+            density_evals: 1,
+            grad_evals,
+        })
+    }
+    fn adapt(&mut self, accept_stat: f64) {
+        // Step sizes learn from the inner kernel's own moves only.
+        if !self.last_was_jump {
+            self.inner.adapt(accept_stat);
+        }
+    }
+    fn end_warmup(&mut self) {
+        self.inner.end_warmup()
+    }
+    fn step_size(&self) -> Option<f64> {
+        self.inner.step_size()
+    }
+}

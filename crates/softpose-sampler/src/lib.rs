@@ -14,7 +14,7 @@ pub mod kernels;
 pub mod target;
 
 pub use chain::{Chain, Record, run, run_chains, run_chains_until};
-pub use kernels::{Hmc, Kernel, Mala, Mh, State, Step};
+pub use kernels::{Hmc, Kernel, Mala, Mh, ModeJump, State, Step};
 pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 /// A log density (up to a constant) and a gradient-like field. `-inf` marks impossible states.

@@ -68,7 +68,10 @@ impl Likelihood {
             Likelihood::Soft(r) => Ok(r
                 .loss(poses)?
                 .into_iter()
-                .map(|loss| LossGrad { loss, grad: [0.0; 6] })
+                .map(|loss| LossGrad {
+                    loss,
+                    grad: [0.0; 6],
+                })
                 .collect()),
             Likelihood::Hard { .. } => self.loss_grad(poses),
         }
@@ -238,7 +241,10 @@ impl PoseTarget {
         }
         for (i, (k, pose)) in todo.into_iter().enumerate() {
             let e = match &results {
-                Ok(lg) => Eval { has_grad: with_grad, ..self.eval_from(&lg[i], pose) },
+                Ok(lg) => Eval {
+                    has_grad: with_grad,
+                    ..self.eval_from(&lg[i], pose)
+                },
                 Err(_) => self.impossible(),
             };
             self.cache.insert(k, e);

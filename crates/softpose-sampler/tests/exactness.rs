@@ -4,7 +4,7 @@
 
 use softpose_core::rng;
 use softpose_sampler::diagnostics::{ess, split_rhat};
-use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, run, run_chains};
+use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, ModeJump, run, run_chains};
 
 /// N(0, S) with S = [[1, 0.8 * 2], [0.8 * 2, 4]].
 struct Gaussian {
@@ -137,6 +137,13 @@ fn kernels() -> Vec<(&'static str, Box<dyn Fn() -> Box<dyn Kernel>>)> {
         (
             "hmc",
             Box::new(|| Box::new(Hmc::new(vec![1.0, 2.0], 0.3, 8)) as Box<dyn Kernel>),
+        ),
+        (
+            "mala+jump",
+            Box::new(|| {
+                Box::new(ModeJump::new(Box::new(Mala::new(vec![1.0, 2.0], 0.5)), 1, 1.5, 0.2))
+                    as Box<dyn Kernel>
+            }),
         ),
     ]
 }

@@ -1,39 +1,144 @@
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde_json::json;
-use softpose_core::dataset::CameraRecord;
+use softpose_core::metrics::PoseErrors;
+use softpose_core::{RgbaImage, rng};
+use softpose_eval::{InitMode, RefineSettings, SamplerKind, Workbench};
+use softpose_render::Gpu;
+use softpose_sampler::Coordinates;
 
 use crate::{Context, SceneArgs};
 
-pub fn run(args: &SceneArgs, seed: u64, out: &Path, force: bool) -> anyhow::Result<()> {
-    let ctx = Context::new(args)?;
-    super::prepare_output(out, force)?;
-    let mut renderer = ctx.hard_renderer()?;
-    let scene = ctx.physics.generate(seed, 0)?;
-    let observed = renderer.render(Some(&scene.settled.pose))?;
-    let background = renderer.render(None)?;
-    observed.save_png(&out.join("observed.png"))?;
-    background.save_png(&out.join("background.png"))?;
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value = "softpose-demo")]
+    pub out: PathBuf,
+    /// Overwrite a non-empty output folder.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, default_value = "mala")]
+    pub sampler: String,
+    #[arg(long, default_value_t = 100)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    #[arg(long, default_value_t = 1.0)]
+    pub tau: f64,
+    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
+    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
+    pub jump: f64,
+    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
+    pub chains: usize,
+    /// network or network-position (the network's position at a random yaw).
+    #[arg(long, default_value = "network-position")]
+    pub init: String,
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
+}
+
+fn line(name: &str, e: &PoseErrors) -> String {
+    format!(
+        "{name:<8} position error {:.4} m, yaw error {:.3} rad ({:.3} modulo the half turn), rotation error {:.3} rad",
+        e.position, e.yaw, e.yaw_symmetric, e.rotation
+    )
+}
+
+/// The whole pipeline on one seeded scene: generate, estimate, refine, report.
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let sampler = SamplerKind::parse(&a.sampler)?;
+    let init = InitMode::parse(&a.init)?;
+    let settings = RefineSettings {
+        sampler,
+        warmup: a.warmup,
+        steps: a.steps,
+        chains: a.chains,
+        tau: a.tau,
+        leapfrog: 4,
+        jump: a.jump,
+        coordinates: Coordinates::Lying,
+    };
+    settings.validate()?;
+    let ctx = Context::new(&a.scene)?;
+    let estimator = super::estimate::load_estimator(a.checkpoint.as_ref())?;
+    super::prepare_output(&a.out, a.force)?;
+    let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
+    let (scene, observed) = bench.scene(a.seed, 0)?;
+    let truth = scene.settled.pose;
+    println!(
+        "scene (seed {}): can dropped at {}, settled in {} steps",
+        a.seed, scene.spawn, scene.settled.steps
+    );
+    println!("true pose      [x,y,z,qw,qx,qy,qz]: {truth}");
+    let network = bench.estimator.estimate_one(&observed)?;
+    println!("network pose   {network}");
+    let start = bench.start(
+        &network,
+        init,
+        &mut rng::seeded(a.seed, 0x5354_4152_5400_0000),
+    )?;
+    println!("start ({}) {start}", a.init);
+    let r = bench.refine(&observed, &start, &settings, a.seed, &mut |_| false)?;
+    println!("refined pose   {}", r.answer);
+    let (en, es, er) = (
+        PoseErrors::between(&network, &truth),
+        PoseErrors::between(&start, &truth),
+        PoseErrors::between(&r.answer, &truth),
+    );
+    println!("{}", line("network", &en));
+    println!("{}", line("start", &es));
+    println!("{}", line("refined", &er));
+    println!(
+        "{} x ({} warm-up + {} steps): meanL1 {:.3} -> {:.3}, acceptance {:.2}, {} renders in {:.1} s",
+        sampler.name(),
+        a.warmup,
+        a.steps,
+        r.start_mean_l1,
+        r.answer_mean_l1,
+        r.chains[0].acceptance_rate(),
+        r.stats.renders,
+        r.seconds
+    );
+    write_outputs(&a.out, &mut bench, &observed, &start, &r.answer)?;
     let record = json!({
-        "seed": seed,
-        "pose": scene.settled.pose,
-        "spawn": scene.spawn,
-        "settle_steps": scene.settled.steps,
-        "camera": CameraRecord::new(renderer.camera()),
+        "seed": a.seed, "sampler": sampler, "init": init, "tau": a.tau, "steps": a.steps, "warmup": a.warmup,
+        "truth": truth, "network": network, "start": start, "refined": r.answer,
+        "errors": { "network": en, "start": es, "refined": er },
+        "mean_l1": { "start": r.start_mean_l1, "refined": r.answer_mean_l1 },
+        "renders": r.stats.renders, "seconds": r.seconds,
     });
-    let p = out.join("scene.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&record)?)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
-    let pose = scene.settled.pose;
+    std::fs::write(
+        a.out.join("result.json"),
+        serde_json::to_string_pretty(&record)?,
+    )?;
     println!(
-        "scene (seed {seed}): can dropped at {} and settled in {} steps",
-        scene.spawn, scene.settled.steps
+        "wrote {}/observed.png, panel.png (observed | start | refined), result.json in {:.1} s",
+        a.out.display(),
+        t0.elapsed().as_secs_f64()
     );
-    println!("true pose [x,y,z,qw,qx,qy,qz]: {pose}");
-    println!("yaw {:.4} rad", pose.yaw());
-    println!(
-        "wrote {}/observed.png, background.png, scene.json",
-        out.display()
-    );
+    Ok(())
+}
+
+fn write_outputs(
+    out: &Path,
+    bench: &mut Workbench,
+    observed: &RgbaImage,
+    start: &softpose_core::Pose,
+    refined: &softpose_core::Pose,
+) -> anyhow::Result<()> {
+    observed.save_png(&out.join("observed.png"))?;
+    let panel = RgbaImage::hstack(&[
+        observed,
+        &bench.hard.render(Some(start))?,
+        &bench.hard.render(Some(refined))?,
+    ]);
+    panel.save_png(&out.join("panel.png"))?;
     Ok(())
 }

@@ -1,5 +1,7 @@
+pub mod compare;
 pub mod demo;
 pub mod estimate;
+pub mod experiment;
 pub mod generate;
 pub mod refine;
 pub mod render;

@@ -5,9 +5,7 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::{Pose, RgbaImage, rng};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
-use softpose_sampler::{
-    Chain, Coordinates, Hmc, Kernel, Likelihood, Mala, Mh, PoseTarget, run_chains,
-};
+use softpose_sampler::{Chain, Coordinates, Kernel, Likelihood, PoseTarget, run_chains};
 
 use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 
@@ -44,6 +42,10 @@ pub struct Args {
     /// HMC leapfrog steps per iteration.
     #[arg(long, default_value_t = 4)]
     pub leapfrog: usize,
+    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
+    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
+    pub jump: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// The empty scene seen by the same camera (default: rendered from the scene config).
@@ -58,26 +60,18 @@ pub struct Args {
     pub scene: SceneArgs,
 }
 
-/// The kernel of a sampler flag with its default scales: lying (m, m, rad); full (m x3, rad x3).
-/// Full-mode MH moves translation or rotation with probability 1/2 each, translation with the
-/// write-up's variance 0.001 per axis and the rotation tangent with variance (pi/4) / 9 per axis.
-pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: CoordinateKind) -> Box<dyn Kernel> {
-    let scale = match coords {
-        CoordinateKind::Lying => vec![0.003, 0.003, 0.1],
-        CoordinateKind::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
+/// The kernel of a sampler flag with its default scales (see `softpose_eval::refine::kernel`).
+pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: CoordinateKind, jump: f64) -> Box<dyn Kernel> {
+    let kind = match kind {
+        SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
+        SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
+        SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
     };
-    match (kind, coords) {
-        (SamplerKind::Mh, CoordinateKind::Lying) => Box::new(Mh::write_up()),
-        (SamplerKind::Mh, CoordinateKind::Full) => {
-            let t = 0.001f64.sqrt();
-            let r = (std::f64::consts::PI / 4.0).sqrt() / 3.0;
-            Box::new(Mh {
-                blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])],
-            })
-        }
-        (SamplerKind::Mala, _) => Box::new(Mala::new(scale, 0.5)),
-        (SamplerKind::Hmc, _) => Box::new(Hmc::new(scale, 0.3, leapfrog)),
-    }
+    let coords = match coords {
+        CoordinateKind::Lying => Coordinates::Lying,
+        CoordinateKind::Full => Coordinates::Full,
+    };
+    softpose_eval::refine::kernel(kind, leapfrog, coords, jump)
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -89,6 +83,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     if !(a.tau.is_finite() && a.tau > 0.0) {
         anyhow::bail!("--tau must be a positive number, got {}", a.tau);
+    }
+    if !(0.0..=1.0).contains(&a.jump) {
+        anyhow::bail!("--jump must be a probability in [0, 1], got {}", a.jump);
     }
     if a.leapfrog == 0 {
         anyhow::bail!("--leapfrog must be at least 1");
@@ -142,7 +139,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     // All chains advance together: each round's proposals are settled, then rendered in one batch.
     let mut boxed: Vec<Box<dyn Kernel>> = (0..a.chains)
-        .map(|_| kernel(a.sampler, a.leapfrog, a.coordinates))
+        .map(|_| kernel(a.sampler, a.leapfrog, a.coordinates, a.jump))
         .collect();
     let mut kernels: Vec<&mut dyn Kernel> = boxed
         .iter_mut()

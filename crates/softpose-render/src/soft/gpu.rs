@@ -195,7 +195,9 @@ impl SoftRenderer {
     /// summed on the host (what a sampler that needs no gradient pays).
     pub fn loss(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
         let Some(obs) = self.observed_image.clone() else {
-            return Err(Error::Other("no observation set: call set_observation first".into()));
+            return Err(Error::Other(
+                "no observation set: call set_observation first".into(),
+            ));
         };
         let scale = 255.0 / (3.0 * obs.width as f64 * obs.height as f64);
         Ok(self

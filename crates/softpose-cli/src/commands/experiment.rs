@@ -1,0 +1,114 @@
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use softpose_eval::experiment::{self, ExperimentConfig, TrialImages};
+use softpose_eval::{InitMode, SamplerKind, Workbench};
+use softpose_render::Gpu;
+
+use crate::{Context, SceneArgs};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[arg(long, default_value_t = 50)]
+    pub trials: usize,
+    /// mh, mala, hmc, a comma-separated list, or all.
+    #[arg(long, default_value = "all")]
+    pub sampler: String,
+    /// Seeds the scenes, the random start yaws and the chains (training used seeds 1 and 2).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 100)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    /// network (the estimate, settled) or network-position (its position at a random yaw: the
+    /// write-up's main test).
+    #[arg(long, default_value = "network-position")]
+    pub init: String,
+    #[arg(long, default_value_t = 1.0)]
+    pub tau: f64,
+    #[arg(long, default_value_t = 4)]
+    pub leapfrog: usize,
+    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
+    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
+    pub jump: f64,
+    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
+    pub chains: usize,
+    /// Network checkpoint (default: the one shipped in assets/posenet).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    #[arg(long, default_value = "softpose-experiment")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub scene: SceneArgs,
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    if a.trials == 0 {
+        anyhow::bail!("--trials must be at least 1");
+    }
+    let cfg = ExperimentConfig {
+        trials: a.trials,
+        samplers: SamplerKind::parse_list(&a.sampler)?,
+        seed: a.seed,
+        steps: a.steps,
+        warmup: a.warmup,
+        tau: a.tau,
+        leapfrog: a.leapfrog,
+        jump: a.jump,
+        chains: a.chains,
+        init: InitMode::parse(&a.init)?,
+    };
+    let ctx = Context::new(&a.scene)?;
+    let estimator = super::estimate::load_estimator(a.checkpoint.as_ref())?;
+    super::prepare_output(&a.out, a.force)?;
+    let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
+    let bar = super::progress((cfg.trials * cfg.samplers.len()) as u64, "trials");
+    let mut figure_rows: Vec<TrialImages> = vec![];
+    let mut done: Vec<experiment::TrialRecord> = vec![];
+    let records = experiment::run(&cfg, &mut bench, |r, images| {
+        done.push(r.clone());
+        let n = done.len() as f64;
+        let (ys, yr, p) = done.iter().fold((0.0, 0.0, 0.0), |a, r| {
+            (
+                a.0 + r.start_errors.yaw,
+                a.1 + r.refined_errors.yaw,
+                a.2 + r.refined_errors.position,
+            )
+        });
+        bar.inc(1);
+        bar.set_message(format!(
+            "mean yaw error {:.3} -> {:.3} rad, position {:.4} m",
+            ys / n,
+            yr / n,
+            p / n
+        ));
+        if let Some(img) = images
+            && r.sampler == cfg.samplers[0]
+        {
+            figure_rows.push(img);
+        }
+    })?;
+    bar.finish_and_clear();
+    let summaries = experiment::summarise(&records);
+    let table = experiment::table(&summaries);
+    println!("{table}");
+    std::fs::write(a.out.join("table.md"), &table)?;
+    let json = serde_json::json!({ "config": cfg, "summary": summaries, "trials": records });
+    std::fs::write(
+        a.out.join("trials.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    experiment::figure(&figure_rows).save_png(&a.out.join("figure.png"))?;
+    println!(
+        "wrote {0}/table.md, {0}/trials.json and {0}/figure.png (observed | start | refined, {1}, first {2} trials)",
+        a.out.display(),
+        cfg.samplers[0].name(),
+        figure_rows.len()
+    );
+    Ok(())
+}

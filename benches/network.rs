@@ -15,7 +15,9 @@ fn images(n: usize, spec: &InputSpec) -> (Vec<RgbaImage>, Vec<Pose>) {
     let imgs = (0..n)
         .map(|i| RgbaImage::filled(spec.width, spec.height, [(i * 20) as u8, 100, 150, 255]))
         .collect();
-    let poses = (0..n).map(|i| Pose::lying(0.01 * i as f64, 0.0, 0.034, 0.3 * i as f64).unwrap()).collect();
+    let poses = (0..n)
+        .map(|i| Pose::lying(0.01 * i as f64, 0.0, 0.034, 0.3 * i as f64).unwrap())
+        .collect();
     (imgs, poses)
 }
 
@@ -23,7 +25,10 @@ fn network(c: &mut Criterion) {
     let cfg = TrainConfig::default();
     let spec = InputSpec::new(cfg.width, cfg.height);
     let mut group = c.benchmark_group("network");
-    group.sample_size(10).measurement_time(Duration::from_secs(10)).warm_up_time(Duration::from_secs(2));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(10))
+        .warm_up_time(Duration::from_secs(2));
     let size = format!("{}x{}", cfg.width, cfg.height);
 
     let device = softpose_net::training_device();

@@ -728,11 +728,12 @@ fn compare_cuts_every_sampler_at_the_same_budget() {
     for ((sampler, _), (renders, _)) in &last {
         // Each run stops at the first iteration past the budget: at most one iteration over.
         // Two chains (the default) advance per iteration.
-        let step = 2.0 * match sampler.as_str() {
-            "mh" => 1.0,
-            "mala" => cost,
-            _ => 4.0 * cost,
-        };
+        let step = 2.0
+            * match sampler.as_str() {
+                "mh" => 1.0,
+                "mala" => cost,
+                _ => 4.0 * cost,
+            };
         assert!(
             *renders >= 40.0 && *renders < 40.0 + step + 1e-9,
             "{sampler}: {renders}"

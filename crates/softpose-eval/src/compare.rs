@@ -215,10 +215,19 @@ pub fn run(
                 .iter()
                 .map(|c| {
                     let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[2]).collect();
-                    if yaw.len() >= 8 { bulk_ess(&[yaw]) } else { f64::NAN }
+                    if yaw.len() >= 8 {
+                        bulk_ess(&[yaw])
+                    } else {
+                        f64::NAN
+                    }
                 })
                 .sum();
-            let acceptance = stats::mean(&r.chains.iter().map(|c| c.acceptance_rate()).collect::<Vec<_>>());
+            let acceptance = stats::mean(
+                &r.chains
+                    .iter()
+                    .map(|c| c.acceptance_rate())
+                    .collect::<Vec<_>>(),
+            );
             let end = r.trace.last();
             let run = RunSummary {
                 sampler,

@@ -40,7 +40,7 @@ impl Default for ExperimentConfig {
             seed: 0,
             steps: 100,
             warmup: 20,
-            tau: 1.0,
+            tau: crate::refine::DEFAULT_TAU,
             leapfrog: 4,
             jump: crate::refine::DEFAULT_JUMP,
             chains: crate::refine::DEFAULT_CHAINS,
@@ -132,7 +132,12 @@ pub fn run(
                 seconds: r.seconds,
                 renders: r.stats.renders,
                 gradients: r.stats.gradients,
-                acceptance: stats::mean(&r.chains.iter().map(|c| c.acceptance_rate()).collect::<Vec<_>>()),
+                acceptance: stats::mean(
+                    &r.chains
+                        .iter()
+                        .map(|c| c.acceptance_rate())
+                        .collect::<Vec<_>>(),
+                ),
             };
             let images = if trial < 3 {
                 Some(TrialImages {

@@ -59,12 +59,22 @@ impl SamplerKind {
 /// land on red), so a jump in yaw alone is almost always rejected; spread starts do the job.
 pub const DEFAULT_JUMP: f64 = 0.0;
 
+/// Default likelihood temperature: log p = -meanL1 / tau. The write-up's is 1; at 1 a 100-step
+/// chain barely concentrates (meanL1 differences between good and bad poses are about 1), and
+/// 0.03 gave the lowest errors of 1, 0.1 and 0.03 in a 10-trial pilot (docs/RESULTS.md).
+pub const DEFAULT_TAU: f64 = 0.03;
+
 /// Default chains per refinement: two, started half a turn apart in yaw.
 pub const DEFAULT_CHAINS: usize = 2;
 
 /// [`base_kernel`], mixed in lying mode with half-turn yaw jumps of probability `jump`
 /// (see `softpose_sampler::ModeJump`; 0 gives the plain kernel).
-pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates, jump: f64) -> Box<dyn Kernel> {
+pub fn kernel(
+    kind: SamplerKind,
+    leapfrog: usize,
+    coords: Coordinates,
+    jump: f64,
+) -> Box<dyn Kernel> {
     let k = base_kernel(kind, leapfrog, coords);
     if jump > 0.0 && coords == Coordinates::Lying {
         Box::new(ModeJump::new(k, 2, std::f64::consts::PI, jump))
@@ -122,7 +132,10 @@ impl RefineSettings {
             ));
         }
         if !(0.0..=1.0).contains(&self.jump) {
-            return Err(Error::Other(format!("jump probability must be in [0, 1], got {}", self.jump)));
+            return Err(Error::Other(format!(
+                "jump probability must be in [0, 1], got {}",
+                self.jump
+            )));
         }
         if !(self.tau.is_finite() && self.tau > 0.0) {
             return Err(Error::Other(format!(

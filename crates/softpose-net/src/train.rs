@@ -40,6 +40,12 @@ pub struct TrainConfig {
     pub precision: Precision,
     /// Stop each epoch after this many steps (for smoke tests); `None` = whole epochs.
     pub max_steps_per_epoch: Option<usize>,
+    /// If set, the learning rate falls from `lr` to this along a cosine over the whole run
+    /// (default: constant `lr`, as in the write-up).
+    pub lr_final: Option<f64>,
+    /// Start from this checkpoint's parameters and normalisation instead of a fresh network
+    /// (fine-tuning); its input size must match.
+    pub init: Option<std::path::PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -54,6 +60,8 @@ impl Default for TrainConfig {
             seed: 0,
             precision: Precision::F16,
             max_steps_per_epoch: None,
+            lr_final: None,
+            init: None,
         }
     }
 }
@@ -112,11 +120,41 @@ pub fn train(
             train.source_size.0, train.source_size.1, val.source_size.0, val.source_size.1
         )));
     }
-    let spec = InputSpec::new(cfg.width, cfg.height).with_statistics(&train.images);
-    let (position_mean, position_std) = train.position_statistics();
     let device = crate::training_device();
     device.seed(cfg.seed);
-    let mut model = PoseNet::new(&device);
+    let start_from = match &cfg.init {
+        Some(p) => {
+            let ck = Checkpoint::load(p, &device)?;
+            if (ck.meta.input.width, ck.meta.input.height) != (cfg.width, cfg.height) {
+                return Err(Error::Training(format!(
+                    "{} takes {}x{} input, training asked for {}x{}; pass --size {}x{}",
+                    p.display(),
+                    ck.meta.input.width,
+                    ck.meta.input.height,
+                    cfg.width,
+                    cfg.height,
+                    ck.meta.input.width,
+                    ck.meta.input.height
+                )));
+            }
+            Some(ck)
+        }
+        None => None,
+    };
+    let (spec, (position_mean, position_std)) = match &start_from {
+        Some(ck) => (
+            ck.meta.input.clone(),
+            (ck.meta.position_mean, ck.meta.position_std),
+        ),
+        None => (
+            InputSpec::new(cfg.width, cfg.height).with_statistics(&train.images),
+            train.position_statistics(),
+        ),
+    };
+    let mut model = match start_from {
+        Some(ck) => ck.model.train(),
+        None => PoseNet::new(&device),
+    };
     let mut optim = AdamConfig::new().init();
     let mut rng = rng::seeded(cfg.seed, 0x7472_6169_6e);
 
@@ -175,7 +213,15 @@ pub fn train(
                 )));
             }
             let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(cfg.lr, model, grads);
+            let lr = match cfg.lr_final {
+                None => cfg.lr,
+                Some(end) => {
+                    let done =
+                        ((epoch - 1) * steps + step) as f64 / (cfg.epochs * steps).max(1) as f64;
+                    end + 0.5 * (cfg.lr - end) * (1.0 + (std::f64::consts::PI * done).cos())
+                }
+            };
+            model = optim.step(lr, model, grads);
             sum += value;
             on_event(TrainEvent::Step {
                 epoch,

@@ -446,8 +446,18 @@ pub struct ModeJump {
 
 impl ModeJump {
     pub fn new(inner: Box<dyn Kernel>, coordinate: usize, offset: f64, probability: f64) -> Self {
-        assert!((0.0..=1.0).contains(&probability), "jump probability in [0, 1]");
-        ModeJump { inner, coordinate, offset, probability, jumping: false, last_was_jump: false }
+        assert!(
+            (0.0..=1.0).contains(&probability),
+            "jump probability in [0, 1]"
+        );
+        ModeJump {
+            inner,
+            coordinate,
+            offset,
+            probability,
+            jumping: false,
+            last_was_jump: false,
+        }
     }
 }
 
@@ -470,10 +480,21 @@ impl Kernel for ModeJump {
             return self.inner.begin(s, rng);
         }
         let mut x = s.x.clone();
-        x[self.coordinate] += if rng.random::<bool>() { self.offset } else { -self.offset };
+        x[self.coordinate] += if rng.random::<bool>() {
+            self.offset
+        } else {
+            -self.offset
+        };
         Pending::at(x)
     }
-    fn advance(&mut self, s: &State, pending: &mut Pending, log_p: f64, grad: Option<Vec<f64>>, rng: &mut Rng) -> Option<Step> {
+    fn advance(
+        &mut self,
+        s: &State,
+        pending: &mut Pending,
+        log_p: f64,
+        grad: Option<Vec<f64>>,
+        rng: &mut Rng,
+    ) -> Option<Step> {
         if !self.jumping {
             return self.inner.advance(s, pending, log_p, grad, rng);
         }
@@ -481,7 +502,15 @@ impl Kernel for ModeJump {
         let accept_stat = if ratio.is_nan() { 0.0 } else { ratio.min(1.0) };
         let accepted = log_p.is_finite() && rng.random::<f64>() < accept_stat;
         let grad_evals = usize::from(grad.is_some());
-        let state = if accepted { State { x: pending.point.clone(), log_p, grad } } else { s.clone() };
+        let state = if accepted {
+            State {
+                x: pending.point.clone(),
+                log_p,
+                grad,
+            }
+        } else {
+            s.clone()
+        };
         Some(Step {
             state,
             accepted,

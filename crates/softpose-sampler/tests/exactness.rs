@@ -141,8 +141,12 @@ fn kernels() -> Vec<(&'static str, Box<dyn Fn() -> Box<dyn Kernel>>)> {
         (
             "mala+jump",
             Box::new(|| {
-                Box::new(ModeJump::new(Box::new(Mala::new(vec![1.0, 2.0], 0.5)), 1, 1.5, 0.2))
-                    as Box<dyn Kernel>
+                Box::new(ModeJump::new(
+                    Box::new(Mala::new(vec![1.0, 2.0], 0.5)),
+                    1,
+                    1.5,
+                    0.2,
+                )) as Box<dyn Kernel>
             }),
         ),
     ]

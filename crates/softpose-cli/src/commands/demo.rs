@@ -25,7 +25,8 @@ pub struct Args {
     pub steps: usize,
     #[arg(long, default_value_t = 20)]
     pub warmup: usize,
-    #[arg(long, default_value_t = 1.0)]
+    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
     pub tau: f64,
     /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
     /// sampler; 0 gives the plain kernels, the write-up's MH among them).

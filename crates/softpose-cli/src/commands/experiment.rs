@@ -25,7 +25,8 @@ pub struct Args {
     /// write-up's main test).
     #[arg(long, default_value = "network-position")]
     pub init: String,
-    #[arg(long, default_value_t = 1.0)]
+    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
     pub tau: f64,
     #[arg(long, default_value_t = 4)]
     pub leapfrog: usize,

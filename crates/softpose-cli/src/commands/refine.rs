@@ -27,9 +27,9 @@ pub struct Args {
     pub warmup: usize,
     #[arg(long, default_value_t = 1)]
     pub chains: usize,
-    /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; 0.1 concentrates
+    /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; the default 0.03
     /// much faster on short chains).
-    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU, allow_hyphen_values = true)]
     pub tau: f64,
     /// What scores a settled pose: the soft renderer (default; gives gradients) or the
     /// camera's raster image (the write-up's exact setting; mh only).
@@ -61,7 +61,12 @@ pub struct Args {
 }
 
 /// The kernel of a sampler flag with its default scales (see `softpose_eval::refine::kernel`).
-pub fn kernel(kind: SamplerKind, leapfrog: usize, coords: CoordinateKind, jump: f64) -> Box<dyn Kernel> {
+pub fn kernel(
+    kind: SamplerKind,
+    leapfrog: usize,
+    coords: CoordinateKind,
+    jump: f64,
+) -> Box<dyn Kernel> {
     let kind = match kind {
         SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
         SamplerKind::Mala => softpose_eval::SamplerKind::Mala,

@@ -30,6 +30,12 @@ pub struct Args {
     /// Store the parameters in full precision (default: half, which halves the file).
     #[arg(long)]
     pub f32: bool,
+    /// Cosine-decay the learning rate to this over the run (default: constant).
+    #[arg(long)]
+    pub lr_final: Option<f64>,
+    /// Fine-tune: start from this checkpoint (NAME.json) instead of a fresh network.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     /// Stop each epoch after this many steps (quick trials).
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -71,6 +77,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             Precision::F16
         },
         max_steps_per_epoch: args.max_steps,
+        lr_final: args.lr_final,
+        init: args.init.clone(),
     };
     let load = |dir: &PathBuf, what: &str| -> anyhow::Result<PoseDataset> {
         let bar = super::progress(0, what);

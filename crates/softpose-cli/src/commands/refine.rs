@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub chains: usize,
     /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; the default 0.03
-    /// much faster on short chains).
+    /// concentrates a 100-step chain).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU, allow_hyphen_values = true)]
     pub tau: f64,
     /// What scores a settled pose: the soft renderer (default; gives gradients) or the

@@ -407,3 +407,47 @@ pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
     ];
     save_panels(path, &panels, 2, (560, 380))
 }
+
+/// Time and renders each sampler's runs take to reach the first sampler's median final yaw
+/// error (the reference; "-" where fewer than half the runs ever reach it).
+pub fn time_to_reference(cfg: &CompareConfig, rows: &[TraceRow], runs: &[RunSummary]) -> String {
+    let Some(&reference) = cfg.samplers.first() else { return String::new() };
+    let target = stats::median(&runs.iter().filter(|r| r.sampler == reference).map(|r| r.last.yaw).collect::<Vec<_>>());
+    let mut t = format!(
+        "| sampler | runs reaching {} rad ({}'s median final yaw error) | median seconds to reach it | median renders to reach it |\n|---|---|---|---|\n",
+        fmt_num(target, 3),
+        reference.name()
+    );
+    for &s in &cfg.samplers {
+        let (mut secs, mut rend, mut reached, mut total) = (vec![], vec![], 0, 0);
+        for trial in 0..cfg.trials {
+            let mine: Vec<&TraceRow> = rows.iter().filter(|r| r.sampler == s && r.trial == trial).collect();
+            if mine.is_empty() {
+                continue;
+            }
+            total += 1;
+            match mine.iter().find(|r| r.yaw_error <= target) {
+                Some(r) => {
+                    reached += 1;
+                    secs.push(r.seconds);
+                    rend.push(r.renders);
+                }
+                None => {
+                    secs.push(f64::INFINITY);
+                    rend.push(f64::INFINITY);
+                }
+            }
+        }
+        t += &format!(
+            "| {} | {reached}/{total} | {} | {} |\n",
+            s.name(),
+            fmt_num(stats::median(&secs), 2),
+            fmt_num(stats::median(&rend), 0)
+        );
+    }
+    t
+}
+
+fn fmt_num(v: f64, d: usize) -> String {
+    if v.is_finite() { format!("{v:.d$}") } else { "-".into() }
+}

@@ -81,8 +81,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let c = result.cost;
     let table = format!(
-        "{}\nCost model: forward render {:.2} ms, loss + gradient {:.2} ms: a gradient counts as {:.2} renders.\n",
+        "{}\n{}\nCost model: forward render {:.2} ms, loss + gradient {:.2} ms: a gradient counts as {:.2} renders.\n",
         compare::table(&cfg, &result.runs),
+        compare::time_to_reference(&cfg, &result.rows, &result.runs),
         c.forward_seconds * 1e3,
         c.gradient_seconds * 1e3,
         c.gradient_cost

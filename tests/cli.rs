@@ -665,7 +665,20 @@ fn experiment_table_matches_its_records_and_repeats() {
             "{srow}"
         );
     }
-    // Same seed, same trials (wall times aside).
+    // Same seed, same table (all but its wall-time column) and same trials.
+    let no_time = |t: &str| {
+        t.lines()
+            .map(|l| {
+                let mut c: Vec<&str> = l.split('|').collect();
+                if c.len() > 8 {
+                    c.remove(8);
+                }
+                c.join("|")
+            })
+            .collect::<Vec<_>>()
+    };
+    let table_b = std::fs::read_to_string(dir.path().join("b/table.md")).unwrap();
+    assert_eq!(no_time(&table), no_time(&table_b));
     let strip = |v: &serde_json::Value| {
         v["trials"]
             .as_array()

@@ -110,6 +110,8 @@ pub struct CompareResult {
     pub runs: Vec<RunSummary>,
 }
 
+/// Evaluations as forward-render equivalents. An evaluation the target served from its cache (a
+/// proposal equal to a point already scored, rare) still counts: the budget is in evaluations.
 fn render_equivalents(density: usize, grad: usize, cost: &CostModel) -> f64 {
     (density.saturating_sub(grad)) as f64 + cost.gradient_cost * grad as f64
 }
@@ -411,8 +413,16 @@ pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
 /// Time and renders each sampler's runs take to reach the first sampler's median final yaw
 /// error (the reference; "-" where fewer than half the runs ever reach it).
 pub fn time_to_reference(cfg: &CompareConfig, rows: &[TraceRow], runs: &[RunSummary]) -> String {
-    let Some(&reference) = cfg.samplers.first() else { return String::new() };
-    let target = stats::median(&runs.iter().filter(|r| r.sampler == reference).map(|r| r.last.yaw).collect::<Vec<_>>());
+    let Some(&reference) = cfg.samplers.first() else {
+        return String::new();
+    };
+    let target = stats::median(
+        &runs
+            .iter()
+            .filter(|r| r.sampler == reference)
+            .map(|r| r.last.yaw)
+            .collect::<Vec<_>>(),
+    );
     let mut t = format!(
         "| sampler | runs reaching {} rad ({}'s median final yaw error) | median seconds to reach it | median renders to reach it |\n|---|---|---|---|\n",
         fmt_num(target, 3),
@@ -421,7 +431,10 @@ pub fn time_to_reference(cfg: &CompareConfig, rows: &[TraceRow], runs: &[RunSumm
     for &s in &cfg.samplers {
         let (mut secs, mut rend, mut reached, mut total) = (vec![], vec![], 0, 0);
         for trial in 0..cfg.trials {
-            let mine: Vec<&TraceRow> = rows.iter().filter(|r| r.sampler == s && r.trial == trial).collect();
+            let mine: Vec<&TraceRow> = rows
+                .iter()
+                .filter(|r| r.sampler == s && r.trial == trial)
+                .collect();
             if mine.is_empty() {
                 continue;
             }
@@ -449,5 +462,9 @@ pub fn time_to_reference(cfg: &CompareConfig, rows: &[TraceRow], runs: &[RunSumm
 }
 
 fn fmt_num(v: f64, d: usize) -> String {
-    if v.is_finite() { format!("{v:.d$}") } else { "-".into() }
+    if v.is_finite() {
+        format!("{v:.d$}")
+    } else {
+        "-".into()
+    }
 }

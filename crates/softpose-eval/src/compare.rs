@@ -6,19 +6,17 @@ use std::path::Path;
 
 use serde::Serialize;
 use softpose_core::metrics::PoseErrors;
-use softpose_core::rng;
 use softpose_sampler::Coordinates;
 use softpose_sampler::diagnostics::bulk_ess;
 
 use crate::plot::{Band, Panel, save_panels};
 use crate::refine::{RefineSettings, SamplerKind};
-use crate::workbench::{InitMode, Workbench};
+use crate::workbench::{InitMode, Trial, Workbench};
 use crate::{Error, Result, stats};
 
 /// Yaw error (rad) and position error (m) a run must get under to count as converged.
 pub const YAW_TOLERANCE: f64 = 0.1;
 pub const POSITION_TOLERANCE: f64 = 0.003;
-const START_STREAM: u64 = 0x5354_4152_5400_0000;
 const CHAIN_SALT: u64 = 0x434f_4d50_4152_4500;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -137,14 +135,12 @@ pub fn run(
     let mut rows = Vec::new();
     let mut runs = Vec::new();
     for trial in 0..cfg.trials {
-        let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
-        let truth = scene.settled.pose;
-        let network = bench.estimator.estimate_one(&observed)?;
-        let start = bench.start(
-            &network,
-            cfg.init,
-            &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64),
-        )?;
+        let Trial {
+            truth,
+            observed,
+            start,
+            ..
+        } = bench.trial(cfg.seed, trial, cfg.init)?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,

@@ -3,16 +3,15 @@
 
 use serde::{Deserialize, Serialize};
 use softpose_core::metrics::PoseErrors;
-use softpose_core::{Pose, RgbaImage, rng};
+use softpose_core::{Pose, RgbaImage};
 use softpose_sampler::Coordinates;
 
 use crate::refine::{RefineSettings, SamplerKind};
-use crate::workbench::{InitMode, Workbench, vstack};
+use crate::workbench::{InitMode, Trial, Workbench, vstack};
 use crate::{Result, stats};
 
 /// Starts further than this from the truth are counted apart in the table, as in the write-up.
 pub const FAR_START_M: f64 = 0.1;
-const START_STREAM: u64 = 0x5354_4152_5400_0000;
 const CHAIN_SALT: u64 = 0x4348_4149_4e00_0000;
 
 #[derive(Clone, Debug, Serialize)]
@@ -91,14 +90,13 @@ pub fn run(
 ) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
     for trial in 0..cfg.trials {
-        let (scene, observed) = bench.scene(cfg.seed, trial as u64)?;
-        let truth = scene.settled.pose;
-        let network = bench.estimator.estimate_one(&observed)?;
-        let start = bench.start(
-            &network,
-            cfg.init,
-            &mut rng::seeded(cfg.seed ^ START_STREAM, trial as u64),
-        )?;
+        let Trial {
+            truth,
+            observed,
+            network,
+            start,
+            ..
+        } = bench.trial(cfg.seed, trial, cfg.init)?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,

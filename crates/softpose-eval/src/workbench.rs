@@ -37,6 +37,19 @@ impl InitMode {
     }
 }
 
+/// Stream of the random start yaws: trial i of seed s draws from `seeded(s ^ START_STREAM, i)`,
+/// so every command starts trial i at the same place.
+const START_STREAM: u64 = 0x5354_4152_5400_0000;
+
+/// One trial's inputs.
+pub struct Trial {
+    pub index: usize,
+    pub truth: Pose,
+    pub observed: RgbaImage,
+    pub network: Pose,
+    pub start: Pose,
+}
+
 pub struct Workbench {
     pub physics: Physics,
     pub hard: HardRenderer,
@@ -70,6 +83,24 @@ impl Workbench {
         let scene = self.physics.generate(seed, index)?;
         let observed = self.hard.render(Some(&scene.settled.pose))?;
         Ok((scene, observed))
+    }
+
+    /// Trial `index` of `seed`: the scene, its camera image, the network's estimate and the start.
+    pub fn trial(&mut self, seed: u64, index: usize, init: InitMode) -> Result<Trial> {
+        let (scene, observed) = self.scene(seed, index as u64)?;
+        let network = self.estimator.estimate_one(&observed)?;
+        let start = self.start(
+            &network,
+            init,
+            &mut softpose_core::rng::seeded(seed ^ START_STREAM, index as u64),
+        )?;
+        Ok(Trial {
+            index,
+            truth: scene.settled.pose,
+            observed,
+            network,
+            start,
+        })
     }
 
     /// The settled start for a network estimate. An estimate physics cannot settle (outside the

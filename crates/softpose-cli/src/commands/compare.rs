@@ -2,7 +2,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use softpose_eval::compare::{self, Budget, CompareConfig};
-use softpose_eval::{InitMode, SamplerKind, Workbench};
+use softpose_eval::{SamplerKind, Workbench};
 use softpose_render::Gpu;
 
 use crate::{Context, SceneArgs};
@@ -18,31 +18,12 @@ pub struct Args {
     /// measured cost) or wall time in seconds (e.g. 8s).
     #[arg(long, default_value = "400")]
     pub budget: String,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Step-size adaptation iterations (inside the budget).
-    #[arg(long, default_value_t = 20)]
-    pub warmup: usize,
-    #[arg(long, default_value = "network-position")]
-    pub init: String,
-    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
-    pub tau: f64,
-    #[arg(long, default_value_t = 4)]
-    pub leapfrog: usize,
-    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
-    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
-    pub jump: f64,
-    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
-    pub chains: usize,
-    #[arg(long)]
-    pub checkpoint: Option<PathBuf>,
     #[arg(long, default_value = "softpose-compare")]
     pub out: PathBuf,
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub trial: super::TrialArgs,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -52,20 +33,20 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         samplers: SamplerKind::parse_list(&a.samplers)?,
         trials: a.trials,
         budget: Budget::parse(&a.budget)?,
-        seed: a.seed,
-        warmup: a.warmup,
-        tau: a.tau,
-        leapfrog: a.leapfrog,
-        jump: a.jump,
-        chains: a.chains,
-        init: InitMode::parse(&a.init)?,
+        seed: a.trial.seed,
+        warmup: a.trial.warmup,
+        tau: a.trial.tau,
+        leapfrog: a.trial.leapfrog,
+        jump: a.trial.jump,
+        chains: a.trial.chains,
+        init: a.trial.init()?,
         max_steps: 100_000,
     };
     if !(cfg.tau.is_finite() && cfg.tau > 0.0) || cfg.leapfrog == 0 || cfg.trials == 0 {
         anyhow::bail!("--tau must be positive, --leapfrog and --trials at least 1");
     }
     let ctx = Context::new(&a.scene)?;
-    let estimator = super::estimate::load_estimator(a.checkpoint.as_ref())?;
+    let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
     super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
     let bar = super::progress((cfg.trials * cfg.samplers.len()) as u64, "runs");

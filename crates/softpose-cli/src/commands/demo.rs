@@ -2,9 +2,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::json;
+use softpose_core::RgbaImage;
 use softpose_core::metrics::PoseErrors;
-use softpose_core::{RgbaImage, rng};
-use softpose_eval::{InitMode, RefineSettings, SamplerKind, Workbench};
+use softpose_eval::{RefineSettings, SamplerKind, Workbench};
 use softpose_render::Gpu;
 use softpose_sampler::Coordinates;
 
@@ -12,8 +12,6 @@ use crate::{Context, SceneArgs};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
     #[arg(long, default_value = "softpose-demo")]
     pub out: PathBuf,
     /// Overwrite a non-empty output folder.
@@ -23,23 +21,8 @@ pub struct Args {
     pub sampler: String,
     #[arg(long, default_value_t = 100)]
     pub steps: usize,
-    #[arg(long, default_value_t = 20)]
-    pub warmup: usize,
-    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
-    pub tau: f64,
-    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
-    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
-    pub jump: f64,
-    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
-    pub chains: usize,
-    /// network or network-position (the network's position at a random yaw).
-    #[arg(long, default_value = "network-position")]
-    pub init: String,
-    #[arg(long)]
-    pub checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    pub trial: super::TrialArgs,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -55,38 +38,34 @@ fn line(name: &str, e: &PoseErrors) -> String {
 pub fn run(a: &Args) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let sampler = SamplerKind::parse(&a.sampler)?;
-    let init = InitMode::parse(&a.init)?;
+    let init = a.trial.init()?;
     let settings = RefineSettings {
         sampler,
-        warmup: a.warmup,
+        warmup: a.trial.warmup,
         steps: a.steps,
-        chains: a.chains,
-        tau: a.tau,
-        leapfrog: 4,
-        jump: a.jump,
+        chains: a.trial.chains,
+        tau: a.trial.tau,
+        leapfrog: a.trial.leapfrog,
+        jump: a.trial.jump,
         coordinates: Coordinates::Lying,
     };
     settings.validate()?;
     let ctx = Context::new(&a.scene)?;
-    let estimator = super::estimate::load_estimator(a.checkpoint.as_ref())?;
+    let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
     super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
-    let (scene, observed) = bench.scene(a.seed, 0)?;
-    let truth = scene.settled.pose;
-    println!(
-        "scene (seed {}): can dropped at {}, settled in {} steps",
-        a.seed, scene.spawn, scene.settled.steps
-    );
+    let softpose_eval::workbench::Trial {
+        truth,
+        observed,
+        network,
+        start,
+        ..
+    } = bench.trial(a.trial.seed, 0, init)?;
+    println!("scene 0 of seed {}", a.trial.seed);
     println!("true pose      [x,y,z,qw,qx,qy,qz]: {truth}");
-    let network = bench.estimator.estimate_one(&observed)?;
     println!("network pose   {network}");
-    let start = bench.start(
-        &network,
-        init,
-        &mut rng::seeded(a.seed, 0x5354_4152_5400_0000),
-    )?;
-    println!("start ({}) {start}", a.init);
-    let r = bench.refine(&observed, &start, &settings, a.seed, &mut |_| false)?;
+    println!("start ({}) {start}", a.trial.init);
+    let r = bench.refine(&observed, &start, &settings, a.trial.seed, &mut |_| false)?;
     println!("refined pose   {}", r.answer);
     let (en, es, er) = (
         PoseErrors::between(&network, &truth),
@@ -99,7 +78,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     println!(
         "{} x ({} warm-up + {} steps): meanL1 {:.3} -> {:.3}, acceptance {:.2}, {} renders in {:.1} s",
         sampler.name(),
-        a.warmup,
+        a.trial.warmup,
         a.steps,
         r.start_mean_l1,
         r.answer_mean_l1,
@@ -109,7 +88,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     );
     write_outputs(&a.out, &mut bench, &observed, &start, &r.answer)?;
     let record = json!({
-        "seed": a.seed, "sampler": sampler, "init": init, "tau": a.tau, "steps": a.steps, "warmup": a.warmup,
+        "seed": a.trial.seed, "sampler": sampler, "init": init, "tau": a.trial.tau, "steps": a.steps, "warmup": a.trial.warmup,
         "truth": truth, "network": network, "start": start, "refined": r.answer,
         "errors": { "network": en, "start": es, "refined": er },
         "mean_l1": { "start": r.start_mean_l1, "refined": r.answer_mean_l1 },

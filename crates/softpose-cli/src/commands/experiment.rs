@@ -2,7 +2,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use softpose_eval::experiment::{self, ExperimentConfig, TrialImages};
-use softpose_eval::{InitMode, SamplerKind, Workbench};
+use softpose_eval::{SamplerKind, Workbench};
 use softpose_render::Gpu;
 
 use crate::{Context, SceneArgs};
@@ -14,36 +14,14 @@ pub struct Args {
     /// mh, mala, hmc, a comma-separated list, or all.
     #[arg(long, default_value = "all")]
     pub sampler: String,
-    /// Seeds the scenes, the random start yaws and the chains (training used seeds 1 and 2).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
     #[arg(long, default_value_t = 100)]
     pub steps: usize,
-    #[arg(long, default_value_t = 20)]
-    pub warmup: usize,
-    /// network (the estimate, settled) or network-position (its position at a random yaw: the
-    /// write-up's main test).
-    #[arg(long, default_value = "network-position")]
-    pub init: String,
-    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
-    pub tau: f64,
-    #[arg(long, default_value_t = 4)]
-    pub leapfrog: usize,
-    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
-    /// sampler; 0 gives the plain kernels, the write-up's MH among them).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
-    pub jump: f64,
-    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
-    pub chains: usize,
-    /// Network checkpoint (default: the one shipped in assets/posenet).
-    #[arg(long)]
-    pub checkpoint: Option<PathBuf>,
     #[arg(long, default_value = "softpose-experiment")]
     pub out: PathBuf,
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub trial: super::TrialArgs,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -55,17 +33,17 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let cfg = ExperimentConfig {
         trials: a.trials,
         samplers: SamplerKind::parse_list(&a.sampler)?,
-        seed: a.seed,
+        seed: a.trial.seed,
         steps: a.steps,
-        warmup: a.warmup,
-        tau: a.tau,
-        leapfrog: a.leapfrog,
-        jump: a.jump,
-        chains: a.chains,
-        init: InitMode::parse(&a.init)?,
+        warmup: a.trial.warmup,
+        tau: a.trial.tau,
+        leapfrog: a.trial.leapfrog,
+        jump: a.trial.jump,
+        chains: a.trial.chains,
+        init: a.trial.init()?,
     };
     let ctx = Context::new(&a.scene)?;
-    let estimator = super::estimate::load_estimator(a.checkpoint.as_ref())?;
+    let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
     super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
     let bar = super::progress((cfg.trials * cfg.samplers.len()) as u64, "trials");

@@ -25,3 +25,40 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
 pub fn prepare_output(out: &std::path::Path, force: bool) -> anyhow::Result<()> {
     Ok(softpose_core::dataset::prepare_output_dir(out, force)?)
 }
+
+/// How every trial-running command (demo, experiment, compare) starts and refines.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrialArgs {
+    /// Seeds the scenes, the random start yaws and the chains (training used seeds 1 and 2).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Warm-up iterations (step sizes adapt for mala and hmc; searched for the answer too).
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    /// network (the estimate, settled) or network-position (its position at a uniform random
+    /// yaw: the write-up's main test).
+    #[arg(long, default_value = "network-position")]
+    pub init: String,
+    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
+    pub tau: f64,
+    /// HMC leapfrog steps per iteration.
+    #[arg(long, default_value_t = 4)]
+    pub leapfrog: usize,
+    /// Probability per iteration of a half-turn yaw jump (a Metropolis move mixed into every
+    /// sampler; 0, the default, gives the plain kernels).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
+    pub jump: f64,
+    /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
+    pub chains: usize,
+    /// Network checkpoint (NAME.json beside NAME.bpk; default: the one shipped in assets/posenet).
+    #[arg(long)]
+    pub checkpoint: Option<std::path::PathBuf>,
+}
+
+impl TrialArgs {
+    pub fn init(&self) -> anyhow::Result<softpose_eval::InitMode> {
+        Ok(softpose_eval::InitMode::parse(&self.init)?)
+    }
+}

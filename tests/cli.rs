@@ -695,6 +695,29 @@ fn experiment_table_matches_its_records_and_repeats() {
             .collect::<Vec<_>>()
     };
     assert_eq!(strip(&j), strip(&json(&dir.path().join("b/trials.json"))));
+    // BOP results, one file per sampler; ADD-S never exceeds ADD.
+    for sampler in ["mh", "mala"] {
+        let csv = std::fs::read_to_string(a.join(format!("softpose-{sampler}_synthetic-test.csv")))
+            .unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], "scene_id,im_id,obj_id,score,R,t,time");
+        assert_eq!(lines.len(), 4, "{csv}");
+        for l in &lines[1..] {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(
+                (f.len(), f[4].split(' ').count(), f[5].split(' ').count()),
+                (7, 9, 3),
+                "{l}"
+            );
+        }
+    }
+    for t in trials {
+        let (add, adds) = (
+            t["refined_add"].as_f64().unwrap(),
+            t["refined_add_s"].as_f64().unwrap(),
+        );
+        assert!(adds <= add + 1e-12 && add.is_finite(), "{t}");
+    }
     let fig = softpose_core::RgbaImage::load_png(&a.join("figure.png")).unwrap();
     assert_eq!((fig.width, fig.height), (3 * 320, 3 * 240));
 }

@@ -117,6 +117,43 @@ pub struct BopGt {
     pub obj_id: u32,
 }
 
+/// One line of a BOP challenge results file (`METHOD_DATASET-test.csv`): an estimate of object
+/// `obj_id` in image `im_id` of scene `scene_id`, model-to-camera, R row-major, t in mm.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BopResult {
+    pub scene_id: u64,
+    pub im_id: u64,
+    pub obj_id: u32,
+    pub score: f64,
+    pub gt: BopGt,
+    /// Seconds spent on the image.
+    pub time: f64,
+}
+
+pub const BOP_RESULTS_HEADER: &str = "scene_id,im_id,obj_id,score,R,t,time";
+
+impl BopResult {
+    /// The CSV line (no newline): R and t as space-separated numbers.
+    pub fn csv_line(&self) -> String {
+        let join = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.6}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        format!(
+            "{},{},{},{:.6},{},{},{:.3}",
+            self.scene_id,
+            self.im_id,
+            self.obj_id,
+            self.score,
+            join(&self.gt.cam_R_m2c),
+            join(&self.gt.cam_t_m2c),
+            self.time
+        )
+    }
+}
+
 /// A BOP camera entry (`scene_camera.json`); the world-to-camera transform is included so the
 /// world-frame pose can be recovered.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -346,6 +383,35 @@ pub fn read_scene_camera(dir: &Path) -> Result<BTreeMap<u64, BopCamera>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bop_result_lines_have_seven_fields_and_round_trip_the_pose() {
+        let camera = crate::SceneConfig::default().camera().unwrap();
+        let pose = Pose::lying(0.01, -0.02, 0.034, 0.7).unwrap();
+        let r = BopResult {
+            scene_id: 0,
+            im_id: 3,
+            obj_id: OBJ_ID,
+            score: 0.5,
+            gt: BopGt::new(&camera, &pose),
+            time: 1.25,
+        };
+        let line = r.csv_line();
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), BOP_RESULTS_HEADER.split(',').count(), "{line}");
+        assert_eq!((f[0], f[1], f[2], f[6]), ("0", "3", "1", "1.250"));
+        let rot: Vec<f64> = f[4].split(' ').map(|x| x.parse().unwrap()).collect();
+        let t: Vec<f64> = f[5].split(' ').map(|x| x.parse().unwrap()).collect();
+        let back = BopGt {
+            cam_R_m2c: rot.try_into().unwrap(),
+            cam_t_m2c: t.try_into().unwrap(),
+            obj_id: 1,
+        }
+        .world_pose(&camera)
+        .unwrap();
+        assert!((back.translation() - pose.translation()).norm() < 1e-5);
+        assert!(back.rotation().angle_to(&pose.rotation()) < 1e-5);
+    }
 
     #[test]
     fn shards_partition_the_indices() {

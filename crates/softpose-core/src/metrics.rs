@@ -50,6 +50,41 @@ impl PoseErrors {
     }
 }
 
+/// ADD (BOP toolkit, Hinterstoisser et al.): the mean distance between the model's points moved
+/// by the estimate and by the truth. `points` are in the object frame (metres).
+pub fn add(estimate: &Pose, truth: &Pose, points: &[nalgebra::Point3<f64>]) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    points
+        .iter()
+        .map(|p| (estimate.0 * p - truth.0 * p).norm())
+        .sum::<f64>()
+        / points.len() as f64
+}
+
+/// ADD-S: for each point moved by the estimate, the distance to the *nearest* point moved by the
+/// truth, averaged; the metric for objects whose shape (here the silhouette) is symmetric.
+/// O(n^2) in the points: pass a subsample of a big mesh.
+pub fn add_s(estimate: &Pose, truth: &Pose, points: &[nalgebra::Point3<f64>]) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    let moved: Vec<_> = points.iter().map(|p| truth.0 * p).collect();
+    points
+        .iter()
+        .map(|p| {
+            let e = estimate.0 * p;
+            moved
+                .iter()
+                .map(|q| (e - q).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        })
+        .sum::<f64>()
+        / points.len() as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -66,5 +101,26 @@ mod tests {
         assert!((e.rotation - 3.0).abs() < 1e-9);
         let m = PoseErrors::mean(&[e, PoseErrors::default()]);
         assert!((m.position - 0.0025).abs() < 1e-12);
+    }
+
+    #[test]
+    fn add_and_add_s_of_known_motions() {
+        use nalgebra::Point3;
+        // The two ends of a 0.1 m axis, and a point on the axis.
+        let pts = [
+            Point3::new(0.0, 0.0, -0.05),
+            Point3::new(0.0, 0.0, 0.05),
+            Point3::origin(),
+        ];
+        let truth = Pose::lying(0.0, 0.0, 0.03, 0.0).unwrap();
+        // A pure 2 mm shift: every point moves 2 mm, for both metrics.
+        let shifted = Pose::lying(0.002, 0.0, 0.03, 0.0).unwrap();
+        assert!((add(&shifted, &truth, &pts) - 0.002).abs() < 1e-12);
+        assert!(add_s(&shifted, &truth, &pts) <= 0.002 + 1e-12);
+        // A half turn about the vertical swaps the ends: ADD is 2/3 of the axis length
+        // (0.1, 0.1 and 0), ADD-S is 0 (the point set maps onto itself).
+        let flipped = Pose::lying(0.0, 0.0, 0.03, std::f64::consts::PI).unwrap();
+        assert!((add(&flipped, &truth, &pts) - 0.2 / 3.0).abs() < 1e-9);
+        assert!(add_s(&flipped, &truth, &pts) < 1e-9);
     }
 }

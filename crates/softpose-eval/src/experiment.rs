@@ -2,7 +2,9 @@
 //! and the errors before and after.
 
 use serde::{Deserialize, Serialize};
-use softpose_core::metrics::PoseErrors;
+use softpose_core::Camera;
+use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
+use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Pose, RgbaImage};
 use softpose_sampler::Coordinates;
 
@@ -60,6 +62,11 @@ pub struct TrialRecord {
     pub network_errors: PoseErrors,
     pub start_errors: PoseErrors,
     pub refined_errors: PoseErrors,
+    /// ADD and ADD-S (m, BOP toolkit definitions) over up to 500 model points.
+    pub start_add: f64,
+    pub start_add_s: f64,
+    pub refined_add: f64,
+    pub refined_add_s: f64,
     pub start_mean_l1: f64,
     pub refined_mean_l1: f64,
     pub seconds: f64,
@@ -125,6 +132,10 @@ pub fn run(
                 network_errors: PoseErrors::between(&network, &truth),
                 start_errors: PoseErrors::between(&start, &truth),
                 refined_errors: PoseErrors::between(&r.answer, &truth),
+                start_add: add(&start, &truth, &bench.model_points),
+                start_add_s: add_s(&start, &truth, &bench.model_points),
+                refined_add: add(&r.answer, &truth, &bench.model_points),
+                refined_add_s: add_s(&r.answer, &truth, &bench.model_points),
                 start_mean_l1: r.start_mean_l1,
                 refined_mean_l1: r.answer_mean_l1,
                 seconds: r.seconds,
@@ -230,4 +241,24 @@ pub fn figure(rows: &[TrialImages]) -> RgbaImage {
         .map(|r| RgbaImage::hstack(&[&r.observed, &r.start, &r.refined]))
         .collect();
     vstack(&rows)
+}
+
+/// The refined poses of one sampler in the BOP challenge results format (one scene, image id =
+/// trial, score = the write-up's similarity exp(-meanL1), time = refinement seconds).
+pub fn bop_csv(records: &[TrialRecord], sampler: SamplerKind, camera: &Camera) -> String {
+    let mut s = String::from(BOP_RESULTS_HEADER);
+    s.push('\n');
+    for r in records.iter().filter(|r| r.sampler == sampler) {
+        let line = BopResult {
+            scene_id: 0,
+            im_id: r.trial as u64,
+            obj_id: softpose_core::dataset::OBJ_ID,
+            score: (-r.refined_mean_l1).exp(),
+            gt: BopGt::new(camera, &r.refined),
+            time: r.seconds,
+        };
+        s += &line.csv_line();
+        s.push('\n');
+    }
+    s
 }

@@ -56,6 +56,8 @@ pub struct Workbench {
     soft: Option<SoftRenderer>,
     pub background: RgbaImage,
     pub estimator: PoseEstimator,
+    /// Up to 500 of the mesh's vertices (object frame, every k-th), for ADD and ADD-S.
+    pub model_points: Vec<nalgebra::Point3<f64>>,
 }
 
 impl Workbench {
@@ -69,12 +71,20 @@ impl Workbench {
         let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
         let background = hard.render(None)?;
         let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
+        let every = mesh.positions.len().div_ceil(500).max(1);
+        let model_points = mesh
+            .positions
+            .iter()
+            .step_by(every)
+            .map(|p| nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect();
         Ok(Workbench {
             physics,
             hard,
             soft: Some(soft),
             background,
             estimator,
+            model_points,
         })
     }
 

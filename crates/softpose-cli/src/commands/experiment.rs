@@ -83,8 +83,16 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&json)?,
     )?;
     experiment::figure(&figure_rows).save_png(&a.out.join("figure.png"))?;
+    for &sampler in &cfg.samplers {
+        let csv = experiment::bop_csv(&records, sampler, bench.hard.camera());
+        std::fs::write(
+            a.out
+                .join(format!("softpose-{}_synthetic-test.csv", sampler.name())),
+            csv,
+        )?;
+    }
     println!(
-        "wrote {0}/table.md, {0}/trials.json and {0}/figure.png (observed | start | refined, {1}, first {2} trials)",
+        "wrote {0}/table.md, {0}/trials.json, BOP results softpose-SAMPLER_synthetic-test.csv and {0}/figure.png (observed | start | refined, {1}, first {2} trials)",
         a.out.display(),
         cfg.samplers[0].name(),
         figure_rows.len()

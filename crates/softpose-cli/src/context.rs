@@ -25,6 +25,16 @@ impl Context {
         if let Some(m) = &args.mesh {
             config.object.mesh = Some(m.clone());
         }
+        match args.poses.as_deref() {
+            None => {}
+            Some("lying") => {
+                config.spawn.orientation = softpose_core::config::SpawnOrientation::Lying
+            }
+            Some("full") => {
+                config.spawn.orientation = softpose_core::config::SpawnOrientation::Full
+            }
+            Some(o) => anyhow::bail!("--poses must be lying or full, got {o:?}"),
+        }
         let mesh = softpose_assets::object_mesh(&config.object)?;
         let physics = Physics::new(&config)?;
         Ok(Context {

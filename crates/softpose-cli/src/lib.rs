@@ -31,6 +31,10 @@ pub struct SceneArgs {
     /// Mesh to render instead of the embedded default can (glTF or OBJ with a PNG texture).
     #[arg(long, value_name = "FILE")]
     pub mesh: Option<PathBuf>,
+    /// How scenes drop the can: lying (on its side at a random yaw, the write-up's) or full (a
+    /// uniform random orientation; it may rest on its side, upright, or leaning on a wall).
+    #[arg(long, value_name = "lying|full")]
+    pub poses: Option<String>,
 }
 
 #[derive(Subcommand, Debug)]

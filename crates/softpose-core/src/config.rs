@@ -181,6 +181,18 @@ pub struct SpawnConfig {
     pub y_range: [f64; 2],
     /// Default 0.01 m.
     pub drop_height: f64,
+    /// `lying` (default, the write-up's: on its side at a random yaw) or `full`: a uniform
+    /// random orientation, dropped anywhere over the floor where it clears the walls, so that
+    /// it may come to rest on its side, upright on either end, or leaning against a wall.
+    pub orientation: SpawnOrientation,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpawnOrientation {
+    #[default]
+    Lying,
+    Full,
 }
 
 impl Default for SpawnConfig {
@@ -189,6 +201,7 @@ impl Default for SpawnConfig {
             x_range: [-0.12, 0.05],
             y_range: [-0.20, 0.20],
             drop_height: 0.01,
+            orientation: SpawnOrientation::Lying,
         }
     }
 }

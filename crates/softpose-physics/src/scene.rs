@@ -2,6 +2,7 @@
 //! little above the floor, then settled.
 
 use rand::Rng;
+use softpose_core::config::SpawnOrientation;
 use softpose_core::{Pose, Result, rng};
 
 use crate::{Physics, Settled};
@@ -20,10 +21,44 @@ impl Physics {
     /// [0, 2 pi), lowest point `drop_height` above the floor).
     pub fn spawn_pose(&self, rng: &mut impl Rng) -> Result<Pose> {
         let s = &self.config().spawn;
+        if s.orientation == SpawnOrientation::Full {
+            return self.spawn_full(rng);
+        }
         let x = rng.random_range(s.x_range[0]..=s.x_range[1]);
         let y = rng.random_range(s.y_range[0]..=s.y_range[1]);
         let yaw = rng.random_range(0.0..std::f64::consts::TAU);
         Pose::lying(x, y, self.config().resting_height() + s.drop_height, yaw)
+    }
+
+    /// A uniform random orientation (Shoemake's method) anywhere over the floor where the tilted
+    /// can clears the walls, its lowest point `drop_height` above the floor.
+    fn spawn_full(&self, rng: &mut impl Rng) -> Result<Pose> {
+        let c = self.config();
+        let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+        let tau = std::f64::consts::TAU;
+        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+        let q = nalgebra::Quaternion::new(
+            b * (tau * u3).cos(),
+            a * (tau * u2).sin(),
+            a * (tau * u2).cos(),
+            b * (tau * u3).sin(),
+        );
+        let rot = nalgebra::UnitQuaternion::from_quaternion(q);
+        let axis = rot * nalgebra::Vector3::z();
+        let (r, h) = (c.object.radius, c.object.height);
+        // Half-extent of the cylinder along a world axis with direction cosine `d` to its axis.
+        let half = |d: f64| d.abs() * h / 2.0 + r * (1.0 - d * d).max(0.0).sqrt();
+        let extent = half(axis.z);
+        let (hx, hy) = (
+            c.bin.inner_half_x - half(axis.x),
+            c.bin.inner_half_y - half(axis.y),
+        );
+        let x = rng.random_range(-hx..=hx);
+        let y = rng.random_range(-hy..=hy);
+        Pose::from_parts(
+            nalgebra::Vector3::new(x, y, c.bin.floor_top + extent + c.spawn.drop_height),
+            rot,
+        )
     }
 
     /// Scene `index` of the dataset with `seed`: a pure function of (seed, index), whatever
@@ -69,6 +104,63 @@ mod tests {
                 "moved {:?} -> {:?}",
                 t,
                 rest
+            );
+        }
+    }
+}
+
+/// How a settled can rests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestKind {
+    /// Axis within 10 degrees of horizontal.
+    Side,
+    /// Axis within 10 degrees of vertical, the object's +z end up.
+    UprightTopUp,
+    /// Axis within 10 degrees of vertical, the object's +z end down.
+    UprightTopDown,
+    /// Anything between: leaning (against a wall, in this bin).
+    Leaning,
+}
+
+impl RestKind {
+    pub fn of(pose: &Pose) -> RestKind {
+        let a = pose.rotation() * nalgebra::Vector3::z();
+        let ten = 10f64.to_radians();
+        if a.z.abs() <= ten.sin() {
+            RestKind::Side
+        } else if a.z >= ten.cos() {
+            RestKind::UprightTopUp
+        } else if a.z <= -ten.cos() {
+            RestKind::UprightTopDown
+        } else {
+            RestKind::Leaning
+        }
+    }
+}
+
+#[cfg(test)]
+mod full_tests {
+    use super::*;
+    use softpose_core::SceneConfig;
+
+    #[test]
+    fn full_mode_scenes_rest_every_way() {
+        let mut cfg = SceneConfig::default();
+        cfg.spawn.orientation = SpawnOrientation::Full;
+        let ph = Physics::new(&cfg).unwrap();
+        let mut counts = std::collections::BTreeMap::new();
+        for i in 0..200 {
+            let sc = ph.generate(3, i).unwrap();
+            *counts
+                .entry(format!("{:?}", RestKind::of(&sc.settled.pose)))
+                .or_insert(0) += 1;
+        }
+        eprintln!("rest kinds over 200 full-mode scenes (seed 3): {counts:?}");
+        for kind in ["Side", "UprightTopUp", "UprightTopDown", "Leaning"] {
+            assert!(
+                counts.get(kind).copied().unwrap_or(0) > 0,
+                "{kind} never occurred: {counts:?}"
             );
         }
     }

@@ -279,13 +279,7 @@ pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
         let col = |f: &dyn Fn(&RunSummary) -> f64| mine.iter().map(|r| f(r)).collect::<Vec<f64>>();
         let conv_r: Vec<f64> = mine.iter().filter_map(|r| r.converged_renders).collect();
         let conv_s: Vec<f64> = mine.iter().filter_map(|r| r.converged_seconds).collect();
-        let fmt = |v: f64, d: usize| {
-            if v.is_finite() {
-                format!("{v:.d$}")
-            } else {
-                "-".into()
-            }
-        };
+        let fmt = fmt_num;
         t += &format!(
             "| {} | {} | {} | {} | {}/{} | {} | {} | {} | {} |\n",
             s.name(),

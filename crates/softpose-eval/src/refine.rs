@@ -56,7 +56,8 @@ impl SamplerKind {
 
 /// Default probability of a half-turn yaw jump per iteration (lying mode): off, because the
 /// flipped pose that fits best is also shifted along the can's axis (the label's red end must
-/// land on red), so a jump in yaw alone is almost always rejected; spread starts do the job.
+/// land on red), so a jump in yaw alone lands 4.5 cm off and should rarely be accepted (not
+/// measured); spread starts, which were measured, do the job.
 pub const DEFAULT_JUMP: f64 = 0.0;
 
 /// Default likelihood temperature: log p = -meanL1 / tau. The write-up's is 1; at 1 a 100-step

@@ -316,3 +316,23 @@ fn simplified_ycb_mesh_renders_like_the_full_one() {
     assert!(worst < 0.5, "{worst}");
     assert!(worst_vs_hard < 0.25, "{worst_vs_hard}");
 }
+
+#[test]
+fn forward_only_loss_equals_the_loss_of_loss_grad() {
+    let cfg = scene(80, 60);
+    let mesh = default_can::mesh();
+    let (mut soft, mut hard) = setup(&cfg, &mesh);
+    let poses = random_poses(6, 21, &cfg);
+    assert!(soft.loss(&poses).is_err(), "no observation yet");
+    soft.set_observation(&hard.render(Some(&poses[0])).unwrap())
+        .unwrap();
+    let fwd = soft.loss(&poses).unwrap();
+    let lg = soft.loss_grad(&poses).unwrap();
+    for (f, g) in fwd.iter().zip(&lg) {
+        assert!(
+            (f - g.loss).abs() < 1e-4 * g.loss.max(1.0),
+            "{f} vs {}",
+            g.loss
+        );
+    }
+}

@@ -194,14 +194,15 @@ impl SoftRenderer {
     /// meanL1 against the observation without its gradient: the forward pass only, the loss
     /// summed on the host (what a sampler that needs no gradient pays).
     pub fn loss(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
-        let Some(obs) = self.observed_image.clone() else {
+        if self.observed_image.is_none() {
             return Err(Error::Other(
                 "no observation set: call set_observation first".into(),
             ));
-        };
+        }
+        let images = self.render(poses)?;
+        let obs = self.observed_image.as_ref().expect("checked above");
         let scale = 255.0 / (3.0 * obs.width as f64 * obs.height as f64);
-        Ok(self
-            .render(poses)?
+        Ok(images
             .iter()
             .map(|img| {
                 let mut sum = 0.0f64;

@@ -654,6 +654,18 @@ fn experiment_table_matches_its_records_and_repeats() {
             format!("{:.4}", mean("refined_errors", "position")),
             "{row}"
         );
+        assert_eq!(
+            cells[6],
+            format!("{:.3}", mean("refined_errors", "rotation")),
+            "{row}"
+        );
+        let improved = mine
+            .iter()
+            .filter(|t| {
+                t["refined_errors"]["rotation"].as_f64() < t["start_errors"]["rotation"].as_f64()
+            })
+            .count();
+        assert_eq!(cells[11], format!("{improved}/{}", mine.len()), "{row}");
         let srow = table
             .lines()
             .find(|l| l.starts_with(&format!("| {sampler} | start")))
@@ -670,8 +682,8 @@ fn experiment_table_matches_its_records_and_repeats() {
         t.lines()
             .map(|l| {
                 let mut c: Vec<&str> = l.split('|').collect();
-                if c.len() > 8 {
-                    c.remove(8);
+                if c.len() > 9 {
+                    c.remove(9);
                 }
                 c.join("|")
             })
@@ -828,3 +840,285 @@ fn shipped_network_locates_the_can_in_fresh_scenes() {
     assert!(est.checkpoint.meta.precision == softpose_net::Precision::F16);
     assert!(std::fs::metadata(ck.with_extension("bpk")).unwrap().len() < 25_000_000);
 }
+
+fn pose_of(text: &str) -> softpose_core::Pose {
+    softpose_core::Pose::parse(text.trim()).unwrap()
+}
+
+fn first_label(dir: &Path) -> (softpose_core::Pose, String) {
+    let line = std::fs::read_to_string(dir.join("labels.jsonl")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    let p: Vec<String> = v["pose"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
+    let text = p.join(",");
+    (pose_of(&text), text)
+}
+
+/// A camera that is not the network's: 400x300, 8 degrees off vertical, moved sideways.
+fn user_camera(path: &Path) {
+    let (c, s) = (8f64.to_radians().cos(), 8f64.to_radians().sin());
+    // Columns: image right = +y world, image down = Ry(8 deg) +x, forward = Ry(8 deg) -z.
+    let m = serde_json::json!({
+        "width": 400, "height": 300,
+        "K": [[360.0, 0.0, 200.0], [0.0, 360.0, 150.0], [0.0, 0.0, 1.0]],
+        "world_from_camera": [[0.0, c, -s, 0.03], [1.0, 0.0, 0.0, -0.02],
+                              [0.0, -s, -c, 0.6], [0.0, 0.0, 0.0, 1.0]],
+    });
+    std::fs::write(path, m.to_string()).unwrap();
+}
+
+#[test]
+fn user_camera_background_and_mesh_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cam = d.join("camera.json");
+    user_camera(&cam);
+    let scene = d.join("scene");
+    ok(&[
+        "generate",
+        "--count",
+        "1",
+        "--seed",
+        "5",
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&scene),
+    ]);
+    // The dataset records its camera in the same format.
+    let written = json(&scene.join("camera.json"));
+    assert_eq!(written["width"], 400);
+    assert_eq!(written["K"][0][0], 360.0);
+    let (truth, truth_text) = first_label(&scene);
+    let observed = scene.join("rgb/000000.png");
+    let background = scene.join("background.png");
+    let scene_cam = scene.join("camera.json");
+    let user = [
+        "--observed",
+        s(&observed),
+        "--camera",
+        s(&scene_cam),
+        "--background",
+        s(&background),
+    ];
+
+    // The network was trained with another camera: auto falls back to the silhouette.
+    let out = softpose(&[&["estimate"][..], &user].concat());
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("silhouette") && stderr.contains("320x240"),
+        "{stderr}"
+    );
+    let est = pose_of(&String::from_utf8_lossy(&out.stdout));
+    let e = softpose_core::metrics::PoseErrors::between(&est, &truth);
+    assert!(e.position < 0.006 && e.yaw_symmetric < 0.1, "{e:?}");
+    let e = fails(&[&["estimate"][..], &user, &["--start", "network"]].concat());
+    assert!(e.contains("--start silhouette"), "{e}");
+
+    // Refine from there with the same camera; errors against --truth and BOP results.
+    let r = d.join("refined");
+    ok(&[
+        &["refine"][..],
+        &user,
+        &[
+            "--truth",
+            &truth_text,
+            "--sampler",
+            "mala",
+            "--steps",
+            "40",
+            "--warmup",
+            "10",
+        ],
+        &["--out", s(&r)],
+    ]
+    .concat());
+    let report = json(&r.join("report.json"));
+    assert_eq!(report["init_method"], "silhouette");
+    let err = &report["errors"]["answer"];
+    assert!(err["position"].as_f64().unwrap() < 0.004, "{err}");
+    assert!(err["yaw_symmetric"].as_f64().unwrap() < 0.1, "{err}");
+    assert!(err["add_s"].as_f64().unwrap() <= err["add"].as_f64().unwrap() + 1e-12);
+    let csv = std::fs::read_to_string(r.join("softpose-mala_user-test.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "scene_id,im_id,obj_id,score,R,t,time");
+    let cells: Vec<&str> = lines[1].split(',').collect();
+    assert_eq!(&cells[..3], ["0", "0", "1"]);
+    // t is the answer in the camera frame, in mm.
+    let answer = pose_of(
+        &report["answer"]["pose"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_string())
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    let camera = softpose_core::CameraFile::load(&scene.join("camera.json")).unwrap();
+    let mut cfg = softpose_core::SceneConfig::default();
+    camera.apply(&mut cfg).unwrap();
+    let t_cam = cfg.camera().unwrap().camera_from_world() * answer.0;
+    let t: Vec<f64> = cells[5].split(' ').map(|x| x.parse().unwrap()).collect();
+    assert!((t[2] - 1e3 * t_cam.translation.z).abs() < 1e-3, "{t:?}");
+
+    // An image that did not come from our renderer: a flat colour and a painted bar along the
+    // image's u axis (world +y), centred on the default camera's axis.
+    let mut img = softpose_core::RgbaImage::filled(320, 240, [64, 64, 64, 255]);
+    for v in 108..132u32 {
+        for u in 130..190u32 {
+            let o = 4 * (v * 320 + u) as usize;
+            img.data[o..o + 3].copy_from_slice(&[200, 40, 30]);
+        }
+    }
+    let painted = d.join("painted.png");
+    img.save_png(&painted).unwrap();
+    let stdout = ok(&[
+        "estimate",
+        "--observed",
+        s(&painted),
+        "--start",
+        "silhouette",
+        "--background",
+        "#404040",
+    ]);
+    let p = pose_of(&stdout);
+    assert!(
+        p.translation().x.abs() < 0.002 && p.translation().y.abs() < 0.002,
+        "{p}"
+    );
+    assert!(
+        p.yaw().sin().abs() < 0.05,
+        "axis along world y: yaw {}",
+        p.yaw()
+    );
+
+    // Bad input.
+    let e = fails(&["estimate", "--observed", s(&observed)]);
+    assert!(e.contains("400x300") && e.contains("--camera"), "{e}");
+    let e = fails(&[
+        "estimate",
+        "--observed",
+        s(&painted),
+        "--start",
+        "silhouette",
+        "--background",
+        s(&observed),
+    ]);
+    assert!(e.contains("--background") && e.contains("400x300"), "{e}");
+    let e = fails(&["estimate", "--observed", s(&painted), "--background", "#12"]);
+    assert!(e.contains("#rrggbb"), "{e}");
+    let mut bad = written.clone();
+    bad["K"][0][1] = serde_json::json!(3.0);
+    let bad_cam = d.join("skew.json");
+    std::fs::write(&bad_cam, bad.to_string()).unwrap();
+    let e = fails(&[
+        "estimate",
+        "--observed",
+        s(&observed),
+        "--camera",
+        s(&bad_cam),
+    ]);
+    assert!(e.contains("skew.json") && e.contains("no skew"), "{e}");
+    std::fs::write(&bad_cam, "{\"width\": 400}").unwrap();
+    let e = fails(&[
+        "estimate",
+        "--observed",
+        s(&observed),
+        "--camera",
+        s(&bad_cam),
+    ]);
+    assert!(e.contains("missing field") && e.contains("README"), "{e}");
+    let obj = d.join("no_uv.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let e = fails(&["render", "--mesh", s(&obj), "--out", s(&d.join("x.png"))]);
+    assert!(e.contains("texture coordinates"), "{e}");
+}
+
+/// The YCB check: a scene rendered with the real YCB mesh at a camera given only by
+/// camera.json, refined with the default asset and with the YCB mesh.
+#[test]
+fn ycb_scene_from_a_user_camera_with_both_meshes() {
+    let ycb = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
+    if !ycb.exists() {
+        eprintln!(
+            "skipping: {} not found (../shared/ycb is optional)",
+            ycb.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cam = d.join("camera.json");
+    user_camera(&cam);
+    let mesh_pose = YCB_MESH_POSE;
+    let scene = d.join("scene");
+    ok(&[
+        "generate",
+        "--count",
+        "1",
+        "--seed",
+        "5",
+        "--camera",
+        s(&cam),
+        "--mesh",
+        s(&ycb),
+        "--mesh-pose",
+        mesh_pose,
+        "--out",
+        s(&scene),
+    ]);
+    let (_, truth_text) = first_label(&scene);
+    let (observed, background) = (scene.join("rgb/000000.png"), scene.join("background.png"));
+    let base = [
+        "refine",
+        "--observed",
+        s(&observed),
+        "--camera",
+        s(&cam),
+        "--background",
+        s(&background),
+        "--truth",
+        &truth_text,
+        "--sampler",
+        "mala",
+    ];
+    let ycb_out = d.join("ycb");
+    ok(&[
+        &base[..],
+        &[
+            "--mesh",
+            s(&ycb),
+            "--mesh-pose",
+            mesh_pose,
+            "--out",
+            s(&ycb_out),
+        ],
+    ]
+    .concat());
+    let default_out = d.join("default");
+    ok(&[&base[..], &["--out", s(&default_out)]].concat());
+    let with_ycb = json(&ycb_out.join("report.json"))["errors"]["answer"].clone();
+    let with_default = json(&default_out.join("report.json"))["errors"]["answer"].clone();
+    eprintln!("YCB mesh: {with_ycb}\ndefault asset: {with_default}");
+    // Its own mesh finds the can, label and all; the default asset is another can (its label
+    // differs), so only the silhouette's quantities are asked of it.
+    assert!(with_ycb["position"].as_f64().unwrap() < 0.004, "{with_ycb}");
+    assert!(with_ycb["rotation"].as_f64().unwrap() < 0.15, "{with_ycb}");
+    assert!(
+        with_default["position"].as_f64().unwrap() < 0.012,
+        "{with_default}"
+    );
+    assert!(
+        with_default["yaw_symmetric"].as_f64().unwrap() < 0.15,
+        "{with_default}"
+    );
+}
+
+/// Object-from-glTF pose of the YCB soup can's mesh (softpose_assets::ycb::object_from_gltf).
+const YCB_MESH_POSE: &str = "-0.0018,0.084,0.051,0.705333,-0.705894,-0.045948,0.045911";

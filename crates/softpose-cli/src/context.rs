@@ -25,6 +25,12 @@ impl Context {
         if let Some(m) = &args.mesh {
             config.object.mesh = Some(m.clone());
         }
+        if let Some(p) = &args.mesh_pose {
+            config.object.mesh_pose = Some(softpose_core::Pose::parse(p).context("--mesh-pose")?);
+        }
+        if let Some(p) = &args.camera {
+            softpose_core::CameraFile::load(p)?.apply(&mut config)?;
+        }
         match args.poses.as_deref() {
             None => {}
             Some("lying") => {

@@ -31,6 +31,14 @@ pub struct SceneArgs {
     /// Mesh to render instead of the embedded default can (glTF or OBJ with a PNG texture).
     #[arg(long, value_name = "FILE")]
     pub mesh: Option<PathBuf>,
+    /// Pose of --mesh in the object frame x,y,z,qw,qx,qy,qz, for meshes whose axis is not +z or
+    /// whose centre is not the origin (README, "Object frame", gives the YCB can's).
+    #[arg(long, value_name = "POSE", allow_hyphen_values = true)]
+    pub mesh_pose: Option<String>,
+    /// The camera (camera.json: image size, K, camera-to-world pose; README, "camera.json").
+    /// Replaces the config's camera; the soft size follows it.
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
     /// How scenes drop the can: lying (on its side at a random yaw, the write-up's) or full (a
     /// uniform random orientation; it may rest on its side, upright, or leaning on a wall).
     #[arg(long, value_name = "lying|full")]
@@ -118,6 +126,15 @@ pub enum RenderKind {
 pub enum CoordinateKind {
     Lying,
     Full,
+}
+
+impl From<CoordinateKind> for softpose_sampler::Coordinates {
+    fn from(c: CoordinateKind) -> Self {
+        match c {
+            CoordinateKind::Lying => softpose_sampler::Coordinates::Lying,
+            CoordinateKind::Full => softpose_sampler::Coordinates::Full,
+        }
+    }
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {

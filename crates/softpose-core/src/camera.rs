@@ -151,6 +151,25 @@ impl Camera {
         self.clip_from_camera(near, far) * self.camera_from_world().to_homogeneous()
     }
 
+    /// The world-frame ray through pixel coordinates (u right, v down): the camera centre and a
+    /// unit direction. `project` of any point on it gives back (u, v).
+    pub fn ray(&self, u: f64, v: f64) -> (Point3<f64>, Vector3<f64>) {
+        let k = &self.intrinsics;
+        let d = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0).normalize();
+        let o = self.world_from_camera.translation.vector;
+        (Point3::from(o), self.world_from_camera.rotation * d)
+    }
+
+    /// Where the ray through (u, v) meets the horizontal plane at height `z`, if in front.
+    pub fn ray_at_height(&self, u: f64, v: f64, z: f64) -> Option<Point3<f64>> {
+        let (o, d) = self.ray(u, v);
+        if d.z.abs() < 1e-9 {
+            return None;
+        }
+        let t = (z - o.z) / d.z;
+        (t > 0.0).then(|| o + d * t)
+    }
+
     /// The same camera at another image size.
     pub fn resized(&self, width: u32, height: u32) -> Camera {
         Camera {
@@ -163,6 +182,21 @@ impl Camera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rays_project_back_to_their_pixel() {
+        let c = overhead();
+        for (u, v) in [(0.5, 0.5), (160.0, 120.0), (300.2, 17.9)] {
+            let p = c.ray_at_height(u, v, 0.05).unwrap();
+            assert!((p.z - 0.05).abs() < 1e-12);
+            let (pu, pv, _) = c.project(&p).unwrap();
+            assert!((pu - u).abs() < 1e-9 && (pv - v).abs() < 1e-9);
+        }
+        assert!(
+            c.ray_at_height(160.0, 120.0, 1.0).is_none(),
+            "behind the camera"
+        );
+    }
 
     fn overhead() -> Camera {
         Camera::looking(

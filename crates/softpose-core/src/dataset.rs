@@ -18,6 +18,8 @@ pub const LABELS_FILE: &str = "labels.jsonl";
 pub const META_FILE: &str = "dataset.json";
 pub const SCENE_GT_FILE: &str = "scene_gt.json";
 pub const SCENE_CAMERA_FILE: &str = "scene_camera.json";
+/// The camera in the format `--camera` reads (see [`crate::CameraFile`]).
+pub const CAMERA_FILE: &str = "camera.json";
 pub const BACKGROUND_FILE: &str = "background.png";
 /// BOP object id of the can.
 pub const OBJ_ID: u32 = 1;
@@ -262,6 +264,8 @@ impl DatasetWriter {
         let meta_path = dir.join(META_FILE);
         let text = serde_json::to_string_pretty(meta).expect("metadata serialises");
         std::fs::write(&meta_path, text).map_err(write_err(&meta_path))?;
+        let c = &meta.config.camera;
+        crate::CameraFile::from_camera(camera, c.near, c.far).save(&dir.join(CAMERA_FILE))?;
         Ok(DatasetWriter {
             dir: dir.to_owned(),
             camera: *camera,

@@ -2,6 +2,7 @@
 //! seeded randomness. Every other crate speaks in these types.
 
 pub mod camera;
+pub mod camera_file;
 pub mod config;
 pub mod dataset;
 pub mod error;
@@ -11,6 +12,7 @@ pub mod pose;
 pub mod rng;
 
 pub use camera::{Camera, Intrinsics};
+pub use camera_file::CameraFile;
 pub use config::SceneConfig;
 pub use error::{Error, Result};
 pub use image::RgbaImage;

@@ -12,6 +12,10 @@ pub struct PoseErrors {
     pub position: f64,
     /// Geodesic angle between the rotations (rad, [0, pi]).
     pub rotation: f64,
+    /// Angle between the can's axes (rad, [0, pi]): the rotation error that ignores the roll
+    /// about the axis, which only the label's texture shows.
+    #[serde(default)]
+    pub axis: f64,
     /// Yaw difference wrapped to [0, pi] (rad).
     pub yaw: f64,
     /// Yaw difference modulo the can's half-turn symmetry, [0, pi/2] (rad).
@@ -24,6 +28,7 @@ impl PoseErrors {
         PoseErrors {
             position: (estimate.translation() - truth.translation()).norm(),
             rotation: estimate.rotation().angle_to(&truth.rotation()),
+            axis: estimate.axis().angle(&truth.axis()),
             yaw,
             yaw_symmetric: yaw.min(std::f64::consts::PI - yaw),
         }
@@ -36,6 +41,7 @@ impl PoseErrors {
         for e in all {
             s.position += e.position;
             s.rotation += e.rotation;
+            s.axis += e.axis;
             s.yaw += e.yaw;
             s.yaw_symmetric += e.yaw_symmetric;
             n += 1;
@@ -44,6 +50,7 @@ impl PoseErrors {
         PoseErrors {
             position: s.position / n,
             rotation: s.rotation / n,
+            axis: s.axis / n,
             yaw: s.yaw / n,
             yaw_symmetric: s.yaw_symmetric / n,
         }

@@ -62,6 +62,7 @@ pub struct CompareConfig {
     /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
     pub chains: usize,
     pub init: InitMode,
+    pub coordinates: Coordinates,
     /// Hard cap on iterations per run.
     pub max_steps: usize,
 }
@@ -150,7 +151,7 @@ pub fn run(
                 tau: cfg.tau,
                 leapfrog: cfg.leapfrog,
                 jump: cfg.jump,
-                coordinates: Coordinates::Lying,
+                coordinates: cfg.coordinates,
             };
             let budget = cfg.budget;
             let mut stop = |chains: &[softpose_sampler::Chain]| {

@@ -31,6 +31,8 @@ pub struct ExperimentConfig {
     /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
     pub chains: usize,
     pub init: InitMode,
+    /// What the chains move: lying (x, y, yaw) or full (translation and rotation tangent).
+    pub coordinates: Coordinates,
 }
 
 impl Default for ExperimentConfig {
@@ -46,6 +48,7 @@ impl Default for ExperimentConfig {
             jump: crate::refine::DEFAULT_JUMP,
             chains: crate::refine::DEFAULT_CHAINS,
             init: InitMode::NetworkPosition,
+            coordinates: Coordinates::Lying,
         }
     }
 }
@@ -61,6 +64,9 @@ pub struct TrialRecord {
     pub refined: Pose,
     pub network_errors: PoseErrors,
     pub start_errors: PoseErrors,
+    /// Errors of the start after physics settled it (the chain's first state).
+    #[serde(default)]
+    pub settled_start_errors: PoseErrors,
     pub refined_errors: PoseErrors,
     /// ADD and ADD-S (m, BOP toolkit definitions) over up to 500 model points.
     pub start_add: f64,
@@ -78,6 +84,11 @@ pub struct TrialRecord {
 impl TrialRecord {
     pub fn far_start(&self) -> bool {
         self.start_errors.position > FAR_START_M
+    }
+
+    /// Whether refinement ended with a smaller geodesic rotation error than the start's.
+    pub fn rotation_improved(&self) -> bool {
+        self.refined_errors.rotation < self.start_errors.rotation
     }
 }
 
@@ -104,6 +115,11 @@ pub fn run(
             start,
             ..
         } = bench.trial(cfg.seed, trial, cfg.init)?;
+        let settled_start = bench
+            .physics
+            .settle(&start)
+            .map(|s| s.pose)
+            .unwrap_or(start);
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
@@ -113,7 +129,7 @@ pub fn run(
                 tau: cfg.tau,
                 leapfrog: cfg.leapfrog,
                 jump: cfg.jump,
-                coordinates: Coordinates::Lying,
+                coordinates: cfg.coordinates,
             };
             let r = bench.refine(
                 &observed,
@@ -131,6 +147,7 @@ pub fn run(
                 refined: r.answer,
                 network_errors: PoseErrors::between(&network, &truth),
                 start_errors: PoseErrors::between(&start, &truth),
+                settled_start_errors: PoseErrors::between(&settled_start, &truth),
                 refined_errors: PoseErrors::between(&r.answer, &truth),
                 start_add: add(&start, &truth, &bench.model_points),
                 start_add_s: add_s(&start, &truth, &bench.model_points),
@@ -173,6 +190,8 @@ pub struct SamplerSummary {
     pub start: PoseErrors,
     pub refined: PoseErrors,
     pub network: PoseErrors,
+    /// Trials (of `trials`) whose refined rotation error is below the start's.
+    pub rotation_improved: usize,
     pub median_seconds: f64,
     pub mean_acceptance: f64,
 }
@@ -196,6 +215,7 @@ pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
                 start: PoseErrors::mean(near.iter().map(|r| &r.start_errors)),
                 refined: PoseErrors::mean(near.iter().map(|r| &r.refined_errors)),
                 network: PoseErrors::mean(all.iter().map(|r| &r.network_errors)),
+                rotation_improved: near.iter().filter(|r| r.rotation_improved()).count(),
                 median_seconds: stats::median(&all.iter().map(|r| r.seconds).collect::<Vec<_>>()),
                 mean_acceptance: stats::mean(&all.iter().map(|r| r.acceptance).collect::<Vec<_>>()),
             }
@@ -203,32 +223,37 @@ pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
         .collect()
 }
 
-/// The Markdown table of the write-up's Table 1, one block of rows per sampler.
+/// The Markdown table of the write-up's Table 1, one block of rows per sampler, with the
+/// geodesic rotation error and how many trials refinement turned closer to the truth.
 pub fn table(summaries: &[SamplerSummary]) -> String {
     let mut t = String::from(
-        "| sampler | | yaw error (rad) | yaw error mod pi (rad) | position error (m) | trials (start within 0.1 m) | starts > 0.1 m | median s/trial | acceptance |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+        "| sampler | | yaw error (rad) | yaw error mod pi (rad) | position error (m) | rotation error (rad) | trials (start within 0.1 m) | starts > 0.1 m | median s/trial | acceptance | rotation error below the start's |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for s in summaries {
         t += &format!(
-            "| {} | start | {:.3} | {:.3} | {:.4} | {} | {} | | |\n",
+            "| {} | start | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | | | |\n",
             s.sampler.name(),
             s.start.yaw,
             s.start.yaw_symmetric,
             s.start.position,
+            s.start.rotation,
             s.trials,
             s.far_starts
         );
         t += &format!(
-            "| {} | refined | {:.3} | {:.3} | {:.4} | {} | {} | {:.2} | {:.2} |\n",
+            "| {} | refined | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | {:.2} | {:.2} | {}/{} |\n",
             s.sampler.name(),
             s.refined.yaw,
             s.refined.yaw_symmetric,
             s.refined.position,
+            s.refined.rotation,
             s.trials,
             s.far_starts,
             s.median_seconds,
-            s.mean_acceptance
+            s.mean_acceptance,
+            s.rotation_improved,
+            s.trials
         );
     }
     t

@@ -5,6 +5,7 @@ pub mod compare;
 pub mod experiment;
 pub mod plot;
 pub mod refine;
+pub mod start;
 pub mod stats;
 pub mod workbench;
 

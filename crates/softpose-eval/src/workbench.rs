@@ -23,6 +23,38 @@ pub enum InitMode {
     /// The network's position, lying at a uniform random yaw in [0, 2 pi), settled: the
     /// write-up's main test.
     NetworkPosition,
+    /// The truth moved [`PERTURB_M`] in a uniformly random direction and turned [`PERTURB_RAD`]
+    /// about a uniformly random axis, not settled (the chain settles it): the full-mode test
+    /// of how far refinement brings a nearby start.
+    Perturbed,
+}
+
+/// Distance of a perturbed start from the truth (m).
+pub const PERTURB_M: f64 = 0.01;
+/// Angle of a perturbed start from the truth (rad): 20 degrees.
+pub const PERTURB_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+/// `pose` moved by `dist` and turned by `angle`, both in uniformly random directions.
+pub fn perturbed(pose: &Pose, dist: f64, angle: f64, rng: &mut impl rand::Rng) -> Pose {
+    let mut unit = || -> nalgebra::Vector3<f64> {
+        loop {
+            let v = nalgebra::Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let n = v.norm();
+            if (1e-3..=1.0).contains(&n) {
+                return v / n;
+            }
+        }
+    };
+    let t = unit() * dist;
+    let w = unit() * angle;
+    let mut p = *pose;
+    p.0.translation.vector += t;
+    p.0.rotation = nalgebra::UnitQuaternion::from_scaled_axis(w) * p.0.rotation;
+    p
 }
 
 impl InitMode {
@@ -30,8 +62,9 @@ impl InitMode {
         match s {
             "network" => Ok(InitMode::Network),
             "network-position" => Ok(InitMode::NetworkPosition),
+            "perturbed" => Ok(InitMode::Perturbed),
             o => Err(Error::Other(format!(
-                "unknown --init {o:?}: use network or network-position"
+                "unknown --init {o:?}: use network, network-position or perturbed"
             ))),
         }
     }
@@ -101,6 +134,7 @@ impl Workbench {
         let network = self.estimator.estimate_one(&observed)?;
         let start = self.start(
             &network,
+            &scene.settled.pose,
             init,
             &mut softpose_core::rng::seeded(seed ^ START_STREAM, index as u64),
         )?;
@@ -113,10 +147,18 @@ impl Workbench {
         })
     }
 
-    /// The settled start for a network estimate. An estimate physics cannot settle (outside the
-    /// bin) is used as it is; the chain then settles its own proposals.
-    pub fn start(&self, network: &Pose, init: InitMode, rng: &mut impl rand::Rng) -> Result<Pose> {
+    /// The start of a trial: for the network modes the settled start (an estimate physics
+    /// cannot settle, outside the bin, is used as it is; the chain then settles its own
+    /// proposals); for `Perturbed` the perturbed truth as it is.
+    pub fn start(
+        &self,
+        network: &Pose,
+        truth: &Pose,
+        init: InitMode,
+        rng: &mut impl rand::Rng,
+    ) -> Result<Pose> {
         let raw = match init {
+            InitMode::Perturbed => return Ok(perturbed(truth, PERTURB_M, PERTURB_RAD, rng)),
             InitMode::Network => *network,
             InitMode::NetworkPosition => {
                 let t = network.translation();
@@ -201,4 +243,27 @@ pub fn vstack(rows: &[RgbaImage]) -> RgbaImage {
         y0 += r.height;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perturbed_starts_are_exactly_that_far() {
+        let truth = Pose::lying(0.02, -0.05, 0.049, 0.7).unwrap();
+        let mut rng = softpose_core::rng::seeded(3, 0);
+        let mut dirs = vec![];
+        for _ in 0..20 {
+            let p = perturbed(&truth, PERTURB_M, PERTURB_RAD, &mut rng);
+            let d = p.translation() - truth.translation();
+            assert!((d.norm() - PERTURB_M).abs() < 1e-12);
+            let a = p.rotation().angle_to(&truth.rotation());
+            assert!((a - PERTURB_RAD).abs() < 1e-9, "{a}");
+            dirs.push(d / d.norm());
+        }
+        // Random directions, not one direction twenty times.
+        let mean = dirs.iter().sum::<nalgebra::Vector3<f64>>() / 20.0;
+        assert!(mean.norm() < 0.6, "{mean:?}");
+    }
 }

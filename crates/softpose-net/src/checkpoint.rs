@@ -38,6 +38,10 @@ pub struct CheckpointMeta {
     /// Camera image size the network was trained on (the input is this box-filtered down).
     pub source_width: u32,
     pub source_height: u32,
+    /// The camera of the training images (intrinsics and pose), when the data recorded it: the
+    /// network's positions are only meaningful for this camera.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<softpose_core::dataset::CameraRecord>,
     pub position_mean: [f32; 3],
     pub position_std: [f32; 3],
     /// How it was trained (free-form record: data, seed, epochs, alpha, best epoch, errors).

@@ -15,6 +15,8 @@ pub struct PoseDataset {
     pub poses: Vec<Pose>,
     /// Size of the images on disk.
     pub source_size: (u32, u32),
+    /// The camera of the images, from `dataset.json` when the folder has one.
+    pub camera: Option<dataset::CameraRecord>,
 }
 
 impl PoseDataset {
@@ -59,11 +61,16 @@ impl PoseDataset {
             poses.push(label.pose);
             progress(i + 1, labels.len());
         }
+        let camera = std::fs::read_to_string(dir.join(dataset::META_FILE))
+            .ok()
+            .and_then(|t| serde_json::from_str::<dataset::Meta>(&t).ok())
+            .map(|m| m.camera);
         Ok(PoseDataset {
             dir: dir.to_path_buf(),
             images,
             poses,
             source_size: source_size.unwrap(),
+            camera,
         })
     }
 

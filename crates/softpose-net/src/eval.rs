@@ -100,7 +100,6 @@ pub fn evaluate(
         images,
         device,
     );
-    let mut sum = PoseErrors::default();
     let mut loss = 0.0;
     let plain = device.clone().inner();
     for (chunk_rows, chunk_truth) in rows.chunks(PREDICT_BATCH).zip(truth.chunks(PREDICT_BATCH)) {
@@ -124,22 +123,15 @@ pub fn evaluate(
             .sum()
             .into_scalar::<f32>() as f64;
     }
-    for (row, t) in rows.iter().zip(truth) {
-        let e = PoseErrors::between(&row_to_pose(row)?, t);
-        sum.position += e.position;
-        sum.rotation += e.rotation;
-        sum.yaw += e.yaw;
-        sum.yaw_symmetric += e.yaw_symmetric;
-    }
+    let errors = rows
+        .iter()
+        .zip(truth)
+        .map(|(row, t)| Ok(PoseErrors::between(&row_to_pose(row)?, t)))
+        .collect::<Result<Vec<_>>>()?;
     let n = rows.len().max(1) as f64;
     Ok(EvalSummary {
         count: rows.len(),
         loss: loss / n,
-        mean: PoseErrors {
-            position: sum.position / n,
-            rotation: sum.rotation / n,
-            yaw: sum.yaw / n,
-            yaw_symmetric: sum.yaw_symmetric / n,
-        },
+        mean: PoseErrors::mean(&errors),
     })
 }

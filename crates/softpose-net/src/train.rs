@@ -174,6 +174,7 @@ pub fn train(
         input: spec.clone(),
         source_width: train.source_size.0,
         source_height: train.source_size.1,
+        camera: train.camera.clone(),
         position_mean,
         position_std,
         training: serde_json::json!({

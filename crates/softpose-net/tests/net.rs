@@ -56,6 +56,7 @@ fn synthetic(n: usize, seed: u64) -> PoseDataset {
         images,
         poses,
         source_size: (W, H),
+        camera: None,
     }
 }
 
@@ -69,6 +70,7 @@ fn meta(model: &PoseNet, precision: Precision) -> CheckpointMeta {
         input: InputSpec::new(W, H),
         source_width: W,
         source_height: H,
+        camera: None,
         position_mean: [0.0, 0.0, 0.03],
         position_std: [0.1, 0.1, 0.01],
         training: serde_json::json!({}),

@@ -15,7 +15,8 @@ use softpose_render::{HardRenderer, LossGrad, SoftRenderer};
 use crate::Density;
 
 /// Which pose coordinates the chain moves.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Coordinates {
     /// (x, y, yaw) of a can lying on its side, the write-up's.
     Lying,

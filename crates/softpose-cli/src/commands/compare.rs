@@ -40,6 +40,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         jump: a.trial.jump,
         chains: a.trial.chains,
         init: a.trial.init()?,
+        coordinates: a.trial.coordinates(),
         max_steps: 100_000,
     };
     if !(cfg.tau.is_finite() && cfg.tau > 0.0) || cfg.leapfrog == 0 || cfg.trials == 0 {

@@ -6,7 +6,6 @@ use softpose_core::RgbaImage;
 use softpose_core::metrics::PoseErrors;
 use softpose_eval::{RefineSettings, SamplerKind, Workbench};
 use softpose_render::Gpu;
-use softpose_sampler::Coordinates;
 
 use crate::{Context, SceneArgs};
 
@@ -47,7 +46,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         tau: a.trial.tau,
         leapfrog: a.trial.leapfrog,
         jump: a.trial.jump,
-        coordinates: Coordinates::Lying,
+        coordinates: a.trial.coordinates(),
     };
     settings.validate()?;
     let ctx = Context::new(&a.scene)?;

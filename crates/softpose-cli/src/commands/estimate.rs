@@ -1,7 +1,12 @@
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+use anyhow::Context as _;
+use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Pose, RgbaImage, rng};
+use softpose_eval::start::{Start, StartMethod, estimate_start};
 use softpose_net::PoseEstimator;
+
+use crate::{Context, SceneArgs};
 
 /// The network checkpoint shipped in assets/.
 pub fn default_checkpoint() -> PathBuf {
@@ -11,20 +16,143 @@ pub fn default_checkpoint() -> PathBuf {
     ))
 }
 
-#[derive(clap::Args, Debug)]
-pub struct Args {
-    /// Camera image (PNG) of the scene.
-    #[arg(long)]
+/// A user's observation: the camera image and the empty scene behind the can.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ObservationArgs {
+    /// The camera image (PNG, the camera's size; the can need not come from our renderer).
+    #[arg(long, value_name = "IMAGE")]
     pub observed: PathBuf,
+    /// The empty scene seen by the same camera: a PNG of the camera's size, or a colour
+    /// #rrggbb; default: the config's bin rendered by the camera.
+    #[arg(long, value_name = "IMAGE|#rrggbb")]
+    pub background: Option<String>,
     /// Network checkpoint (NAME.json beside NAME.bpk); default: the one shipped in assets/posenet.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// The true pose x,y,z,qw,qx,qy,qz, when known: errors (position, rotation, yaw, ADD,
+    /// ADD-S) are reported against it.
+    #[arg(long, value_name = "POSE", allow_hyphen_values = true)]
+    pub truth: Option<String>,
+}
+
+impl ObservationArgs {
+    /// The observed image, checked against the camera's size.
+    pub fn observed(&self, ctx: &Context) -> anyhow::Result<RgbaImage> {
+        let k = ctx.config.camera()?.intrinsics;
+        let img = RgbaImage::load_png(&self.observed)?;
+        img.check_size(k.width, k.height).with_context(|| {
+            format!(
+                "--observed {} is {}x{} but the camera is {}x{}: give the camera of this image \
+                 with --camera camera.json (or resize the image)",
+                self.observed.display(),
+                img.width,
+                img.height,
+                k.width,
+                k.height
+            )
+        })?;
+        Ok(img)
+    }
+
+    pub fn background(&self, ctx: &Context) -> anyhow::Result<RgbaImage> {
+        let k = ctx.config.camera()?.intrinsics;
+        match self.background.as_deref() {
+            None => Ok(ctx.hard_renderer()?.render(None)?),
+            Some(c) if c.starts_with('#') => {
+                let rgb = parse_colour(c)?;
+                Ok(RgbaImage::filled(
+                    k.width,
+                    k.height,
+                    [rgb[0], rgb[1], rgb[2], 255],
+                ))
+            }
+            Some(p) => {
+                let img = RgbaImage::load_png(Path::new(p))?;
+                img.check_size(k.width, k.height).with_context(|| {
+                    format!(
+                        "--background {p} is {}x{} but the camera is {}x{}; it must be the empty \
+                         scene seen by the same camera",
+                        img.width, img.height, k.width, k.height
+                    )
+                })?;
+                Ok(img)
+            }
+        }
+    }
+
+    pub fn truth(&self) -> anyhow::Result<Option<Pose>> {
+        self.truth
+            .as_deref()
+            .map(|t| Pose::parse(t).context("--truth"))
+            .transpose()
+    }
+}
+
+/// `#rrggbb` as bytes.
+pub fn parse_colour(s: &str) -> anyhow::Result<[u8; 3]> {
+    let hex = s.strip_prefix('#').unwrap_or(s);
+    let ok = hex.len() == 6 && hex.chars().all(|c| c.is_ascii_hexdigit());
+    if !ok {
+        anyhow::bail!("background colour {s:?} must be #rrggbb, for example #5a5a5a");
+    }
+    let b = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).expect("checked hex");
+    Ok([b(0), b(2), b(4)])
+}
+
+/// Errors of `pose` against the truth as JSON (metres and radians).
+pub fn errors_json(
+    pose: &Pose,
+    truth: &Pose,
+    points: &[nalgebra::Point3<f64>],
+) -> serde_json::Value {
+    let e = PoseErrors::between(pose, truth);
+    serde_json::json!({
+        "position": e.position, "rotation": e.rotation, "axis": e.axis, "yaw": e.yaw,
+        "yaw_symmetric": e.yaw_symmetric,
+        "add": add(pose, truth, points), "add_s": add_s(pose, truth, points),
+    })
+}
+
+pub fn errors_line(pose: &Pose, truth: &Pose, points: &[nalgebra::Point3<f64>]) -> String {
+    let e = PoseErrors::between(pose, truth);
+    format!(
+        "position {:.4} m, rotation {:.3} rad (axis {:.3}), yaw {:.3} ({:.3} mod pi), ADD {:.4} m, ADD-S {:.4} m",
+        e.position,
+        e.rotation,
+        e.axis,
+        e.yaw,
+        e.yaw_symmetric,
+        add(pose, truth, points),
+        add_s(pose, truth, points)
+    )
+}
+
+/// Up to 500 of the mesh's vertices, for ADD and ADD-S.
+pub fn model_points(mesh: &softpose_assets::Mesh) -> Vec<nalgebra::Point3<f64>> {
+    let every = mesh.positions.len().div_ceil(500).max(1);
+    mesh.positions
+        .iter()
+        .step_by(every)
+        .map(|p| nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect()
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub obs: ObservationArgs,
+    /// auto (the network when it was trained with this camera, else the silhouette), network,
+    /// or silhouette (the region that differs from --background, cast onto the floor).
+    #[arg(long, default_value = "auto")]
+    pub start: String,
     /// The write-up's variant: the network's position with a uniform random yaw (lying can).
     #[arg(long)]
     pub position_only: bool,
     /// Seed of the random yaw of --position-only.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[command(flatten)]
+    pub scene: SceneArgs,
 }
 
 pub fn load_estimator(checkpoint: Option<&PathBuf>) -> anyhow::Result<PoseEstimator> {
@@ -43,14 +171,60 @@ pub fn with_random_yaw(estimate: &Pose, rng: &mut impl rand::Rng) -> anyhow::Res
     )?)
 }
 
+/// The start for a user's observation by `method` (the network is loaded only when needed).
+pub fn start_for(
+    method: StartMethod,
+    obs: &ObservationArgs,
+    ctx: &Context,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+) -> anyhow::Result<Start> {
+    let estimator = match method {
+        StartMethod::Silhouette => None,
+        _ => Some(load_estimator(obs.checkpoint.as_ref())?),
+    };
+    let camera = ctx.config.camera()?;
+    Ok(estimate_start(
+        method,
+        observed,
+        background,
+        &camera,
+        &ctx.config,
+        estimator.as_ref(),
+    )?)
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let estimator = load_estimator(args.checkpoint.as_ref())?;
-    let image = RgbaImage::load_png(&args.observed)?;
-    let mut pose = estimator.estimate_one(&image)?;
+    let method = StartMethod::parse(&args.start)?;
+    let ctx = Context::new(&args.scene)?;
+    let observed = args.obs.observed(&ctx)?;
+    let truth = args.obs.truth()?;
+    let background = match method {
+        StartMethod::Network => RgbaImage::filled(1, 1, [0, 0, 0, 255]),
+        _ => args.obs.background(&ctx)?,
+    };
+    let start = start_for(method, &args.obs, &ctx, &observed, &background)?;
+    let mut pose = start.pose;
     if args.position_only {
         pose = with_random_yaw(&pose, &mut rng::seeded(args.seed, 0x6573_7469))?;
     }
     println!("{pose}");
-    eprintln!("yaw {:.4} rad", pose.yaw());
+    eprintln!(
+        "by the {}; yaw {:.4} rad",
+        match start.method {
+            StartMethod::Network => "network",
+            _ => "silhouette",
+        },
+        pose.yaw()
+    );
+    if let Some(why) = &start.note {
+        eprintln!("  (not the network: {why})");
+    }
+    if let Some(t) = truth {
+        eprintln!(
+            "error: {}",
+            errors_line(&pose, &t, &model_points(&ctx.mesh))
+        );
+    }
     Ok(())
 }

@@ -41,6 +41,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         jump: a.trial.jump,
         chains: a.trial.chains,
         init: a.trial.init()?,
+        coordinates: a.trial.coordinates(),
     };
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;

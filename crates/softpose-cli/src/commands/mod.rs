@@ -35,8 +35,9 @@ pub struct TrialArgs {
     /// Warm-up iterations (step sizes adapt for mala and hmc; searched for the answer too).
     #[arg(long, default_value_t = 20)]
     pub warmup: usize,
-    /// network (the estimate, settled) or network-position (its position at a uniform random
-    /// yaw: the write-up's main test).
+    /// network (the estimate, settled), network-position (its position at a uniform random
+    /// yaw: the write-up's main test) or perturbed (the truth moved 10 mm and turned 20 degrees
+    /// in random directions: the full-mode test).
     #[arg(long, default_value = "network-position")]
     pub init: String,
     /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
@@ -55,9 +56,17 @@ pub struct TrialArgs {
     /// Network checkpoint (NAME.json beside NAME.bpk; default: the one shipped in assets/posenet).
     #[arg(long)]
     pub checkpoint: Option<std::path::PathBuf>,
+    /// What the chains move: lying (x, y, yaw, the write-up's) or full (translation and a
+    /// rotation tangent: 6-DoF, for --poses full).
+    #[arg(long, value_enum, default_value_t = crate::CoordinateKind::Lying)]
+    pub coordinates: crate::CoordinateKind,
 }
 
 impl TrialArgs {
+    pub fn coordinates(&self) -> softpose_sampler::Coordinates {
+        self.coordinates.into()
+    }
+
     pub fn init(&self) -> anyhow::Result<softpose_eval::InitMode> {
         Ok(softpose_eval::InitMode::parse(&self.init)?)
     }

@@ -1,21 +1,22 @@
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Context as _;
 use serde_json::json;
-use softpose_core::{Pose, RgbaImage, rng};
+use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
+use softpose_core::{Pose, RgbaImage};
+use softpose_eval::start::StartMethod;
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
-use softpose_sampler::{Chain, Coordinates, Kernel, Likelihood, PoseTarget, run_chains};
+use softpose_sampler::{Coordinates, Likelihood, PoseTarget};
 
 use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The observed camera image (PNG, the camera's size).
-    #[arg(long, value_name = "IMAGE")]
-    pub observed: PathBuf,
-    /// Starting pose x,y,z,qw,qx,qy,qz; the chain moves its lying coordinates (x, y, yaw).
-    #[arg(long, allow_hyphen_values = true)]
+    #[command(flatten)]
+    pub obs: super::estimate::ObservationArgs,
+    /// Where the chains start: a pose x,y,z,qw,qx,qy,qz, or auto (the network when it was
+    /// trained with this camera, else the silhouette), network, or silhouette (see `estimate`).
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     pub init: String,
     #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
     pub sampler: SamplerKind,
@@ -25,7 +26,9 @@ pub struct Args {
     /// Warm-up steps (step sizes adapt for mala and hmc; recorded, and searched for the answer).
     #[arg(long, default_value_t = 20)]
     pub warmup: usize,
-    #[arg(long, default_value_t = 1)]
+    /// Chains, advanced together; in lying mode started evenly spread in yaw (two: half a
+    /// turn apart, covering the silhouette's twin).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
     pub chains: usize,
     /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; the default 0.03
     /// concentrates a 100-step chain).
@@ -48,9 +51,9 @@ pub struct Args {
     pub jump: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The empty scene seen by the same camera (default: rendered from the scene config).
-    #[arg(long, value_name = "IMAGE")]
-    pub background: Option<PathBuf>,
+    /// BOP ids of the image and object in the results CSV: scene_id,im_id,obj_id.
+    #[arg(long, default_value = "0,0,1")]
+    pub bop_ids: String,
     #[arg(long, default_value = "softpose-refine")]
     pub out: PathBuf,
     /// Overwrite a non-empty output folder.
@@ -60,23 +63,19 @@ pub struct Args {
     pub scene: SceneArgs,
 }
 
-/// The kernel of a sampler flag with its default scales (see `softpose_eval::refine::kernel`).
-pub fn kernel(
-    kind: SamplerKind,
-    leapfrog: usize,
-    coords: CoordinateKind,
-    jump: f64,
-) -> Box<dyn Kernel> {
-    let kind = match kind {
-        SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
-        SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
-        SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
-    };
-    let coords = match coords {
-        CoordinateKind::Lying => Coordinates::Lying,
-        CoordinateKind::Full => Coordinates::Full,
-    };
-    softpose_eval::refine::kernel(kind, leapfrog, coords, jump)
+/// "scene_id,im_id,obj_id".
+fn parse_bop_ids(s: &str) -> anyhow::Result<(u64, u64, u32)> {
+    let p: Vec<&str> = s.split(',').map(str::trim).collect();
+    let bad =
+        || anyhow::anyhow!("--bop-ids must be scene_id,im_id,obj_id (whole numbers), got {s:?}");
+    if p.len() != 3 {
+        return Err(bad());
+    }
+    Ok((
+        p[0].parse().map_err(|_| bad())?,
+        p[1].parse().map_err(|_| bad())?,
+        p[2].parse().map_err(|_| bad())?,
+    ))
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -100,18 +99,34 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "--render hard scores raster images, which have no gradient: use it with --sampler mh"
         );
     }
+    let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
-    let init = Pose::parse(&a.init).context("--init")?;
-    let cam = ctx.config.camera()?.intrinsics;
-    let observed = RgbaImage::load_png(&a.observed)?;
-    observed
-        .check_size(cam.width, cam.height)
-        .with_context(|| {
-            format!(
-                "--observed {} does not match the camera",
-                a.observed.display()
-            )
-        })?;
+    let observed = a.obs.observed(&ctx)?;
+    let truth = a.obs.truth()?;
+    let background = a.obs.background(&ctx)?;
+    let (init, init_method) = match StartMethod::parse(&a.init) {
+        Ok(method) => {
+            let s = super::estimate::start_for(method, &a.obs, &ctx, &observed, &background)?;
+            if let Some(why) = &s.note {
+                eprintln!("starting from the silhouette, not the network: {why}");
+            }
+            let name = match s.method {
+                StartMethod::Network => "network",
+                _ => "silhouette",
+            };
+            (s.pose, name)
+        }
+        Err(_) => (
+            Pose::parse(&a.init).context("--init must be auto, network, silhouette or a pose")?,
+            "given",
+        ),
+    };
+    if a.coordinates == CoordinateKind::Lying && init.tilt() > 0.3 {
+        eprintln!(
+            "note: the start's axis is tilted {:.2} rad from the floor but --coordinates lying keeps              the can on its side; use --coordinates full for upright or leaning cans",
+            init.tilt()
+        );
+    }
     let start = ctx
         .physics
         .settle(&init)
@@ -119,10 +134,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     super::prepare_output(&a.out, a.force)?;
 
     let mut hard = ctx.hard_renderer()?;
-    let background = match &a.background {
-        Some(p) => RgbaImage::load_png(p)?,
-        None => hard.render(None)?,
-    };
     let likelihood = match a.render {
         RenderKind::Soft => {
             let mut soft = ctx.soft_renderer(&background)?;
@@ -134,53 +145,28 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             observed: observed.clone(),
         },
     };
-    let coords = match a.coordinates {
-        CoordinateKind::Lying => Coordinates::Lying,
-        CoordinateKind::Full => Coordinates::Full,
-    };
+    let coords: Coordinates = a.coordinates.into();
     let mut target = PoseTarget::new(ctx.physics.clone(), likelihood, a.tau, coords, init)?;
-    let u0 = target.coordinates(&init);
 
-    let t0 = Instant::now();
-    // All chains advance together: each round's proposals are settled, then rendered in one batch.
-    let mut boxed: Vec<Box<dyn Kernel>> = (0..a.chains)
-        .map(|_| kernel(a.sampler, a.leapfrog, a.coordinates, a.jump))
-        .collect();
-    let mut kernels: Vec<&mut dyn Kernel> = boxed
-        .iter_mut()
-        .map(|k| k.as_mut() as &mut dyn Kernel)
-        .collect();
-    let mut rngs: Vec<_> = (0..a.chains)
-        .map(|c| rng::seeded(a.seed, c as u64))
-        .collect();
-    let starts = vec![u0.clone(); a.chains];
-    let chains: Vec<Chain> = run_chains(
-        &mut kernels,
-        &mut target,
-        &starts,
-        a.warmup,
-        a.steps,
-        &mut rngs,
-    );
-    let seconds = t0.elapsed().as_secs_f64();
-    if let Some(e) = &target.last_error {
-        anyhow::bail!(
-            "the renderer failed on {} proposals: {e}",
-            target.stats.render_errors
-        );
-    }
-
-    let best = chains
-        .iter()
-        .filter_map(|c| c.best())
-        .max_by(|x, y| x.log_p.total_cmp(&y.log_p))
-        .filter(|b| b.log_p.is_finite())
-        .context("every state of every chain left the bin; start closer to the object")?;
-    let answer = target
-        .settled(&best.x)
-        .context("the best state has a settled pose")?;
-    let start_lp = softpose_sampler::Density::log_density(&mut target, &u0);
-
+    let settings = softpose_eval::RefineSettings {
+        sampler: match a.sampler {
+            SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
+            SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
+            SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
+        },
+        warmup: a.warmup,
+        steps: a.steps,
+        chains: a.chains,
+        tau: a.tau,
+        leapfrog: a.leapfrog,
+        jump: a.jump,
+        coordinates: coords,
+    };
+    // All chains advance together: each round's proposals are settled, then rendered in one
+    // batch; in lying mode they start spread evenly in yaw.
+    let refined =
+        softpose_eval::refine::refine(&mut target, &init, &settings, a.seed, &mut |_| false)?;
+    let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
     let names: &[&str] = match a.coordinates {
         CoordinateKind::Lying => &["x", "y", "yaw"],
         CoordinateKind::Full => &["x", "y", "z", "wx", "wy", "wz"],
@@ -190,14 +176,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let rhat: Vec<Option<f64>> = (0..names.len())
         .map(|i| (a.chains > 1).then(|| split_rhat(&series(i))))
         .collect();
-    let stats = target.stats;
+    let stats = refined.stats;
 
     println!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
     println!(
         "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
-        -best.log_p * a.tau,
-        -start_lp * a.tau,
-        a.tau
+        refined.answer_mean_l1, refined.start_mean_l1, a.tau
     );
     println!(
         "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
@@ -234,8 +218,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "warmup": a.warmup,
         "coordinates": names,
         "init": init,
+        "init_method": init_method,
         "start_settled": start.pose,
-        "answer": { "pose": answer, "coordinates": best.x, "mean_l1": -best.log_p * a.tau },
+        "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
+        "start_mean_l1": refined.start_mean_l1,
         "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },
         "stats": {
             "settles": stats.settles, "renders": stats.renders, "cache_hits": stats.cache_hits,
@@ -244,9 +230,43 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         },
         "chains": chains,
     });
+    let mut report = report;
+    if let Some(t) = &truth {
+        let points = super::estimate::model_points(&ctx.mesh);
+        println!(
+            "error of the start:  {}",
+            super::estimate::errors_line(&start.pose, t, &points)
+        );
+        println!(
+            "error of the answer: {}",
+            super::estimate::errors_line(&answer, t, &points)
+        );
+        report["truth"] = json!(t);
+        report["errors"] = json!({
+            "start": super::estimate::errors_json(&start.pose, t, &points),
+            "answer": super::estimate::errors_json(&answer, t, &points),
+        });
+    }
     let p = a.out.join("report.json");
     std::fs::write(&p, serde_json::to_string_pretty(&report)?)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
+    let camera = ctx.config.camera()?;
+    let bop = BopResult {
+        scene_id: bop_ids.0,
+        im_id: bop_ids.1,
+        obj_id: bop_ids.2,
+        score: (-refined.answer_mean_l1).exp(),
+        gt: BopGt::new(&camera, &answer),
+        time: seconds,
+    };
+    let csv_name = format!(
+        "softpose-{}_user-test.csv",
+        format!("{:?}", a.sampler).to_lowercase()
+    );
+    std::fs::write(
+        a.out.join(&csv_name),
+        format!("{BOP_RESULTS_HEADER}\n{}\n", bop.csv_line()),
+    )?;
     let panel = RgbaImage::hstack(&[
         &observed,
         &hard.render(Some(&start.pose))?,
@@ -254,7 +274,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     ]);
     panel.save_png(&a.out.join("panel.png"))?;
     println!(
-        "wrote {}/report.json and panel.png (observed | start | answer)",
+        "wrote {0}/report.json, {0}/{csv_name} (BOP results) and {0}/panel.png (observed | start | answer)",
         a.out.display()
     );
     Ok(())

@@ -1122,3 +1122,53 @@ fn ycb_scene_from_a_user_camera_with_both_meshes() {
 
 /// Object-from-glTF pose of the YCB soup can's mesh (softpose_assets::ycb::object_from_gltf).
 const YCB_MESH_POSE: &str = "-0.0018,0.084,0.051,0.705333,-0.705894,-0.045948,0.045911";
+
+/// The full-mode check, as docs/RESULTS.md reports it: full-orientation scenes, starts
+/// 10 mm and 20 degrees off, 6-DoF chains; each sampler must turn at least 8 of 10 answers
+/// closer to the true rotation than the start.
+#[test]
+fn full_mode_refinement_lowers_the_rotation_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("full");
+    ok(&[
+        "experiment",
+        "--poses",
+        "full",
+        "--coordinates",
+        "full",
+        "--init",
+        "perturbed",
+        "--trials",
+        "10",
+        "--seed",
+        "2",
+        "--out",
+        s(&out),
+    ]);
+    let j = json(&out.join("trials.json"));
+    assert_eq!(j["config"]["coordinates"], "full");
+    assert_eq!(j["config"]["tau"], 0.01);
+    for sampler in ["mh", "mala", "hmc"] {
+        let mine: Vec<&serde_json::Value> = j["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|t| t["sampler"] == sampler)
+            .collect();
+        assert_eq!(mine.len(), 10);
+        for t in &mine {
+            let start = t["start_errors"]["rotation"].as_f64().unwrap();
+            assert!((start - 20f64.to_radians()).abs() < 1e-6, "start {start}");
+            let p = t["start_errors"]["position"].as_f64().unwrap();
+            assert!((p - 0.01).abs() < 1e-9, "start {p}");
+        }
+        let better = mine
+            .iter()
+            .filter(|t| {
+                t["refined_errors"]["rotation"].as_f64().unwrap()
+                    < t["start_errors"]["rotation"].as_f64().unwrap()
+            })
+            .count();
+        assert!(better >= 8, "{sampler}: {better}/10 closer in rotation");
+    }
+}

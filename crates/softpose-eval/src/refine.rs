@@ -65,6 +65,20 @@ pub const DEFAULT_JUMP: f64 = 0.0;
 /// 0.03 gave the lowest errors of 1, 0.1 and 0.03 in a 10-trial pilot (docs/RESULTS.md).
 pub const DEFAULT_TAU: f64 = 0.03;
 
+/// Default likelihood temperature in full mode: 0.01. The roll about the can's axis shows only
+/// in the label, whose meanL1 rises by just 0.02-0.06 over a 0.3 rad roll (with a second dip
+/// there), so at 0.03 chains wander in roll; 0.01 kept the roll, by a pilot on seeds 0 and 1
+/// (docs/RESULTS.md, "Full 6-DoF").
+pub const DEFAULT_TAU_FULL: f64 = 0.01;
+
+/// The default temperature for coordinates `c`.
+pub fn default_tau(c: Coordinates) -> f64 {
+    match c {
+        Coordinates::Lying => DEFAULT_TAU,
+        Coordinates::Full => DEFAULT_TAU_FULL,
+    }
+}
+
 /// Default chains per refinement: two, started half a turn apart in yaw.
 pub const DEFAULT_CHAINS: usize = 2;
 
@@ -84,9 +98,16 @@ pub fn kernel(
     }
 }
 
+/// Full-mode MH's step per translation axis (m). The write-up has no 6-DoF proposal; its lying
+/// scales (0.032 m, 0.89 rad) accepted 3-15 % of 6-DoF moves and turned half the starts further
+/// from the truth (docs/RESULTS.md, "Full 6-DoF"), so full mode steps like MALA's scales.
+pub const FULL_MH_STEP_M: f64 = 0.003;
+/// Full-mode MH's step per rotation-tangent axis (rad).
+pub const FULL_MH_STEP_RAD: f64 = 0.05;
+
 /// The kernel of a sampler with its default scales: lying (m, m, rad); full (m x3, rad x3).
-/// Full-mode MH moves translation or rotation with probability 1/2 each, translation with the
-/// write-up's variance 0.001 per axis and the rotation tangent with variance (pi/4) / 9 per axis.
+/// Full-mode MH moves translation or rotation with probability 1/2 each, by
+/// [`FULL_MH_STEP_M`] and [`FULL_MH_STEP_RAD`] per axis.
 pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
     let scale = match coords {
         Coordinates::Lying => vec![0.003, 0.003, 0.1],
@@ -94,13 +115,12 @@ pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> B
     };
     match (kind, coords) {
         (SamplerKind::Mh, Coordinates::Lying) => Box::new(Mh::write_up()),
-        (SamplerKind::Mh, Coordinates::Full) => {
-            let t = 0.001f64.sqrt();
-            let r = (std::f64::consts::PI / 4.0).sqrt() / 3.0;
-            Box::new(Mh {
-                blocks: vec![(vec![0, 1, 2], vec![t; 3]), (vec![3, 4, 5], vec![r; 3])],
-            })
-        }
+        (SamplerKind::Mh, Coordinates::Full) => Box::new(Mh {
+            blocks: vec![
+                (vec![0, 1, 2], vec![FULL_MH_STEP_M; 3]),
+                (vec![3, 4, 5], vec![FULL_MH_STEP_RAD; 3]),
+            ],
+        }),
         (SamplerKind::Mala, _) => Box::new(Mala::new(scale, 0.5)),
         (SamplerKind::Hmc, _) => Box::new(Hmc::new(scale, 0.3, leapfrog)),
     }

@@ -35,7 +35,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         budget: Budget::parse(&a.budget)?,
         seed: a.trial.seed,
         warmup: a.trial.warmup,
-        tau: a.trial.tau,
+        tau: a.trial.tau(),
         leapfrog: a.trial.leapfrog,
         jump: a.trial.jump,
         chains: a.trial.chains,

@@ -43,7 +43,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         warmup: a.trial.warmup,
         steps: a.steps,
         chains: a.trial.chains,
-        tau: a.trial.tau,
+        tau: a.trial.tau(),
         leapfrog: a.trial.leapfrog,
         jump: a.trial.jump,
         coordinates: a.trial.coordinates(),
@@ -87,7 +87,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     );
     write_outputs(&a.out, &mut bench, &observed, &start, &r.answer)?;
     let record = json!({
-        "seed": a.trial.seed, "sampler": sampler, "init": init, "tau": a.trial.tau, "steps": a.steps, "warmup": a.trial.warmup,
+        "seed": a.trial.seed, "sampler": sampler, "init": init, "tau": a.trial.tau(), "steps": a.steps, "warmup": a.trial.warmup,
         "truth": truth, "network": network, "start": start, "refined": r.answer,
         "errors": { "network": en, "start": es, "refined": er },
         "mean_l1": { "start": r.start_mean_l1, "refined": r.answer_mean_l1 },

@@ -36,7 +36,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         seed: a.trial.seed,
         steps: a.steps,
         warmup: a.trial.warmup,
-        tau: a.trial.tau,
+        tau: a.trial.tau(),
         leapfrog: a.trial.leapfrog,
         jump: a.trial.jump,
         chains: a.trial.chains,

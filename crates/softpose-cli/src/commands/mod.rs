@@ -40,9 +40,10 @@ pub struct TrialArgs {
     /// in random directions: the full-mode test).
     #[arg(long, default_value = "network-position")]
     pub init: String,
-    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU)]
-    pub tau: f64,
+    /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1); default 0.03 in
+    /// lying coordinates, 0.01 in full.
+    #[arg(long)]
+    pub tau: Option<f64>,
     /// HMC leapfrog steps per iteration.
     #[arg(long, default_value_t = 4)]
     pub leapfrog: usize,
@@ -65,6 +66,11 @@ pub struct TrialArgs {
 impl TrialArgs {
     pub fn coordinates(&self) -> softpose_sampler::Coordinates {
         self.coordinates.into()
+    }
+
+    pub fn tau(&self) -> f64 {
+        self.tau
+            .unwrap_or_else(|| softpose_eval::refine::default_tau(self.coordinates()))
     }
 
     pub fn init(&self) -> anyhow::Result<softpose_eval::InitMode> {

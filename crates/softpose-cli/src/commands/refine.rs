@@ -30,10 +30,10 @@ pub struct Args {
     /// turn apart, covering the silhouette's twin).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
     pub chains: usize,
-    /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; the default 0.03
-    /// concentrates a 100-step chain).
-    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_TAU, allow_hyphen_values = true)]
-    pub tau: f64,
+    /// Likelihood temperature: log p = -meanL1 / tau (1 is the write-up's; the default, 0.03 in
+    /// lying coordinates and 0.01 in full, concentrates a 100-step chain).
+    #[arg(long, allow_hyphen_values = true)]
+    pub tau: Option<f64>,
     /// What scores a settled pose: the soft renderer (default; gives gradients) or the
     /// camera's raster image (the write-up's exact setting; mh only).
     #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
@@ -85,8 +85,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.chains == 0 {
         anyhow::bail!("--chains must be at least 1");
     }
-    if !(a.tau.is_finite() && a.tau > 0.0) {
-        anyhow::bail!("--tau must be a positive number, got {}", a.tau);
+    let tau = a
+        .tau
+        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates.into()));
+    if !(tau.is_finite() && tau > 0.0) {
+        anyhow::bail!("--tau must be a positive number, got {tau}");
     }
     if !(0.0..=1.0).contains(&a.jump) {
         anyhow::bail!("--jump must be a probability in [0, 1], got {}", a.jump);
@@ -146,7 +149,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         },
     };
     let coords: Coordinates = a.coordinates.into();
-    let mut target = PoseTarget::new(ctx.physics.clone(), likelihood, a.tau, coords, init)?;
+    let mut target = PoseTarget::new(ctx.physics.clone(), likelihood, tau, coords, init)?;
 
     let settings = softpose_eval::RefineSettings {
         sampler: match a.sampler {
@@ -157,7 +160,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         warmup: a.warmup,
         steps: a.steps,
         chains: a.chains,
-        tau: a.tau,
+        tau,
         leapfrog: a.leapfrog,
         jump: a.jump,
         coordinates: coords,
@@ -181,7 +184,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     println!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
     println!(
         "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
-        refined.answer_mean_l1, refined.start_mean_l1, a.tau
+        refined.answer_mean_l1, refined.start_mean_l1, tau
     );
     println!(
         "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
@@ -212,7 +215,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
         "render": format!("{:?}", a.render).to_lowercase(),
-        "tau": a.tau,
+        "tau": tau,
         "seed": a.seed,
         "steps": a.steps,
         "warmup": a.warmup,

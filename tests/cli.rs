@@ -991,6 +991,25 @@ fn user_camera_background_and_mesh_end_to_end() {
         p.translation().x.abs() < 0.002 && p.translation().y.abs() < 0.002,
         "{p}"
     );
+    // --scene is --config: a bin whose floor is 1 cm higher moves the cast silhouette's centre
+    // height, and so the start's z, by that much.
+    let toml = d.join("scene.toml");
+    std::fs::write(&toml, "[bin]\nfloor_top = 0.025\n").unwrap();
+    let raised = pose_of(&ok(&[
+        "estimate",
+        "--observed",
+        s(&painted),
+        "--start",
+        "silhouette",
+        "--background",
+        "#404040",
+        "--scene",
+        s(&toml),
+    ]));
+    assert!(
+        (raised.translation().z - p.translation().z - 0.01).abs() < 1e-9,
+        "{raised}"
+    );
     assert!(
         p.yaw().sin().abs() < 0.05,
         "axis along world y: yaw {}",

@@ -24,9 +24,9 @@ pub struct Cli {
 /// Options every scene-making command shares.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SceneArgs {
-    /// Scene configuration (TOML or JSON); unset fields keep their defaults (the write-up's bin,
-    /// camera and can).
-    #[arg(long, value_name = "FILE")]
+    /// Scene configuration (TOML or JSON; also spelt --scene); unset fields keep their defaults
+    /// (the write-up's bin, camera and can).
+    #[arg(long, visible_alias = "scene", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Mesh to render instead of the embedded default can (glTF or OBJ with a PNG texture).
     #[arg(long, value_name = "FILE")]

@@ -103,6 +103,17 @@ impl Mesh {
         self
     }
 
+    /// Up to `max` of the vertices (every k-th), in metres in the object frame: the model points
+    /// of ADD and ADD-S.
+    pub fn sample_points(&self, max: usize) -> Vec<nalgebra::Point3<f64>> {
+        let every = self.positions.len().div_ceil(max.max(1)).max(1);
+        self.positions
+            .iter()
+            .step_by(every)
+            .map(|p| nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect()
+    }
+
     /// Axis-aligned bounds in the object frame.
     pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
         let mut lo = [f32::INFINITY; 3];

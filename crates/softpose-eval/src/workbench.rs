@@ -29,6 +29,9 @@ pub enum InitMode {
     Perturbed,
 }
 
+/// Model points of ADD and ADD-S: up to this many mesh vertices.
+pub const MODEL_POINTS: usize = 500;
+
 /// Distance of a perturbed start from the truth (m).
 pub const PERTURB_M: f64 = 0.01;
 /// Angle of a perturbed start from the truth (rad): 20 degrees.
@@ -104,13 +107,7 @@ impl Workbench {
         let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
         let background = hard.render(None)?;
         let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
-        let every = mesh.positions.len().div_ceil(500).max(1);
-        let model_points = mesh
-            .positions
-            .iter()
-            .step_by(every)
-            .map(|p| nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect();
+        let model_points = mesh.sample_points(MODEL_POINTS);
         Ok(Workbench {
             physics,
             hard,

@@ -127,14 +127,9 @@ pub fn errors_line(pose: &Pose, truth: &Pose, points: &[nalgebra::Point3<f64>]) 
     )
 }
 
-/// Up to 500 of the mesh's vertices, for ADD and ADD-S.
+/// The model points of ADD and ADD-S.
 pub fn model_points(mesh: &softpose_assets::Mesh) -> Vec<nalgebra::Point3<f64>> {
-    let every = mesh.positions.len().div_ceil(500).max(1);
-    mesh.positions
-        .iter()
-        .step_by(every)
-        .map(|p| nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-        .collect()
+    mesh.sample_points(softpose_eval::workbench::MODEL_POINTS)
 }
 
 #[derive(clap::Args, Debug)]

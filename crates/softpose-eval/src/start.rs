@@ -316,6 +316,28 @@ mod tests {
             );
             assert!(s.elongation > 1.3 && !s.upright);
         }
+        // A round blob is an upright can when scenes may hold upright cans, a lying one otherwise.
+        let mut full = cfg.clone();
+        full.spawn.orientation = SpawnOrientation::Full;
+        let zc = full.bin.floor_top + 0.5 * full.object.height;
+        let mut disc = bg.clone();
+        for v in 0..240u32 {
+            for u in 0..320u32 {
+                let p = cam
+                    .ray_at_height(u as f64 + 0.5, v as f64 + 0.5, zc)
+                    .unwrap();
+                if (p.x - 0.04).hypot(p.y + 0.06) < full.object.radius {
+                    let o = 4 * (v * 320 + u) as usize;
+                    disc.data[o..o + 3].copy_from_slice(&[200, 30, 30]);
+                }
+            }
+        }
+        let s = silhouette_start(&disc, &bg, &cam, &full).unwrap();
+        assert!(s.upright && s.elongation < 1.1, "{s:?}");
+        let t = s.pose.translation();
+        assert!((t.x - 0.04).abs() < 1e-3 && (t.y + 0.06).abs() < 1e-3 && (t.z - zc).abs() < 1e-12);
+        assert!(s.pose.tilt() > 1.5, "axis up");
+        assert!(!silhouette_start(&disc, &bg, &cam, &cfg).unwrap().upright);
         let e = silhouette_start(&bg, &bg, &cam, &cfg)
             .unwrap_err()
             .to_string();

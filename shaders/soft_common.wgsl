@@ -25,12 +25,13 @@ struct Params {
     tex: vec4<u32>,
 }
 
-// Per pose and vertex: val = (u, v, zn - zn of the object's centre, shade); jac[i] = d val / d theta_i for
-// theta = (dt_x, dt_y, dt_z, omega_x, omega_y, omega_z); extra.x = camera-space depth.
+// Per pose and vertex, besides its value (u, v, zn - zn of the object's centre, shade): what
+// the chain rule from screen space to theta = (dt, omega) needs, in camera axes. q = the vertex's
+// offset from the object's origin, iz = 1 / camera depth, m = d shade / d omega, z = camera
+// depth (at most near: the vertex invalidates its triangles).
 struct VertexRec {
-    val: vec4<f32>,
-    jac: array<vec4<f32>, 6>,
-    extra: vec4<f32>,
+    q_iz: vec4<f32>,
+    m_z: vec4<f32>,
 }
 
 // Screen tiles are TILE x TILE pixels, one workgroup each in the raster pass (the host's

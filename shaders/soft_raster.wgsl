@@ -1,7 +1,8 @@
 // Soft renderer, pass 4 of 4: one workgroup per pose and tile, one invocation per pixel.
 // `render` writes the soft image; `loss_grad` writes each tile's share of meanL1 and of its
 // gradient. The gradient is a local reverse step per pixel (adjoints of the pixel's colour back
-// to the triangles' screen-space vertices, then through the per-vertex Jacobians to theta),
+// to the triangles' screen-space vertices, then by the chain rule through each vertex's camera
+// position to theta),
 // reduced over the workgroup in a fixed order; the host adds the tiles up. No float atomics.
 
 @group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
@@ -18,7 +19,7 @@
 @group(0) @binding(8) var<storage, read> background: array<u32>;
 @group(0) @binding(9) var<storage, read> observed: array<u32>;
 @group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
-// Per pose and tile: (loss, g0, g1, g2), (g3, g4, g5, 0).
+// Per pose and tile: (loss, dL/d dt), (dL/d omega, 0), in camera axes (the host turns them).
 @group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
 
 // Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
@@ -191,27 +192,31 @@ struct Fwd {
     bg: vec3<f32>,
 }
 
+// One pass over the tile's triangles (the "online softmax"): the sums are kept relative to the
+// largest log-weight m so far and rescaled when it grows. A pair is blended if it clears the
+// weight floor against the running m, so pairs that a later, larger m pushes below the floor
+// stay in: each weighs under WEIGHT_CUTOFF of the largest, a change below f32 resolution, and
+// the gradient pass applies the floor against the final m exactly as the model states.
 fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
     var r: Fwd;
     let bg_depth = poses[b][0].w;
+    let gamma = params.depth.z;
     r.m = bg_depth;
     r.log_p = 0.0;
+    r.se = 0.0;
+    r.sc = vec3<f32>(0.0);
     for (var k = 0u; k < range.y; k++) {
         let q = pair(b, pool[range.x + k], p);
         if (q.ok) {
             r.log_p -= softplus(q.x);
-            r.m = max(r.m, q.l);
-        }
-    }
-    r.se = 0.0;
-    r.sc = vec3<f32>(0.0);
-    let gamma = params.depth.z;
-    for (var k = 0u; k < range.y; k++) {
-        let q = pair(b, pool[range.x + k], p);
-        if (q.ok && q.l - r.m >= params.soft.w) {
-            let e = exp((q.l - r.m) / gamma);
-            r.se += e;
-            r.sc += e * colour(q).c;
+            if (q.l - r.m >= params.soft.w) {
+                let m = max(r.m, q.l);
+                let rescale = exp((r.m - m) / gamma);
+                let e = exp((q.l - m) / gamma);
+                r.se = r.se * rescale + e;
+                r.sc = r.sc * rescale + e * colour(q).c;
+                r.m = m;
+            }
         }
     }
     r.bg = unpack4x8unorm(background[pix]).rgb;
@@ -279,6 +284,7 @@ fn loss_grad(
         let pp = exp(r.log_p);
         let gamma = params.depth.z;
         let base = px.b * params.counts.x;
+        let inv_range = 1.0 / (params.depth.y - params.depth.x);
         for (var k = 0u; k < px.range.y; k++) {
             let q = pair(px.b, pool[px.range.x + k], px.p);
             if (!q.ok) {
@@ -351,11 +357,20 @@ fn loss_grad(
                 vb[ka] += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
                 vb[kb] += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
             }
+            // Screen (u, v) = f (x, y) / z + c and zn = (far - z) / (far - near) of the camera
+            // position; the camera position moves by dt and by omega x q.
             for (var c = 0u; c < 3u; c++) {
-                let ad = vec4<f32>(vb[c], zn_bar[c], s_bar[c]);
-                let jac = recs[base + idx[c]].jac;
-                g0 += vec3<f32>(dot(ad, jac[0]), dot(ad, jac[1]), dot(ad, jac[2]));
-                g1 += vec3<f32>(dot(ad, jac[3]), dot(ad, jac[4]), dot(ad, jac[5]));
+                let rec = recs[base + idx[c]];
+                let iz = rec.q_iz.w;
+                let ub = vb[c];
+                let uv = v[c] - params.intr.zw;
+                let g = vec3<f32>(
+                    params.intr.x * iz * ub.x,
+                    params.intr.y * iz * ub.y,
+                    -iz * dot(ub, uv) - zn_bar[c] * inv_range,
+                );
+                g0 += g;
+                g1 += cross(rec.q_iz.xyz, g) + s_bar[c] * rec.m_z.xyz;
             }
         }
     }

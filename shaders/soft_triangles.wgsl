@@ -3,6 +3,7 @@
 
 @group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
 @group(0) @binding(2) var<storage, read> recs: array<VertexRec>;
+@group(0) @binding(5) var<storage, read> vals: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> boxes: array<vec4<f32>>;
 // Per pose: min tile x, min tile y, max tile x, max tile y.
 @group(0) @binding(4) var<storage, read_write> bounds: array<atomic<i32>>;
@@ -17,16 +18,17 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let nv = params.counts.x;
     let t = tris[ti];
-    let r0 = recs[b * nv + t.x];
-    let r1 = recs[b * nv + t.y];
-    let r2 = recs[b * nv + t.z];
+    let i = b * nv + vec3<u32>(t.x, t.y, t.z);
     let near = params.depth.x;
     // An empty box (min > max) for triangles that cannot be drawn.
     var bb = vec4<f32>(1e30, 1e30, -1e30, -1e30);
-    if (r0.extra.x > near && r1.extra.x > near && r2.extra.x > near) {
+    if (recs[i.x].m_z.w > near && recs[i.y].m_z.w > near && recs[i.z].m_z.w > near) {
         let cut = params.soft.z;
-        let lo = min(min(r0.val.xy, r1.val.xy), r2.val.xy) - vec2<f32>(cut);
-        let hi = max(max(r0.val.xy, r1.val.xy), r2.val.xy) + vec2<f32>(cut);
+        let s0 = vals[i.x].xy;
+        let s1 = vals[i.y].xy;
+        let s2 = vals[i.z].xy;
+        let lo = min(min(s0, s1), s2) - vec2<f32>(cut);
+        let hi = max(max(s0, s1), s2) + vec2<f32>(cut);
         // Pixels whose centres fall in the box.
         let wh = vec2<f32>(f32(params.size.x), f32(params.size.y));
         let p0 = max(ceil(lo - vec2<f32>(0.5)), vec2<f32>(0.0));

@@ -1,5 +1,5 @@
-// Soft renderer, pass 1 of 4: project every vertex of every pose and take the Jacobians of its
-// screen position, depth and Lambert shade with respect to the pose perturbation theta.
+// Soft renderer, pass 1 of 4: project every vertex of every pose; keep what the raster pass
+// needs to take its screen position's, depth's and Lambert shade's derivatives by theta.
 
 struct MeshVertex {
     position: vec4<f32>,
@@ -40,8 +40,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let nw = rot * mv.normal.xyz;
     let l = params.light_dir.xyz;
     let ndl = dot(nw, l);
-    var rec: VertexRec;
-    rec.val = vec4<f32>(
+    let val = vec4<f32>(
         fx * pc.x * iz + params.intr.z,
         fy * pc.y * iz + params.intr.w,
         // Depth relative to the object's centre: the softmax needs differences of depths to a
@@ -50,20 +49,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         -(rc * q).z / (far - near),
         params.light.x + params.light.y * max(ndl, 0.0),
     );
-    let du = vec3<f32>(fx * iz, 0.0, -fx * pc.x * iz * iz);
-    let dv = vec3<f32>(0.0, fy * iz, -fy * pc.y * iz * iz);
-    let dzn = vec3<f32>(0.0, 0.0, -1.0 / (far - near));
-    // d(n.l)/d omega = n x l, where the light is on the face.
-    let dshade = select(0.0, params.light.y, ndl > 0.0) * cross(nw, l);
-    for (var i = 0u; i < 3u; i++) {
-        var e = vec3<f32>(0.0);
-        e[i] = 1.0;
-        let dpc_dt = rc * e;
-        rec.jac[i] = vec4<f32>(dot(du, dpc_dt), dot(dv, dpc_dt), dot(dzn, dpc_dt), 0.0);
-        let dpc_dw = rc * cross(e, q);
-        rec.jac[3u + i] = vec4<f32>(dot(du, dpc_dw), dot(dv, dpc_dw), dot(dzn, dpc_dw), dshade[i]);
-    }
-    rec.extra = vec4<f32>(pc.z, 0.0, 0.0, 0.0);
-    recs[b * nv + vi] = rec;
-    vals[b * nv + vi] = rec.val;
+    // d(n.l)/d omega = n x l where the light is on the face; in camera axes, like q.
+    let dshade = select(0.0, params.light.y, ndl > 0.0) * (rc * cross(nw, l));
+    recs[b * nv + vi] = VertexRec(vec4<f32>(rc * q, iz), vec4<f32>(dshade, pc.z));
+    vals[b * nv + vi] = val;
 }

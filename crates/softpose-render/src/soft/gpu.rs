@@ -19,7 +19,7 @@ use crate::shaders;
 pub const TILE: u32 = 8;
 /// Largest batch of poses per submission.
 pub const MAX_BATCH: usize = 64;
-const VERTEX_REC_BYTES: u64 = 8 * 16;
+const VERTEX_REC_BYTES: u64 = 2 * 16;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -225,6 +225,8 @@ impl SoftRenderer {
         }
         let mut out = Vec::with_capacity(poses.len());
         let ntiles = (self.tiles.0 * self.tiles.1) as usize;
+        // The shader's sums are in camera axes; theta's are the world's.
+        let world_from_camera = self.model.camera_rotation().transpose();
         for chunk in poses.chunks(MAX_BATCH) {
             let bytes = self.run(chunk, true)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
@@ -236,9 +238,11 @@ impl SoftRenderer {
                         *a += *v as f64;
                     }
                 }
+                let dt = world_from_camera * nalgebra::Vector3::new(acc[1], acc[2], acc[3]);
+                let dw = world_from_camera * nalgebra::Vector3::new(acc[4], acc[5], acc[6]);
                 out.push(LossGrad {
                     loss: acc[0],
-                    grad: [acc[1], acc[2], acc[3], acc[4], acc[5], acc[6]],
+                    grad: [dt.x, dt.y, dt.z, dw.x, dw.y, dw.z],
                 });
             }
         }
@@ -384,7 +388,16 @@ impl SoftRenderer {
         loss_entries.extend([(3, &recs), (9, &self.observed), (11, &partials)]);
         let groups = [
             bind(0, &[(1, &poses), (2, &self.mesh), (3, &recs), (4, &vals)]),
-            bind(1, &[(1, &self.tris), (2, &recs), (3, &boxes), (4, &bounds)]),
+            bind(
+                1,
+                &[
+                    (1, &self.tris),
+                    (2, &recs),
+                    (3, &boxes),
+                    (4, &bounds),
+                    (5, &vals),
+                ],
+            ),
             bind(
                 2,
                 &[

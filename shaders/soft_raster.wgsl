@@ -47,21 +47,27 @@ struct Geom {
     d2: f32,
     // Barycentric weights of the attribute point.
     w: vec3<f32>,
-    // Nearest edge (from vertex k to k + 1), its parameter, and whether it was clamped.
-    k: u32,
+    // Nearest edge: one-hot selectors of its start and end vertex (k and k + 1), its start
+    // point and direction, its parameter, and whether that was clamped. (Selectors rather than
+    // an index: per-pixel indexing of a private array is slow on CPU drivers.)
+    sa: vec3<f32>,
+    sb: vec3<f32>,
+    a: vec2<f32>,
+    e: vec2<f32>,
     t: f32,
     clamped: bool,
     area2: f32,
 }
 
-fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
-    var v = verts;
+fn geometry(p: vec2<f32>, v: array<vec2<f32>, 3>) -> Geom {
     var g: Geom;
     g.d2 = 3.0e38;
+    var longest2 = 0.0;
     for (var k = 0u; k < 3u; k++) {
         let a = v[k];
         let e = v[(k + 1u) % 3u] - a;
         let len2 = dot(e, e);
+        longest2 = max(longest2, len2);
         // A point-like edge: its nearest point is its start (and t does not move).
         let point = len2 <= MIN_EDGE2;
         let traw = select(dot(p - a, e) / len2, 0.0, point);
@@ -70,7 +76,10 @@ fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
         let d2 = dot(r, r);
         if (d2 < g.d2) {
             g.d2 = d2;
-            g.k = k;
+            g.sa = vec3<f32>(vec3<u32>(k) == vec3<u32>(0u, 1u, 2u));
+            g.sb = vec3<f32>(vec3<u32>((k + 1u) % 3u) == vec3<u32>(0u, 1u, 2u));
+            g.a = a;
+            g.e = e;
             g.t = t;
             g.clamped = point || traw < 0.0 || traw > 1.0;
         }
@@ -80,15 +89,11 @@ fn geometry(p: vec2<f32>, verts: array<vec2<f32>, 3>) -> Geom {
     let r2 = v[2] - p;
     g.area2 = cross2(v[1] - v[0], v[2] - v[0]);
     let n = vec3<f32>(cross2(r1, r2), cross2(r2, r0), cross2(r0, r1));
-    let longest = max(max(length(v[1] - v[0]), length(v[2] - v[1])), length(v[0] - v[2]));
-    g.inside = abs(g.area2) > MIN_ALTITUDE * longest && all(n * g.area2 >= vec3<f32>(0.0));
+    g.inside = abs(g.area2) > MIN_ALTITUDE * sqrt(longest2) && all(n * g.area2 >= vec3<f32>(0.0));
     if (g.inside) {
         g.w = n / g.area2;
     } else {
-        var w = vec3<f32>(0.0);
-        w[g.k] = 1.0 - g.t;
-        w[(g.k + 1u) % 3u] = g.t;
-        g.w = w;
+        g.w = (1.0 - g.t) * g.sa + g.t * g.sb;
     }
     return g;
 }
@@ -133,6 +138,8 @@ struct Pair {
     zn: vec3<f32>,
     shade: vec3<f32>,
     ti: u32,
+    t: vec4<u32>,
+    v: array<vec2<f32>, 3>,
 }
 
 fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
@@ -144,11 +151,13 @@ fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
         return out;
     }
     let t = tris[ti];
+    out.t = t;
     let base = b * params.counts.x;
     let a0 = vals[base + t.x];
     let a1 = vals[base + t.y];
     let a2 = vals[base + t.z];
-    out.g = geometry(p, array<vec2<f32>, 3>(a0.xy, a1.xy, a2.xy));
+    out.v = array<vec2<f32>, 3>(a0.xy, a1.xy, a2.xy);
+    out.g = geometry(p, out.v);
     if (!out.g.inside && out.g.d2 > params.soft.y) {
         return out;
     }
@@ -169,7 +178,7 @@ struct Colour {
 }
 
 fn colour(q: Pair) -> Colour {
-    let t = tris[q.ti];
+    let t = q.t;
     var out: Colour;
     out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
     let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
@@ -326,19 +335,23 @@ fn loss_grad(
             }
             let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.soft.x;
             // Adjoints of the three screen-space vertices.
-            let t = tris[q.ti];
-            let idx = array<u32, 3>(t.x, t.y, t.z);
-            var v: array<vec2<f32>, 3>;
-            for (var c = 0u; c < 3u; c++) {
-                v[c] = vals[base + idx[c]].xy;
+            let idx = array<u32, 3>(q.t.x, q.t.y, q.t.z);
+            let v = q.v;
+            // Adjoints of the nearest edge's start and end points, then of the three vertices.
+            let edge = q.g.e;
+            let pa = px.p - q.g.a;
+            let rr = pa - q.g.t * edge;
+            var ea = d2_bar * (-2.0 * (1.0 - q.g.t)) * rr;
+            var eb = d2_bar * (-2.0 * q.g.t) * rr;
+            if (!q.g.inside && !q.g.clamped) {
+                let t_bar = dot(w_bar, q.g.sb - q.g.sa);
+                let m2 = max(dot(edge, edge), 1e-20);
+                ea += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
+                eb += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
             }
-            var vb = array<vec2<f32>, 3>(vec2<f32>(0.0), vec2<f32>(0.0), vec2<f32>(0.0));
-            let ka = q.g.k;
-            let kb = (ka + 1u) % 3u;
-            let edge = v[kb] - v[ka];
-            let rr = px.p - (v[ka] + q.g.t * edge);
-            vb[ka] += d2_bar * (-2.0 * (1.0 - q.g.t)) * rr;
-            vb[kb] += d2_bar * (-2.0 * q.g.t) * rr;
+            let sa = q.g.sa;
+            let sb = q.g.sb;
+            var vb = array<vec2<f32>, 3>(sa.x * ea + sb.x * eb, sa.y * ea + sb.y * eb, sa.z * ea + sb.z * eb);
             if (q.g.inside) {
                 let n_bar = (w_bar - vec3<f32>(dot(w_bar, q.g.w))) / q.g.area2;
                 let r0 = v[0] - px.p;
@@ -350,12 +363,6 @@ fn loss_grad(
                 vb[0] += n_bar.y * vec2<f32>(-r2.y, r2.x);
                 vb[0] += n_bar.z * vec2<f32>(r1.y, -r1.x);
                 vb[1] += n_bar.z * vec2<f32>(-r0.y, r0.x);
-            } else if (!q.g.clamped) {
-                let t_bar = w_bar[kb] - w_bar[ka];
-                let m2 = max(dot(edge, edge), 1e-20);
-                let pa = px.p - v[ka];
-                vb[ka] += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
-                vb[kb] += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
             }
             // Screen (u, v) = f (x, y) / z + c and zn = (far - z) / (far - near) of the camera
             // position; the camera position moves by dt and by omega x q.

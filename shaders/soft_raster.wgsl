@@ -383,17 +383,29 @@ fn loss_grad(
     }
     red[li] = vec4<f32>(loss, g0);
     red[li + TILE_PIXELS] = vec4<f32>(g1, 0.0);
+    // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group on
+    // CPU drivers, so fewer is faster than a tree.
     workgroupBarrier();
-    for (var stride = TILE_PIXELS / 2u; stride > 0u; stride = stride / 2u) {
-        if (li < stride) {
-            red[li] += red[li + stride];
-            red[li + TILE_PIXELS] += red[li + TILE_PIXELS + stride];
+    if (li < TILE) {
+        var s0 = vec4<f32>(0.0);
+        var s1 = vec4<f32>(0.0);
+        for (var k = 0u; k < TILE; k++) {
+            s0 += red[li * TILE + k];
+            s1 += red[li * TILE + k + TILE_PIXELS];
         }
-        workgroupBarrier();
+        red[li] = s0;
+        red[li + TILE_PIXELS] = s1;
     }
+    workgroupBarrier();
     if (li == 0u) {
+        var s0 = vec4<f32>(0.0);
+        var s1 = vec4<f32>(0.0);
+        for (var k = 0u; k < TILE; k++) {
+            s0 += red[k];
+            s1 += red[k + TILE_PIXELS];
+        }
         let out = (wg.y * params.size.z * params.size.w + wg.x) * 2u;
-        partials[out] = red[0];
-        partials[out + 1u] = red[TILE_PIXELS];
+        partials[out] = s0;
+        partials[out + 1u] = s1;
     }
 }

@@ -34,7 +34,7 @@ fn network(c: &mut Criterion) {
     let device = softpose_net::training_device();
     let (imgs, poses) = images(cfg.batch, &spec);
     let refs: Vec<&RgbaImage> = imgs.iter().collect();
-    let mut model = Some(PoseNet::new(&device));
+    let mut model = Some(PoseNet::seeded(&device, 0));
     let mut optim = AdamConfig::new().init();
     group.throughput(Throughput::Elements(cfg.batch as u64));
     group.bench_function(format!("train_step/{size}/batch{}", cfg.batch), |b| {
@@ -49,7 +49,7 @@ fn network(c: &mut Criterion) {
     });
 
     let plain = softpose_net::inference_device();
-    let net = PoseNet::new(&plain);
+    let net = PoseNet::seeded(&plain, 0);
     for batch in [1usize, 10] {
         let (imgs, _) = images(batch, &spec);
         group.throughput(Throughput::Elements(batch as u64));

@@ -177,9 +177,12 @@ impl Checkpoint {
                 ),
             )
         })?;
-        let model = PoseNet::new(device)
-            .try_load_record(record.cast_to_module_dtype())
-            .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?;
+        let model = {
+            let _guard = crate::model::init_lock();
+            PoseNet::new(device)
+                .try_load_record(record.cast_to_module_dtype())
+                .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?
+        };
         let count = model.parameter_count();
         if count != meta.parameters {
             return Err(err(

@@ -2,7 +2,7 @@
 //! convolution 4 -> 3 with ReLU, ResNet18 (1000 outputs), a 256-unit layer with ReLU, and two
 //! parallel heads: position (3) and a quaternion (4) divided by its L2 norm.
 
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::relu;
@@ -30,7 +30,38 @@ pub struct PoseNet {
 /// Keeps the quaternion division finite for an all-zero head output.
 const QUATERNION_EPS: f32 = 1e-8;
 
+/// burn draws initial weights from one generator per device, shared by every thread, and only
+/// when a parameter is first used: `PoseNet::seeded` seeds, builds and draws under this lock,
+/// and so does everything else here that builds a network, so no other draw interleaves.
+static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
+    SEEDED_INIT
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Draws every lazily initialised parameter now (in declaration order, the order of use).
+struct DrawAll;
+
+impl ModuleVisitor for DrawAll {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
 impl PoseNet {
+    /// A network with fresh random weights that depend on `seed` alone.
+    pub fn seeded(device: &Device, seed: u64) -> Self {
+        let _guard = init_lock();
+        device.seed(seed);
+        let model = Self::new(device);
+        model.visit(&mut DrawAll);
+        model
+    }
+
+    /// The network's layers; weights are drawn lazily from the device's generator at first use
+    /// (nothing is drawn when a checkpoint's record replaces them).
     pub fn new(device: &Device) -> Self {
         PoseNet {
             pointwise: Conv2dConfig::new([4, 3], [1, 1]).init(device),

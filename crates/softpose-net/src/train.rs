@@ -121,7 +121,6 @@ pub fn train(
         )));
     }
     let device = crate::training_device();
-    device.seed(cfg.seed);
     let start_from = match &cfg.init {
         Some(p) => {
             let ck = Checkpoint::load(p, &device)?;
@@ -153,7 +152,7 @@ pub fn train(
     };
     let mut model = match start_from {
         Some(ck) => ck.model.train(),
-        None => PoseNet::new(&device),
+        None => PoseNet::seeded(&device, cfg.seed),
     };
     let mut optim = AdamConfig::new().init();
     let mut rng = rng::seeded(cfg.seed, 0x7472_6169_6e);

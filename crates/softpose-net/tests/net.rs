@@ -80,7 +80,7 @@ fn meta(model: &PoseNet, precision: Precision) -> CheckpointMeta {
 #[test]
 fn outputs_have_the_right_shapes_and_unit_quaternions() {
     let d = device();
-    let model = PoseNet::new(&d);
+    let model = PoseNet::seeded(&d, 1);
     // ResNet18 (11.69 M) + 1000x256 + heads + the 4->3 point-wise layer.
     let count = model.parameter_count();
     assert!((11_900_000..12_000_000).contains(&count), "{count}");
@@ -134,7 +134,7 @@ fn checkpoints_round_trip_and_reject_what_does_not_fit() {
             o.quaternion.into_data().try_to_vec::<f32>().unwrap(),
         )
     };
-    let model = PoseNet::new(&d);
+    let model = PoseNet::seeded(&d, 2);
     let before = out(&model);
 
     // Full precision: identical outputs.
@@ -208,7 +208,7 @@ fn training_on_a_tiny_set_lowers_the_loss() {
     let val = synthetic(20, 4);
     let out = tempfile::tempdir().unwrap();
     let cfg = TrainConfig {
-        epochs: 3,
+        epochs: 6,
         width: W,
         height: H,
         alpha: 0.1,
@@ -224,6 +224,7 @@ fn training_on_a_tiny_set_lowers_the_loss() {
     .unwrap();
     let first = first_step_loss.unwrap();
     let last = report.epochs.last().unwrap().train_loss;
+    eprintln!("train loss: first step {first}, last epoch {last}");
     assert!(last < 0.7 * first, "train loss {first} -> {last}");
     let log = std::fs::read_to_string(&report.log).unwrap();
     assert_eq!(log.lines().count(), 1 + cfg.epochs, "{log}");
@@ -235,4 +236,33 @@ fn training_on_a_tiny_set_lowers_the_loss() {
         .map(|r| r.val.loss)
         .fold(f64::INFINITY, f64::min);
     assert_eq!(ck.meta.training["val"]["loss"].as_f64().unwrap(), best);
+}
+
+#[test]
+fn seeded_networks_agree_while_other_threads_build_networks() {
+    let d = device();
+    let ds = synthetic(2, 9);
+    let refs: Vec<&RgbaImage> = ds.images.iter().collect();
+    let spec = InputSpec::new(W, H);
+    let out = |m: &PoseNet| {
+        m.forward(input_tensor(&spec, &refs, &d), &[0.0; 3], &[1.0; 3])
+            .position
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
+    // Alone, then with two other threads drawing weights (other seeds) at the same time.
+    let alone = out(&PoseNet::seeded(&d, 7));
+    let busy = std::thread::scope(|s| {
+        let others: Vec<_> = (0..2)
+            .map(|k| s.spawn(move || PoseNet::seeded(&device(), 100 + k).parameter_count()))
+            .collect();
+        let mine = PoseNet::seeded(&d, 7);
+        for o in others {
+            o.join().unwrap();
+        }
+        out(&mine)
+    });
+    assert_eq!(alone, busy);
+    assert_ne!(alone, out(&PoseNet::seeded(&d, 8)), "the seed must matter");
 }

@@ -51,10 +51,10 @@ fn soft(c: &mut Criterion) {
             if full {
                 cfg.soft.max_triangles = 0;
             }
-            if let Ok(v) = std::env::var("SOFTPOSE_BENCH_MAX_TRIANGLES") {
-                if !full {
-                    cfg.soft.max_triangles = v.parse().unwrap();
-                }
+            if let Ok(v) = std::env::var("SOFTPOSE_BENCH_MAX_TRIANGLES")
+                && !full
+            {
+                cfg.soft.max_triangles = v.parse().unwrap();
             }
             (cfg.camera.width, cfg.camera.height) = cam;
             (cfg.soft.width, cfg.soft.height) = soft_size;

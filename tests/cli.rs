@@ -571,9 +571,9 @@ fn train_writes_a_checkpoint_and_estimate_reads_it() {
     let e = fails(&[
         "train",
         "--data",
-        s(&dir.path()),
+        s(dir.path()),
         "--val",
-        s(&dir.path()),
+        s(dir.path()),
         "--size",
         "80by60",
         "--out",
@@ -585,7 +585,7 @@ fn train_writes_a_checkpoint_and_estimate_reads_it() {
         "--data",
         s(&dir.path().join("nothing")),
         "--val",
-        s(&dir.path()),
+        s(dir.path()),
         "--out",
         s(&dir.path().join("n2")),
     ]);

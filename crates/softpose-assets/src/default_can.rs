@@ -163,7 +163,7 @@ pub fn texture() -> RgbaImage {
                 // Medallion on the seam between red and cream, at azimuth 0.25 turn.
                 let dx = (u - 0.25) * TAU * RADIUS;
                 let dy = (t - 0.52) * HEIGHT;
-                if t < 0.05 || t > 0.95 {
+                if !(0.05..=0.95).contains(&t) {
                     rim
                 } else if dx.hypot(dy) < 0.011 {
                     gold

@@ -160,8 +160,8 @@ impl CameraFile {
             c.far = f;
         }
         let s = &mut config.soft;
-        let fits = self.width % s.width == 0
-            && self.height % s.height == 0
+        let fits = self.width.is_multiple_of(s.width)
+            && self.height.is_multiple_of(s.height)
             && self.width / s.width == self.height / s.height;
         if !fits {
             let (w, h) = soft_size(self.width, self.height);
@@ -176,7 +176,7 @@ impl CameraFile {
 /// pixels, among factors dividing both sides; the camera size itself if none does.
 pub fn soft_size(width: u32, height: u32) -> (u32, u32) {
     (1..=width.min(height))
-        .filter(|k| width % k == 0 && height % k == 0)
+        .filter(|k| width.is_multiple_of(*k) && height.is_multiple_of(*k))
         .map(|k| (width / k, height / k))
         .find(|(w, h)| w * h <= 160 * 120)
         .unwrap_or((width, height))

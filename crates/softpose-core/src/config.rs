@@ -362,10 +362,10 @@ impl SceneConfig {
         };
         cfg.validate()
             .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-        if let (Some(mesh), Some(dir)) = (&cfg.object.mesh, path.parent()) {
-            if mesh.is_relative() {
-                cfg.object.mesh = Some(dir.join(mesh));
-            }
+        if let (Some(mesh), Some(dir)) = (&cfg.object.mesh, path.parent())
+            && mesh.is_relative()
+        {
+            cfg.object.mesh = Some(dir.join(mesh));
         }
         Ok(cfg)
     }

@@ -130,14 +130,18 @@ impl RgbaImage {
         if width == self.width && height == self.height {
             return Ok(self.clone());
         }
-        if width == 0 || height == 0 || self.width % width != 0 || self.height % height != 0 {
+        if width == 0
+            || height == 0
+            || !self.width.is_multiple_of(width)
+            || !self.height.is_multiple_of(height)
+        {
             return Err(Error::Other(format!(
                 "cannot box-filter a {}x{} image to {width}x{height}: the sizes must divide evenly",
                 self.width, self.height
             )));
         }
         let (fx, fy) = (self.width / width, self.height / height);
-        let n = (fx * fy) as u32;
+        let n = fx * fy;
         let mut data = vec![0u8; (width * height * 4) as usize];
         for y in 0..height {
             for x in 0..width {

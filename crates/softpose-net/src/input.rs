@@ -37,8 +37,8 @@ impl InputSpec {
         if image.width == self.width && image.height == self.height {
             return Ok(image.clone());
         }
-        let fits = image.width % self.width == 0
-            && image.height % self.height == 0
+        let fits = image.width.is_multiple_of(self.width)
+            && image.height.is_multiple_of(self.height)
             && image.width / self.width == image.height / self.height;
         if !fits {
             return Err(Error::Input(format!(

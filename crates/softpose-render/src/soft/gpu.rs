@@ -305,16 +305,17 @@ impl SoftRenderer {
 
     /// Makes sure scratch buffers hold `batch` poses and a pool of `pool` entries.
     fn ensure(&mut self, batch: usize, pool: u64) -> Result<()> {
-        if let Some(s) = &self.scratch {
-            if s.batch >= batch && s.pool >= pool {
-                return Ok(());
-            }
+        if let Some(s) = &self.scratch
+            && s.batch >= batch
+            && s.pool >= pool
+        {
+            return Ok(());
         }
         let (batch, pool) = match &self.scratch {
             Some(s) => (batch.max(s.batch), pool.max(s.pool)),
             None => (batch, pool),
         };
-        let max_binding = self.gpu.device.limits().max_storage_buffer_binding_size as u64;
+        let max_binding = self.gpu.device.limits().max_storage_buffer_binding_size;
         let m = &self.model;
         let (nv, nt) = (m.positions.len() as u64, m.triangles.len() as u64);
         let ntiles = (self.tiles.0 * self.tiles.1) as u64;

@@ -114,16 +114,24 @@ fn gradients_match_reference(mesh: &Mesh, cfg: &SceneConfig, n: usize) {
     let (mut soft, mut hard) = setup(cfg, mesh);
     let truth = Pose::lying(0.01, 0.02, cfg.resting_height(), 0.4).unwrap();
     let obs = observed_for(&mut soft, &mut hard, &truth);
+    // Near the truth, lying; every other pose also tilted (rolled and pitched by 0.15 rad) so
+    // the full 6-DoF chain rule is exercised away from the lying configuration too.
     let poses = random_poses(n, 11, cfg)
         .into_iter()
-        .map(|p| {
-            Pose::lying(
+        .enumerate()
+        .map(|(k, p)| {
+            let q = Pose::lying(
                 0.01 + 0.1 * (p.translation().x + 0.015),
                 0.02 + 0.1 * p.translation().y,
                 p.translation().z,
                 p.yaw(),
             )
-            .unwrap()
+            .unwrap();
+            if k % 2 == 1 {
+                q.perturbed(Vector3::zeros(), Vector3::new(0.15, -0.15, 0.0))
+            } else {
+                q
+            }
         })
         .collect::<Vec<_>>();
     let gpu = soft.loss_grad(&poses).unwrap();

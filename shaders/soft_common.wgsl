@@ -28,7 +28,7 @@ struct Params {
 // Per pose and vertex, besides its value (u, v, zn - zn of the object's centre, shade): what
 // the chain rule from screen space to theta = (dt, omega) needs, in camera axes. q = the vertex's
 // offset from the object's origin, iz = 1 / camera depth, m = d shade / d omega, z = camera
-// depth (at most near: the vertex invalidates its triangles).
+// depth (a vertex with z <= near invalidates its triangles).
 struct VertexRec {
     q_iz: vec4<f32>,
     m_z: vec4<f32>,

@@ -137,7 +137,7 @@ struct Pair {
     l: f32,
     zn: vec3<f32>,
     shade: vec3<f32>,
-    ti: u32,
+    // The triangle's vertex indices and screen positions.
     t: vec4<u32>,
     v: array<vec2<f32>, 3>,
 }
@@ -145,7 +145,6 @@ struct Pair {
 fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
     var out: Pair;
     out.ok = false;
-    out.ti = ti;
     let bb = boxes[b * params.counts.y + ti];
     if (p.x < bb.x || p.x > bb.z || p.y < bb.y || p.y > bb.w) {
         return out;
@@ -269,6 +268,8 @@ fn render(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
 }
 
 var<workgroup> red: array<vec4<f32>, 2u * TILE_PIXELS>;
+// Row sums of `red` (kept apart: a row's sum must not overwrite a value another row still reads).
+var<workgroup> rows: array<vec4<f32>, 2u * TILE>;
 
 @compute @workgroup_size(TILE, TILE)
 fn loss_grad(
@@ -393,16 +394,16 @@ fn loss_grad(
             s0 += red[li * TILE + k];
             s1 += red[li * TILE + k + TILE_PIXELS];
         }
-        red[li] = s0;
-        red[li + TILE_PIXELS] = s1;
+        rows[li] = s0;
+        rows[li + TILE] = s1;
     }
     workgroupBarrier();
     if (li == 0u) {
         var s0 = vec4<f32>(0.0);
         var s1 = vec4<f32>(0.0);
         for (var k = 0u; k < TILE; k++) {
-            s0 += red[k];
-            s1 += red[k + TILE_PIXELS];
+            s0 += rows[k];
+            s1 += rows[k + TILE];
         }
         let out = (wg.y * params.size.z * params.size.w + wg.x) * 2u;
         partials[out] = s0;

@@ -49,7 +49,7 @@ struct Geom {
     w: vec3<f32>,
     // Nearest edge: one-hot selectors of its start and end vertex (k and k + 1), its start
     // point and direction, its parameter, and whether that was clamped. (Selectors rather than
-    // an index: per-pixel indexing of a private array is slow on CPU drivers.)
+    // an index: per-pixel indexing of a private array measured slower on lavapipe.)
     sa: vec3<f32>,
     sb: vec3<f32>,
     a: vec2<f32>,
@@ -203,7 +203,7 @@ struct Fwd {
 // One pass over the tile's triangles (the "online softmax"): the sums are kept relative to the
 // largest log-weight m so far and rescaled when it grows. A pair is blended if it clears the
 // weight floor against the running m, so pairs that a later, larger m pushes below the floor
-// stay in: each weighs under WEIGHT_CUTOFF of the largest, a change below f32 resolution, and
+// stay in: each weighs under WEIGHT_CUTOFF (1e-7) of the largest, about f32's resolution, and
 // the gradient pass applies the floor against the final m exactly as the model states.
 fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
     var r: Fwd;

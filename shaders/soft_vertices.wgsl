@@ -33,24 +33,25 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let far = params.depth.y;
     let fx = params.intr.x;
     let fy = params.intr.y;
-    // Vertices behind the near plane invalidate their triangles (extra.x <= near); keep the
+    // Vertices behind the near plane invalidate their triangles (m_z.w <= near); keep the
     // arithmetic finite regardless.
     let z = max(pc.z, 1e-6);
     let iz = 1.0 / z;
     let nw = rot * mv.normal.xyz;
     let l = params.light_dir.xyz;
     let ndl = dot(nw, l);
+    let qc = rc * q;
     let val = vec4<f32>(
         fx * pc.x * iz + params.intr.z,
         fy * pc.y * iz + params.intr.w,
         // Depth relative to the object's centre: the softmax needs differences of depths to a
-        // small fraction of gamma, which absolute depths near 0.7 lose in f32. (The Jacobian
-        // is that of the absolute depth; only differences enter the blend.)
-        -(rc * q).z / (far - near),
+        // small fraction of gamma, which absolute depths near 0.7 lose in f32. (The raster pass
+        // differentiates the absolute depth; only differences enter the blend.)
+        -qc.z / (far - near),
         params.light.x + params.light.y * max(ndl, 0.0),
     );
     // d(n.l)/d omega = n x l where the light is on the face; in camera axes, like q.
     let dshade = select(0.0, params.light.y, ndl > 0.0) * (rc * cross(nw, l));
-    recs[b * nv + vi] = VertexRec(vec4<f32>(rc * q, iz), vec4<f32>(dshade, pc.z));
+    recs[b * nv + vi] = VertexRec(vec4<f32>(qc, iz), vec4<f32>(dshade, pc.z));
     vals[b * nv + vi] = val;
 }

@@ -39,7 +39,7 @@ fn samplers(c: &mut Criterion) {
             let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
             soft.set_observation(&observed).unwrap();
             let mut target =
-                PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Lying, truth).unwrap();
+                PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Planar, truth).unwrap();
             let t = truth.translation();
             let starts: Vec<Vec<f64>> = (0..chains)
                 .map(|k| vec![t.x + 0.001 * k as f64, t.y, truth.yaw() + 0.3])

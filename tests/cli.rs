@@ -364,10 +364,11 @@ fn refine_switches_samplers_and_rejects_bad_input() {
     }
     // The write-up's exact setting (hard renders, MH) and full 6-DoF coordinates.
     for (extra, sampler, dims) in [
-        (&["--render", "hard"][..], "mh", 3),
+        (&["--render", "hard"][..], "mh", 4),
+        (&["--render", "hard", "--coordinates", "planar"][..], "mh", 3),
         (&["--coordinates", "full"][..], "mala", 6),
     ] {
-        let out = d.join(format!("{sampler}-{}", extra[1]));
+        let out = d.join(format!("{sampler}-{}", extra.join("-")));
         let mut args = vec![
             "refine",
             "--observed",
@@ -1062,15 +1063,7 @@ fn user_camera_background_and_mesh_end_to_end() {
 /// camera.json, refined with the default asset and with the YCB mesh.
 #[test]
 fn ycb_scene_from_a_user_camera_with_both_meshes() {
-    let ycb = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
-    if !ycb.exists() {
-        eprintln!(
-            "skipping: {} not found (../shared/ycb is optional)",
-            ycb.display()
-        );
-        return;
-    }
+    let Some(ycb) = ycb_mesh() else { return };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cam = d.join("camera.json");
@@ -1137,6 +1130,78 @@ fn ycb_scene_from_a_user_camera_with_both_meshes() {
         with_default["yaw_symmetric"].as_f64().unwrap() < 0.15,
         "{with_default}"
     );
+}
+
+/// The YCB soup can's glTF in ../shared, when present. Tests that need it skip with a printed
+/// reason without it, unless SOFTPOSE_REQUIRE_YCB is set (CI sets it: CI has ../shared), when
+/// a missing mesh fails them.
+fn ycb_mesh() -> Option<PathBuf> {
+    let ycb = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
+    if ycb.exists() {
+        return Some(ycb);
+    }
+    assert!(
+        std::env::var_os("SOFTPOSE_REQUIRE_YCB").is_none(),
+        "SOFTPOSE_REQUIRE_YCB is set but {} is missing",
+        ycb.display()
+    );
+    eprintln!("skipping: {} not found (../shared/ycb is optional)", ycb.display());
+    None
+}
+
+/// The foreign validation set (tests/data/foreign, made by tools/foreign/render_foreign.py
+/// with Drake's VTK renderer, not by softpose): README's user-image command with its defaults
+/// on four images (two cameras, four light set-ups, noise, JPEG and blur) finds the can within
+/// 5 mm and 0.2 rad, and never half a turn off.
+#[test]
+fn foreign_images_rendered_by_another_engine() {
+    let Some(ycb) = ycb_mesh() else { return };
+    let set = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/foreign");
+    let dir = tempfile::tempdir().unwrap();
+    let index = std::fs::read_to_string(set.join("index.jsonl")).unwrap();
+    let want = ["overhead/000.png", "overhead/005.png", "oblique/018.png", "oblique/023.png"];
+    let mut seen = 0;
+    for line in index.lines() {
+        let rec: serde_json::Value = serde_json::from_str(line).unwrap();
+        let image = rec["image"].as_str().unwrap();
+        if !want.contains(&image) {
+            continue;
+        }
+        seen += 1;
+        let truth: Vec<String> = rec["truth"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_string())
+            .collect();
+        let out = dir.path().join(image.replace('/', "_"));
+        let stdout = ok(&[
+            "refine",
+            "--observed",
+            s(&set.join(image)),
+            "--camera",
+            s(&set.join(rec["camera"].as_str().unwrap())),
+            "--background",
+            s(&set.join(rec["background"].as_str().unwrap())),
+            "--mesh",
+            s(&ycb),
+            "--mesh-pose",
+            YCB_MESH_POSE,
+            "--sampler",
+            "mala",
+            "--truth",
+            &truth.join(","),
+            "--out",
+            s(&out),
+        ]);
+        let e = json(&out.join("report.json"))["errors"]["answer"].clone();
+        eprintln!("{image} ({}, {}): {e}", rec["lights"], rec["effects"]);
+        assert!(stdout.contains("answer"), "{stdout}");
+        assert!(e["position"].as_f64().unwrap() < 0.005, "{image}: {e}");
+        assert!(e["rotation"].as_f64().unwrap() < 0.2, "{image}: {e}");
+    }
+    assert_eq!(seen, want.len(), "images missing from the set");
 }
 
 /// Object-from-glTF pose of the YCB soup can's mesh (softpose_assets::ycb::object_from_gltf).

@@ -92,9 +92,21 @@ pub fn simplify_to(mesh: &Mesh, max_triangles: usize) -> (Mesh, f32) {
     let (lo, hi) = mesh.bounds();
     let diag = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
     let mut cell = (diag / 400.0).max(f32::EPSILON);
+    // Geometry only while searching: each clustering would otherwise copy the texture (the
+    // YCB can's is 4096x4096, 64 MB; 30 copies took 2.7 s).
+    let bare = Mesh {
+        name: mesh.name.clone(),
+        positions: mesh.positions.clone(),
+        normals: mesh.normals.clone(),
+        uvs: mesh.uvs.clone(),
+        triangles: mesh.triangles.clone(),
+        ..Mesh::empty("")
+    };
     loop {
-        let m = cluster_vertices(mesh, cell);
+        let mut m = cluster_vertices(&bare, cell);
         if m.triangles.len() <= max_triangles || cell > diag {
+            m.texture = mesh.texture.clone();
+            m.base_color = mesh.base_color;
             return (m, cell);
         }
         cell *= 1.12;

@@ -15,6 +15,10 @@ pub fn ycb_gltf() -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
+        assert!(
+            std::env::var_os("SOFTPOSE_REQUIRE_YCB").is_none(),
+            "SOFTPOSE_REQUIRE_YCB is set (as CI sets it) but the YCB mesh in ../shared is missing"
+        );
         eprintln!(
             "skipping: YCB mesh not found at {} (../shared/ycb is optional)",
             p.display()

@@ -41,6 +41,12 @@ impl Context {
             }
             Some(o) => anyhow::bail!("--poses must be lying or full, got {o:?}"),
         }
+        match args.roll.as_deref() {
+            None => {}
+            Some("uniform") => config.spawn.roll = softpose_core::config::SpawnRoll::Uniform,
+            Some("fixed") => config.spawn.roll = softpose_core::config::SpawnRoll::Fixed,
+            Some(o) => anyhow::bail!("--roll must be uniform or fixed, got {o:?}"),
+        }
         let mesh = softpose_assets::object_mesh(&config.object)?;
         let physics = Physics::new(&config)?;
         Ok(Context {
@@ -65,6 +71,17 @@ impl Context {
     }
 
     /// The soft renderer over `background` (the empty bin, camera or soft size).
+    /// A camera renderer of another look of the scene (domain randomisation).
+    pub fn hard_renderer_for(&self, config: &SceneConfig, mesh: &Mesh) -> anyhow::Result<HardRenderer> {
+        Ok(HardRenderer::new(self.gpu()?, config, mesh)?)
+    }
+
+    /// The soft renderer of another config (another soft size) over `background`.
+    pub fn soft_renderer_for(&self, config: &SceneConfig, background: &RgbaImage) -> anyhow::Result<SoftRenderer> {
+        SoftRenderer::new(self.gpu()?, config, &self.mesh, background)
+            .context("setting up the soft renderer")
+    }
+
     pub fn soft_renderer(&self, background: &RgbaImage) -> anyhow::Result<SoftRenderer> {
         SoftRenderer::new(self.gpu()?, &self.config, &self.mesh, background)
             .context("setting up the soft renderer")

@@ -43,6 +43,10 @@ pub struct SceneArgs {
     /// uniform random orientation; it may rest on its side, upright, or leaning on a wall).
     #[arg(long, value_name = "lying|full")]
     pub poses: Option<String>,
+    /// Roll of lying scenes about the can's axis: uniform (the default; a can on its side
+    /// rests at any roll) or fixed (roll 0: the write-up's scenes).
+    #[arg(long, value_name = "uniform|fixed")]
+    pub roll: Option<String>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -64,6 +68,10 @@ pub enum Command {
         /// Overwrite a non-empty output folder.
         #[arg(long)]
         force: bool,
+        /// Domain randomisation: every scene with its own lights, bin colours, object colour,
+        /// camera jitter, noise, blur and JPEG (ranges in the config's `[randomize]`).
+        #[arg(long)]
+        randomize: bool,
         #[command(flatten)]
         scene: SceneArgs,
     },
@@ -124,7 +132,11 @@ pub enum RenderKind {
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CoordinateKind {
+    /// x, y, yaw and roll of a can on its side.
     Lying,
+    /// x, y and yaw at the start's roll: the write-up's.
+    Planar,
+    /// Translation and a rotation tangent: 6-DoF.
     Full,
 }
 
@@ -132,6 +144,7 @@ impl From<CoordinateKind> for softpose_sampler::Coordinates {
     fn from(c: CoordinateKind) -> Self {
         match c {
             CoordinateKind::Lying => softpose_sampler::Coordinates::Lying,
+            CoordinateKind::Planar => softpose_sampler::Coordinates::Planar,
             CoordinateKind::Full => softpose_sampler::Coordinates::Full,
         }
     }
@@ -146,8 +159,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             shard,
             force,
+            randomize,
             scene,
-        } => commands::generate::run(&scene, count, seed, &out, shard.as_deref(), force),
+        } => commands::generate::run(&scene, count, seed, &out, shard.as_deref(), force, randomize),
         Command::Render {
             pose,
             hard: _,

@@ -23,6 +23,60 @@ pub struct SceneConfig {
     pub spawn: SpawnConfig,
     pub physics: PhysicsConfig,
     pub soft: SoftConfig,
+    pub randomize: RandomizeConfig,
+}
+
+/// Domain randomisation of generated images (`generate --randomize`), so a network trained on
+/// them has seen more than one look: per scene, the lights, the bin's colours, the object's
+/// colour, the camera's pose and the sensor are drawn from these ranges (uniformly, from the
+/// scene's own seeded stream). Labels stay world poses of the nominal scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RandomizeConfig {
+    /// Off by default; `generate --randomize` turns it on.
+    pub enabled: bool,
+    /// Ambient light intensity (default [0.2, 0.7]).
+    pub ambient: [f64; 2],
+    /// Directional light intensity (default [0.2, 0.9]).
+    pub directional: [f64; 2],
+    /// Largest angle of the light's direction from straight up (default 1.0 rad).
+    pub light_tilt: f64,
+    /// Each channel of the floor and wall colours moves by up to this (default 0.2, linear RGB).
+    pub bin_color: f64,
+    /// Per-channel gain on the object's texture (default [0.7, 1.3]).
+    pub object_gain: [f64; 2],
+    /// Camera moved by up to this in each axis (default 0.01 m) ...
+    pub camera_shift: f64,
+    /// ... and turned by up to this about each axis (default 0.02 rad).
+    pub camera_turn: f64,
+    /// Gaussian sensor noise, standard deviation on the 0-255 scale (default [0, 6]).
+    pub noise: [f64; 2],
+    /// Probability of a Gaussian blur (default 0.3) and its sigma in pixels (default [0.5, 1.2]).
+    pub blur_probability: f64,
+    pub blur_sigma: [f64; 2],
+    /// Probability of a JPEG round trip (default 0.3) and its quality (default [50, 90]).
+    pub jpeg_probability: f64,
+    pub jpeg_quality: [f64; 2],
+}
+
+impl Default for RandomizeConfig {
+    fn default() -> Self {
+        RandomizeConfig {
+            enabled: false,
+            ambient: [0.2, 0.7],
+            directional: [0.2, 0.9],
+            light_tilt: 1.0,
+            bin_color: 0.2,
+            object_gain: [0.7, 1.3],
+            camera_shift: 0.01,
+            camera_turn: 0.02,
+            noise: [0.0, 6.0],
+            blur_probability: 0.3,
+            blur_sigma: [0.5, 1.2],
+            jpeg_probability: 0.3,
+            jpeg_quality: [50.0, 90.0],
+        }
+    }
 }
 
 /// The open box the can lies in. The floor's top face and the inner faces of the walls are what
@@ -171,7 +225,8 @@ impl Default for ObjectConfig {
 }
 
 /// Where the scene generator drops the can: uniform x, y in the given ranges, uniform yaw in
-/// [0, 2 pi), lying on its side, its lowest point `drop_height` above the floor.
+/// [0, 2 pi) and (by default) uniform roll, lying on its side, its lowest point `drop_height`
+/// above the floor.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SpawnConfig {
@@ -185,6 +240,17 @@ pub struct SpawnConfig {
     /// random orientation, dropped anywhere over the floor where it clears the walls, so that
     /// it may come to rest on its side, upright on either end, or leaning against a wall.
     pub orientation: SpawnOrientation,
+    /// Roll of a lying can about its own axis: `uniform` (default; a can on its side rests at
+    /// any roll) or `fixed` (roll 0, the write-up's scenes). Full-orientation scenes ignore it.
+    pub roll: SpawnRoll,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpawnRoll {
+    #[default]
+    Uniform,
+    Fixed,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -202,6 +268,7 @@ impl Default for SpawnConfig {
             y_range: [-0.20, 0.20],
             drop_height: 0.01,
             orientation: SpawnOrientation::Lying,
+            roll: SpawnRoll::Uniform,
         }
     }
 }
@@ -222,6 +289,10 @@ pub struct PhysicsConfig {
     pub ccd: bool,
     /// Solver iterations per step (default 4, rapier's).
     pub solver_iterations: usize,
+    /// Angular damping of the can (1/s; default 0): stands in for rolling resistance. A lying
+    /// cylinder is in neutral equilibrium, and rapier's contact lets one placed at rest roll
+    /// (measured: 0.3-13 mm before it sleeps).
+    pub angular_damping: f64,
 }
 
 impl Default for PhysicsConfig {
@@ -233,6 +304,7 @@ impl Default for PhysicsConfig {
             gravity: 9.81,
             ccd: true,
             solver_iterations: 4,
+            angular_damping: 0.0,
         }
     }
 }
@@ -322,6 +394,109 @@ impl SoftConfig {
     }
 }
 
+/// What [`RandomizeConfig::draw`] chose for one scene besides its scene config.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SensorDraw {
+    /// Per-channel gain on the object's texture.
+    pub object_gain: [f64; 3],
+    pub noise: f64,
+    pub blur: Option<f64>,
+    pub jpeg: Option<u8>,
+}
+
+impl RandomizeConfig {
+    /// One scene's look: `base` with its lights, bin colours and camera pose drawn from the
+    /// ranges, and the object gain and sensor effects to apply.
+    pub fn draw(&self, base: &SceneConfig, rng: &mut impl rand::Rng) -> (SceneConfig, SensorDraw) {
+        let mut u = |r: [f64; 2]| {
+            if r[1] > r[0] {
+                rng.random_range(r[0]..=r[1])
+            } else {
+                r[0]
+            }
+        };
+        let mut cfg = base.clone();
+        cfg.lights.ambient = u(self.ambient);
+        cfg.lights.directional = u(self.directional);
+        let tilt = u([0.0, self.light_tilt]);
+        let heading = u([0.0, std::f64::consts::TAU]);
+        cfg.lights.direction = [tilt.sin() * heading.cos(), tilt.sin() * heading.sin(), tilt.cos()];
+        let c = self.bin_color;
+        for col in [&mut cfg.bin.floor_color, &mut cfg.bin.wall_color] {
+            for v in col.iter_mut() {
+                *v = (*v + u([-c, c])).clamp(0.0, 1.0);
+            }
+        }
+        let (sh, tu) = (self.camera_shift, self.camera_turn);
+        let shift = Vector3::new(u([-sh, sh]), u([-sh, sh]), u([-sh, sh]));
+        let turn = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(
+            u([-tu, tu]),
+            u([-tu, tu]),
+            u([-tu, tu]),
+        ));
+        let cam = &mut cfg.camera;
+        cam.position = (Vector3::from(cam.position) + shift).into();
+        cam.right = (turn * Vector3::from(cam.right)).into();
+        cam.down = (turn * Vector3::from(cam.down)).into();
+        let object_gain = [u(self.object_gain), u(self.object_gain), u(self.object_gain)];
+        let noise = u(self.noise);
+        let blur = (u([0.0, 1.0]) < self.blur_probability).then(|| u(self.blur_sigma));
+        let jpeg = (u([0.0, 1.0]) < self.jpeg_probability).then(|| u(self.jpeg_quality).round() as u8);
+        (
+            cfg,
+            SensorDraw {
+                object_gain,
+                noise,
+                blur,
+                jpeg,
+            },
+        )
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        for (name, r) in [
+            ("randomize.ambient", self.ambient),
+            ("randomize.directional", self.directional),
+            ("randomize.object_gain", self.object_gain),
+            ("randomize.noise", self.noise),
+            ("randomize.blur_sigma", self.blur_sigma),
+            ("randomize.jpeg_quality", self.jpeg_quality),
+        ] {
+            finite(name, &r)?;
+            if r[0] > r[1] || r[0] < 0.0 {
+                return Err(Error::Config(format!(
+                    "{name} = {r:?} must be an ordered range of numbers >= 0"
+                )));
+            }
+        }
+        if self.jpeg_quality[0] < 1.0 || self.jpeg_quality[1] > 100.0 {
+            return Err(Error::Config(format!(
+                "randomize.jpeg_quality = {:?} must lie in [1, 100]",
+                self.jpeg_quality
+            )));
+        }
+        for (name, p) in [
+            ("randomize.blur_probability", self.blur_probability),
+            ("randomize.jpeg_probability", self.jpeg_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(Error::Config(format!("{name} must be in [0, 1], got {p}")));
+            }
+        }
+        for (name, v) in [
+            ("randomize.light_tilt", self.light_tilt),
+            ("randomize.bin_color", self.bin_color),
+            ("randomize.camera_shift", self.camera_shift),
+            ("randomize.camera_turn", self.camera_turn),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::Config(format!("{name} must be >= 0, got {v}")));
+            }
+        }
+        Ok(())
+    }
+}
+
 fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
@@ -398,6 +573,12 @@ impl SceneConfig {
         positive("physics.dt", p.dt)?;
         positive("physics.duration", p.duration)?;
         positive("physics.gravity", p.gravity)?;
+        if !(p.angular_damping.is_finite() && p.angular_damping >= 0.0) {
+            return Err(Error::Config(format!(
+                "physics.angular_damping must be >= 0, got {}",
+                p.angular_damping
+            )));
+        }
         if p.solver_iterations == 0 {
             return Err(Error::Config(
                 "physics.solver_iterations must be >= 1".into(),
@@ -452,6 +633,7 @@ impl SceneConfig {
                 s.drop_height
             )));
         }
+        self.randomize.validate()?;
         Ok(())
     }
 

@@ -248,6 +248,36 @@ pub struct DatasetWriter {
     cams: BTreeMap<u64, BopCamera>,
 }
 
+/// Writes `bytes` to `path` through a temporary file in the same folder, flushed and synced
+/// before it is renamed over `path`: a reader never sees a partial file, and every failure
+/// (a full disk, a missing folder) is an error naming the path.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write as _;
+    if let Ok(m) = std::fs::metadata(path)
+        && !m.is_file()
+    {
+        return Err(Error::Write {
+            path: path.to_owned(),
+            source: std::io::Error::other("not a regular file; give a file path to write"),
+        });
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".softpose-")
+        .tempfile_in(dir)
+        .map_err(write_err(path))?;
+    tmp.write_all(bytes).map_err(write_err(path))?;
+    tmp.as_file().sync_all().map_err(write_err(path))?;
+    tmp.persist(path).map_err(|e| Error::Write {
+        path: path.to_owned(),
+        source: e.error,
+    })?;
+    Ok(())
+}
+
 fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |source| Error::Write {
         path: path.to_owned(),

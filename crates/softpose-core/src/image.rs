@@ -113,16 +113,18 @@ impl RgbaImage {
         })
     }
 
+    /// Writes a PNG atomically: encoded in memory, written to a temporary file beside `path`,
+    /// flushed and synced, then renamed over it, so a failed write (a full disk) leaves no
+    /// truncated file and reports the error.
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let buf = image::RgbaImage::from_raw(self.width, self.height, self.data.clone())
             .ok_or_else(|| {
                 Error::Other("image buffer size does not match its dimensions".into())
             })?;
-        buf.save_with_format(path, image::ImageFormat::Png)
-            .map_err(|e| Error::Write {
-                path: path.to_owned(),
-                source: std::io::Error::other(e.to_string()),
-            })
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        buf.write_to(&mut bytes, image::ImageFormat::Png)
+            .map_err(|e| Error::Other(format!("PNG encoding failed: {e}")))?;
+        crate::dataset::write_atomic(path, bytes.get_ref())
     }
 
     /// Box-filtered down by integer factors to `width` x `height` (each must divide the size).

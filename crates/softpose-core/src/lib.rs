@@ -1,6 +1,7 @@
 //! The shared vocabulary of softpose: poses, cameras, images, scene configuration, errors and
 //! seeded randomness. Every other crate speaks in these types.
 
+pub mod augment;
 pub mod camera;
 pub mod camera_file;
 pub mod config;

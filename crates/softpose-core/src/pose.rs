@@ -42,6 +42,15 @@ impl Pose {
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2)
     }
 
+    /// A lying can turned by `roll` about its own axis: `lying_rotation(yaw) Rz(roll)`. Roll 0
+    /// is [`Pose::lying`]'s (the write-up's fixed roll).
+    pub fn lying_rolled(x: f64, y: f64, z: f64, yaw: f64, roll: f64) -> Result<Self> {
+        Self::from_parts(
+            Vector3::new(x, y, z),
+            Self::lying_rotation(yaw) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll),
+        )
+    }
+
     /// Reads `[x, y, z, qw, qx, qy, qz]`. The quaternion must be unit length (to 1e-3); it is then
     /// renormalised. Non-finite numbers are rejected.
     pub fn from_vec7(v: &[f64]) -> Result<Self> {
@@ -105,6 +114,14 @@ impl Pose {
     pub fn yaw(&self) -> f64 {
         let a = self.axis();
         a.x.atan2(-a.y)
+    }
+
+    /// Roll of a lying can about its own axis, in (-pi, pi], matching [`Pose::lying_rolled`]: the
+    /// turn about the axis that takes `lying_rotation(yaw())` closest to this rotation.
+    pub fn roll(&self) -> f64 {
+        let m = (Self::lying_rotation(self.yaw()).inverse() * self.0.rotation).to_rotation_matrix();
+        let m = m.matrix();
+        m[(1, 0)].atan2(m[(0, 0)])
     }
 
     /// Angle between the can's axis and the floor plane, in radians (0 when lying).
@@ -185,6 +202,22 @@ mod tests {
             );
             assert!(q.tilt() < 1e-9);
         }
+    }
+
+    #[test]
+    fn roll_round_trips_and_turns_about_the_axis() {
+        for k in 0..40 {
+            let (yaw, roll) = (-3.1 + 0.157 * k as f64, 3.1 - 0.311 * k as f64);
+            let p = Pose::lying_rolled(0.01, -0.02, 0.05, yaw, roll).unwrap();
+            assert!(angle_distance(p.yaw(), yaw) < 1e-9, "yaw {yaw} -> {}", p.yaw());
+            assert!(angle_distance(p.roll(), roll) < 1e-9, "roll {roll} -> {}", p.roll());
+            assert!(p.tilt() < 1e-9);
+            // Rolling leaves the axis where it was and turns the can about it.
+            let q = Pose::lying(0.01, -0.02, 0.05, yaw).unwrap();
+            assert!((p.axis() - q.axis()).norm() < 1e-12);
+            assert!((p.rotation().angle_to(&q.rotation()) - roll.abs()).abs() < 1e-9);
+        }
+        assert!(Pose::lying(0.0, 0.0, 0.0, 1.0).unwrap().roll().abs() < 1e-12);
     }
 
     #[test]

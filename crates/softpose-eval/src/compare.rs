@@ -138,10 +138,11 @@ pub fn run(
     for trial in 0..cfg.trials {
         let Trial {
             truth,
-            observed,
             start,
+            starts,
+            chain_observation,
             ..
-        } = bench.trial(cfg.seed, trial, cfg.init)?;
+        } = bench.trial(cfg.seed, trial, cfg.init, cfg.chains)?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
@@ -169,8 +170,8 @@ pub fn run(
                 }
             };
             let r = bench.refine(
-                &observed,
-                &start,
+                &chain_observation,
+                &starts,
                 &settings,
                 cfg.seed ^ CHAIN_SALT ^ trial as u64,
                 &mut stop,

@@ -76,6 +76,11 @@ pub struct TrialRecord {
     pub start_mean_l1: f64,
     pub refined_mean_l1: f64,
     pub seconds: f64,
+    /// Which scored candidate started the first chain, and how long the search took (s).
+    #[serde(default)]
+    pub start_source: Option<String>,
+    #[serde(default)]
+    pub search_seconds: Option<f64>,
     pub renders: usize,
     pub gradients: usize,
     pub acceptance: f64,
@@ -113,8 +118,13 @@ pub fn run(
             observed,
             network,
             start,
+            starts,
+            chain_observation,
+            search,
             ..
-        } = bench.trial(cfg.seed, trial, cfg.init)?;
+        } = bench.trial(cfg.seed, trial, cfg.init, cfg.chains)?;
+        let start_source = search.as_ref().map(|f| f.starts[0].describe());
+        let search_seconds = search.as_ref().map(|f| f.seconds);
         let settled_start = bench
             .physics
             .settle(&start)
@@ -132,8 +142,8 @@ pub fn run(
                 coordinates: cfg.coordinates,
             };
             let r = bench.refine(
-                &observed,
-                &start,
+                &chain_observation,
+                &starts,
                 &settings,
                 cfg.seed ^ CHAIN_SALT ^ trial as u64,
                 &mut |_| false,
@@ -156,6 +166,8 @@ pub fn run(
                 start_mean_l1: r.start_mean_l1,
                 refined_mean_l1: r.answer_mean_l1,
                 seconds: r.seconds,
+                start_source: start_source.clone(),
+                search_seconds,
                 renders: r.stats.renders,
                 gradients: r.stats.gradients,
                 acceptance: stats::mean(

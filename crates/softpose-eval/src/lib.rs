@@ -1,6 +1,8 @@
 //! Evaluation: one trial (scene, network start, refinement), the write-up's 50-trial experiment,
 //! the equal-budget sampler comparison, and their tables, records and plots.
 
+pub mod appearance;
+pub mod candidates;
 pub mod compare;
 pub mod experiment;
 pub mod plot;

@@ -74,7 +74,7 @@ pub const DEFAULT_TAU_FULL: f64 = 0.01;
 /// The default temperature for coordinates `c`.
 pub fn default_tau(c: Coordinates) -> f64 {
     match c {
-        Coordinates::Lying => DEFAULT_TAU,
+        Coordinates::Lying | Coordinates::Planar => DEFAULT_TAU,
         Coordinates::Full => DEFAULT_TAU_FULL,
     }
 }
@@ -91,7 +91,7 @@ pub fn kernel(
     jump: f64,
 ) -> Box<dyn Kernel> {
     let k = base_kernel(kind, leapfrog, coords);
-    if jump > 0.0 && coords == Coordinates::Lying {
+    if jump > 0.0 && coords != Coordinates::Full {
         Box::new(ModeJump::new(k, 2, std::f64::consts::PI, jump))
     } else {
         k
@@ -105,16 +105,25 @@ pub const FULL_MH_STEP_M: f64 = 0.003;
 /// Full-mode MH's step per rotation-tangent axis (rad).
 pub const FULL_MH_STEP_RAD: f64 = 0.05;
 
-/// The kernel of a sampler with its default scales: lying (m, m, rad); full (m x3, rad x3).
-/// Full-mode MH moves translation or rotation with probability 1/2 each, by
-/// [`FULL_MH_STEP_M`] and [`FULL_MH_STEP_RAD`] per axis.
+/// The kernel of a sampler with its default scales: planar (m, m, rad), lying (m, m, rad,
+/// rad), full (m x3, rad x3). Planar MH is the write-up's; lying MH moves translation, yaw or
+/// roll with probability 1/3 each, roll with the write-up's yaw step. Full-mode MH moves
+/// translation or rotation with probability 1/2 each, by [`FULL_MH_STEP_M`] and
+/// [`FULL_MH_STEP_RAD`] per axis.
 pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
     let scale = match coords {
-        Coordinates::Lying => vec![0.003, 0.003, 0.1],
+        Coordinates::Planar => vec![0.003, 0.003, 0.1],
+        Coordinates::Lying => vec![0.003, 0.003, 0.1, 0.1],
         Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
     };
     match (kind, coords) {
-        (SamplerKind::Mh, Coordinates::Lying) => Box::new(Mh::write_up()),
+        (SamplerKind::Mh, Coordinates::Planar) => Box::new(Mh::write_up()),
+        (SamplerKind::Mh, Coordinates::Lying) => {
+            let mut mh = Mh::write_up();
+            let yaw_step = mh.blocks[1].1.clone();
+            mh.blocks.push((vec![3], yaw_step));
+            Box::new(mh)
+        }
         (SamplerKind::Mh, Coordinates::Full) => Box::new(Mh {
             blocks: vec![
                 (vec![0, 1, 2], vec![FULL_MH_STEP_M; 3]),
@@ -192,17 +201,25 @@ pub struct Refined {
     pub trace: Vec<TracePoint>,
 }
 
-/// Runs the chains from `start` on `target` (which holds the observation); `stop` may end the
-/// run after any iteration.
+/// Runs the chains on `target` (which holds the observation) from `starts`: one pose per
+/// chain (scored starts), or a single pose that every chain starts from, spread evenly in yaw
+/// in lying and planar coordinates; `stop` may end the run after any iteration.
 pub fn refine(
     target: &mut PoseTarget,
-    start: &Pose,
+    starts: &[Pose],
     s: &RefineSettings,
     seed: u64,
     stop: &mut dyn FnMut(&[Chain]) -> bool,
 ) -> Result<Refined> {
     s.validate()?;
-    let u0 = target.coordinates(start);
+    if !(starts.len() == 1 || starts.len() == s.chains) {
+        return Err(Error::Other(format!(
+            "{} start poses for {} chains: give one, or one per chain",
+            starts.len(),
+            s.chains
+        )));
+    }
+    let u0 = target.coordinates(&starts[0]);
     let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains)
         .map(|_| kernel(s.sampler, s.leapfrog, s.coordinates, s.jump))
         .collect();
@@ -214,8 +231,11 @@ pub fn refine(
     let t0 = std::time::Instant::now();
     let starts: Vec<Vec<f64>> = (0..s.chains)
         .map(|c| {
+            if starts.len() > 1 {
+                return target.coordinates(&starts[c]);
+            }
             let mut u = u0.clone();
-            if s.coordinates == Coordinates::Lying {
+            if s.coordinates != Coordinates::Full {
                 u[2] += std::f64::consts::TAU * c as f64 / s.chains as f64;
             }
             u

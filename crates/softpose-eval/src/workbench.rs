@@ -27,6 +27,10 @@ pub enum InitMode {
     /// about a uniformly random axis, not settled (the chain settles it): the full-mode test
     /// of how far refinement brings a nearby start.
     Perturbed,
+    /// Scored starts (see [`crate::candidates`]): the silhouette's and the network's
+    /// candidates at both ends and every roll, scored in one batched render, the object's
+    /// appearance fitted at the best; one distinct start per chain.
+    Scored,
 }
 
 /// Model points of ADD and ADD-S: up to this many mesh vertices.
@@ -66,8 +70,9 @@ impl InitMode {
             "network" => Ok(InitMode::Network),
             "network-position" => Ok(InitMode::NetworkPosition),
             "perturbed" => Ok(InitMode::Perturbed),
+            "scored" => Ok(InitMode::Scored),
             o => Err(Error::Other(format!(
-                "unknown --init {o:?}: use network, network-position or perturbed"
+                "unknown start {o:?}: use scored, network, network-position or perturbed"
             ))),
         }
     }
@@ -83,7 +88,14 @@ pub struct Trial {
     pub truth: Pose,
     pub observed: RgbaImage,
     pub network: Pose,
+    /// The first chain's start.
     pub start: Pose,
+    /// One start per chain (scored starts), or the single start every chain spreads from.
+    pub starts: Vec<Pose>,
+    /// What the chains score against: the observation, with the object's fitted appearance
+    /// undone for scored starts.
+    pub chain_observation: RgbaImage,
+    pub search: Option<crate::candidates::Found>,
 }
 
 pub struct Workbench {
@@ -125,10 +137,31 @@ impl Workbench {
         Ok((scene, observed))
     }
 
-    /// Trial `index` of `seed`: the scene, its camera image, the network's estimate and the start.
-    pub fn trial(&mut self, seed: u64, index: usize, init: InitMode) -> Result<Trial> {
+    /// Trial `index` of `seed`: the scene, its camera image, the network's estimate and the
+    /// start(s) of `chains` chains.
+    pub fn trial(
+        &mut self,
+        seed: u64,
+        index: usize,
+        init: InitMode,
+        chains: usize,
+    ) -> Result<Trial> {
         let (scene, observed) = self.scene(seed, index as u64)?;
         let network = self.estimator.estimate_one(&observed)?;
+        if init == InitMode::Scored {
+            let found = self.search(&observed, chains)?;
+            let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
+            return Ok(Trial {
+                index,
+                truth: scene.settled.pose,
+                start: starts[0],
+                starts,
+                chain_observation: found.corrected.clone(),
+                observed,
+                network,
+                search: Some(found),
+            });
+        }
         let start = self.start(
             &network,
             &scene.settled.pose,
@@ -138,10 +171,43 @@ impl Workbench {
         Ok(Trial {
             index,
             truth: scene.settled.pose,
+            chain_observation: observed.clone(),
             observed,
             network,
             start,
+            starts: vec![start],
+            search: None,
         })
+    }
+
+    /// Scored starts for `observed` (see [`crate::candidates::search`]).
+    pub fn search(&mut self, observed: &RgbaImage, chains: usize) -> Result<crate::candidates::Found> {
+        let soft = self
+            .soft
+            .as_mut()
+            .ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
+        let camera = self.physics.config().camera()?;
+        let settings = crate::candidates::SearchSettings::default();
+        let (matched, _) = crate::appearance::match_background(observed, &self.background)?;
+        let proposals = crate::candidates::propose(
+            &matched,
+            Some(&self.background),
+            &camera,
+            self.physics.config(),
+            Some(&self.estimator),
+            &settings,
+        );
+        let mut found = crate::candidates::search(
+            soft,
+            &self.physics,
+            observed,
+            &self.background,
+            proposals.candidates,
+            chains,
+            &settings,
+        )?;
+        found.notes = proposals.notes;
+        Ok(found)
     }
 
     /// The start of a trial: for the network modes the settled start (an estimate physics
@@ -156,7 +222,7 @@ impl Workbench {
     ) -> Result<Pose> {
         let raw = match init {
             InitMode::Perturbed => return Ok(perturbed(truth, PERTURB_M, PERTURB_RAD, rng)),
-            InitMode::Network => *network,
+            InitMode::Network | InitMode::Scored => *network,
             InitMode::NetworkPosition => {
                 let t = network.translation();
                 let z = self.physics.config().resting_height()
@@ -167,11 +233,11 @@ impl Workbench {
         Ok(self.physics.settle(&raw).map(|s| s.pose).unwrap_or(raw))
     }
 
-    /// Refines `start` against `observed` with the soft likelihood.
+    /// Refines from `starts` (one, or one per chain) against `observed` with the soft likelihood.
     pub fn refine(
         &mut self,
         observed: &RgbaImage,
-        start: &Pose,
+        starts: &[Pose],
         s: &RefineSettings,
         seed: u64,
         stop: &mut dyn FnMut(&[Chain]) -> bool,
@@ -189,9 +255,9 @@ impl Workbench {
             Likelihood::Soft(soft),
             s.tau,
             s.coordinates,
-            *start,
+            starts[0],
         )?;
-        let out = refine(&mut target, start, s, seed, stop);
+        let out = refine(&mut target, starts, s, seed, stop);
         if let Likelihood::Soft(r) = target.into_likelihood() {
             self.soft = Some(r);
         }

@@ -62,6 +62,13 @@ impl Physics {
                 self.cfg.bin.floor_top + self.cfg.bin.wall_height
             )));
         }
+        if self.at_rest_on_the_floor(start) {
+            return Ok(Settled {
+                pose: *start,
+                steps: 0,
+                asleep: true,
+            });
+        }
         let p = &self.cfg.physics;
         let mut world = PhysicsWorld::default();
         world.gravity = Vector::new(0.0, 0.0, -(p.gravity as f32));
@@ -77,6 +84,7 @@ impl Physics {
                 Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
             ))
             .ccd_enabled(p.ccd)
+            .angular_damping(p.angular_damping as f32)
             .can_sleep(true);
         // rapier's cylinders run along local y; ours along local z.
         let collider = ColliderBuilder::cylinder(0.5 * o.height as f32, o.radius as f32)
@@ -126,6 +134,25 @@ impl Physics {
             steps,
             asleep,
         })
+    }
+
+    /// Whether `pose` is a can lying on the floor at its resting height (to 1 micrometre and
+    /// 1 microradian of tilt) clear of the walls by a millimetre: then it is at rest and
+    /// settling returns it unchanged. A lying cylinder is in neutral equilibrium; rapier's
+    /// contact lets one placed exactly at rest roll 0.3-13 mm before it sleeps (measured), a
+    /// numerical drift that would make the settled pose a jagged function of the start.
+    pub fn at_rest_on_the_floor(&self, pose: &Pose) -> bool {
+        let c = &self.cfg;
+        let t = pose.translation();
+        let a = pose.axis();
+        if (t.z - c.resting_height()).abs() > 1e-6 || a.z.abs() > 1e-6 {
+            return false;
+        }
+        let (r, h) = (c.object.radius, c.object.height);
+        let half = |d: f64| d.abs() * h / 2.0 + r * (1.0 - d * d).max(0.0).sqrt();
+        let margin = 1e-3;
+        t.x.abs() + half(a.x) < c.bin.inner_half_x - margin
+            && t.y.abs() + half(a.y) < c.bin.inner_half_y - margin
     }
 
     fn add_bin(&self, world: &mut PhysicsWorld) {
@@ -201,6 +228,14 @@ mod tests {
         let ph = physics();
         let nan = Pose(nalgebra::Isometry3::translation(f64::NAN, 0.0, 0.1));
         assert!(ph.settle(&nan).unwrap_err().to_string().contains("NaN"));
+        // A can lying at rest clear of the walls is already settled; one touching a wall is not.
+        let rest = ph.config().resting_height();
+        let free = Pose::lying_rolled(0.01, -0.02, rest, 0.4, 1.1).unwrap();
+        let s = ph.settle(&free).unwrap();
+        assert_eq!((s.pose, s.steps), (free, 0));
+        let at_wall = Pose::lying(ph.config().bin.inner_half_x - 0.02, 0.0, rest, 0.0).unwrap();
+        assert!(!ph.at_rest_on_the_floor(&at_wall));
+        assert!(ph.settle(&at_wall).unwrap().steps > 0);
         let out = Pose::lying(0.5, 0.0, 0.05, 0.0).unwrap();
         let e = ph.settle(&out).unwrap_err().to_string();
         assert!(e.contains("outside the bin"), "{e}");

@@ -2,7 +2,7 @@
 //! little above the floor, then settled.
 
 use rand::Rng;
-use softpose_core::config::SpawnOrientation;
+use softpose_core::config::{SpawnOrientation, SpawnRoll};
 use softpose_core::{Pose, Result, rng};
 
 use crate::{Physics, Settled};
@@ -18,7 +18,9 @@ pub struct Scene {
 
 impl Physics {
     /// A random lying spawn pose from the configured ranges (x, y uniform, yaw uniform in
-    /// [0, 2 pi), lowest point `drop_height` above the floor).
+    /// [0, 2 pi), then roll uniform in [0, 2 pi) unless fixed; lowest point `drop_height` above
+    /// the floor). The roll is drawn last, so a fixed-roll scene is the write-up's scene of the
+    /// same seed and index.
     pub fn spawn_pose(&self, rng: &mut impl Rng) -> Result<Pose> {
         let s = &self.config().spawn;
         if s.orientation == SpawnOrientation::Full {
@@ -27,7 +29,12 @@ impl Physics {
         let x = rng.random_range(s.x_range[0]..=s.x_range[1]);
         let y = rng.random_range(s.y_range[0]..=s.y_range[1]);
         let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-        Pose::lying(x, y, self.config().resting_height() + s.drop_height, yaw)
+        let roll = match s.roll {
+            SpawnRoll::Uniform => rng.random_range(0.0..std::f64::consts::TAU),
+            SpawnRoll::Fixed => 0.0,
+        };
+        let z = self.config().resting_height() + s.drop_height;
+        Pose::lying_rolled(x, y, z, yaw, roll)
     }
 
     /// A uniform random orientation (Shoemake's method) anywhere over the floor where the tilted
@@ -136,6 +143,39 @@ impl RestKind {
         } else {
             RestKind::Leaning
         }
+    }
+}
+
+#[cfg(test)]
+mod roll_tests {
+    use super::*;
+    use softpose_core::SceneConfig;
+    use softpose_core::config::SpawnRoll;
+    use softpose_core::pose::angle_distance;
+
+    /// Lying scenes come at every roll and physics keeps it (a can on its side rests at any
+    /// roll); fixed-roll scenes are the write-up's: roll 0 and otherwise the same draws.
+    #[test]
+    fn lying_scenes_rest_at_any_roll_and_fixed_roll_keeps_the_write_ups() {
+        let ph = Physics::new(&SceneConfig::default()).unwrap();
+        let mut fixed_cfg = SceneConfig::default();
+        fixed_cfg.spawn.roll = SpawnRoll::Fixed;
+        let fixed = Physics::new(&fixed_cfg).unwrap();
+        let mut bins = [0usize; 4];
+        for i in 0..40 {
+            let sc = ph.generate(7, i).unwrap();
+            let f = fixed.generate(7, i).unwrap();
+            assert_eq!(sc.spawn.translation(), f.spawn.translation());
+            assert!(angle_distance(sc.spawn.yaw(), f.spawn.yaw()) < 1e-12);
+            assert!(f.spawn.roll().abs() < 1e-12);
+            let r = sc.settled.pose.roll();
+            bins[((r + std::f64::consts::PI) / std::f64::consts::FRAC_PI_2).min(3.0) as usize] += 1;
+            // Settling rolls the can by the distance it travels over its radius, no more.
+            let travel = (sc.settled.pose.translation() - sc.spawn.translation()).xy().norm();
+            let turned = angle_distance(r, sc.spawn.roll());
+            assert!(turned < travel / ph.config().object.radius + 0.05, "{i}: {turned} {travel}");
+        }
+        assert!(bins.iter().all(|&b| b >= 5), "rolls by quarter: {bins:?}");
     }
 }
 

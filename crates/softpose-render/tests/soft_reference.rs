@@ -94,6 +94,10 @@ fn gradient_matches_finite_differences_ycb() {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
     if !p.exists() {
+        assert!(
+            std::env::var_os("SOFTPOSE_REQUIRE_YCB").is_none(),
+            "SOFTPOSE_REQUIRE_YCB is set (as CI sets it) but the YCB mesh in ../shared is missing"
+        );
         eprintln!(
             "skipping: {} not found (../shared/ycb is optional)",
             p.display()

@@ -18,8 +18,12 @@ use crate::Density;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Coordinates {
-    /// (x, y, yaw) of a can lying on its side, the write-up's.
+    /// (x, y, yaw, roll) of a can lying on its side: roll turns it about its own axis. The pose
+    /// is placed at the resting height, so away from the walls settling is the identity.
     Lying,
+    /// (x, y, yaw) of a can lying on its side at the reference's roll, dropped from
+    /// `spawn.drop_height` and settled: the write-up's.
+    Planar,
     /// (dt, omega) about a reference pose: translation plus rotation exp(omega) R.
     Full,
 }
@@ -151,10 +155,14 @@ impl PoseTarget {
     /// The pre-settle pose of coordinates `u`.
     pub fn pose(&self, u: &[f64]) -> Result<Pose> {
         match self.coords {
+            // At the resting height: clear of the walls it is already at rest (settling returns
+            // it unchanged, see `Physics::at_rest_on_the_floor`); at a wall physics pushes it.
             Coordinates::Lying => {
-                let z = self.physics.config().resting_height()
-                    + self.physics.config().spawn.drop_height;
-                Pose::lying(u[0], u[1], z, u[2])
+                let z = self.physics.config().resting_height();
+                Pose::lying_rolled(u[0], u[1], z, u[2], u[3])
+            }
+            Coordinates::Planar => {
+                Pose::lying_rolled(u[0], u[1], self.drop_z(), u[2], self.reference.roll())
             }
             Coordinates::Full => {
                 let p = self.reference.perturbed(
@@ -167,10 +175,16 @@ impl PoseTarget {
         }
     }
 
-    /// Coordinates of a pose (lying: its x, y and yaw).
+    fn drop_z(&self) -> f64 {
+        self.physics.config().resting_height() + self.physics.config().spawn.drop_height
+    }
+
+    /// Coordinates of a pose (lying: its x, y, yaw and roll; planar: x, y and yaw).
     pub fn coordinates(&self, p: &Pose) -> Vec<f64> {
+        let t = p.translation();
         match self.coords {
-            Coordinates::Lying => vec![p.translation().x, p.translation().y, p.yaw()],
+            Coordinates::Lying => vec![t.x, t.y, p.yaw(), p.roll()],
+            Coordinates::Planar => vec![t.x, t.y, p.yaw()],
             Coordinates::Full => {
                 let dt = p.translation() - self.reference.translation();
                 let w = (p.rotation() * self.reference.rotation().inverse()).scaled_axis();
@@ -186,7 +200,13 @@ impl PoseTarget {
 
     fn eval_from(&self, g: &LossGrad, settled: Pose) -> Eval {
         let grad = match self.coords {
-            Coordinates::Lying => g.lying().map(|v| -v / self.tau).to_vec(),
+            // Roll turns the pose about its own axis: omega along the settled pose's axis.
+            Coordinates::Lying => {
+                let [gx, gy, gyaw] = g.lying();
+                let w = Vector3::new(g.grad[3], g.grad[4], g.grad[5]);
+                [gx, gy, gyaw, w.dot(&settled.axis())].map(|v| -v / self.tau).to_vec()
+            }
+            Coordinates::Planar => g.lying().map(|v| -v / self.tau).to_vec(),
             Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),
         };
         Eval {
@@ -274,7 +294,8 @@ fn key(u: &[f64]) -> Vec<u64> {
 impl Density for PoseTarget {
     fn dim(&self) -> usize {
         match self.coords {
-            Coordinates::Lying => 3,
+            Coordinates::Lying => 4,
+            Coordinates::Planar => 3,
             Coordinates::Full => 6,
         }
     }

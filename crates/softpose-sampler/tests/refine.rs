@@ -30,7 +30,7 @@ fn samplers_improve_yaw_from_a_nearby_start() {
             let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
             soft.set_observation(&observed).unwrap();
             let mut target =
-                PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Lying, truth).unwrap();
+                PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Planar, truth).unwrap();
             let t = truth.translation();
             let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
             let u0 = vec![
@@ -78,7 +78,7 @@ fn batched_chains_equal_chains_run_alone_and_share_renders() {
     let target = |_: ()| {
         let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
         soft.set_observation(&observed).unwrap();
-        PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Lying, truth).unwrap()
+        PoseTarget::new(physics.clone(), soft, 0.1, Coordinates::Planar, truth).unwrap()
     };
     let t = truth.translation();
     let starts: Vec<Vec<f64>> = (0..3)
@@ -121,4 +121,48 @@ fn batched_chains_equal_chains_run_alone_and_share_renders() {
         alone_target.stats.renders, together_target.stats.renders,
         "same work, fewer calls"
     );
+}
+
+/// The lying target's roll coordinate turns the can about its own axis, and its gradient is
+/// the renderer's omega along the settled axis: it matches a central difference of the soft
+/// loss over the settled pose rolled both ways.
+#[test]
+fn lying_roll_gradient_matches_a_central_difference() {
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let cfg = SceneConfig::default();
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let mut checked = 0;
+    for i in 0..4 {
+        let truth = physics.generate(21, i).unwrap().settled.pose;
+        let observed = hard.render(Some(&truth)).unwrap();
+        let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
+        soft.set_observation(&observed).unwrap();
+        let mut probe = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
+        probe.set_observation(&observed).unwrap();
+        let tau = 0.1;
+        let mut target = PoseTarget::new(physics.clone(), soft, tau, Coordinates::Lying, truth).unwrap();
+        let mut u = target.coordinates(&truth);
+        assert_eq!(u.len(), 4);
+        assert!(angle_distance(u[3], truth.roll()) < 1e-12);
+        u[3] += 0.35;
+        let (_, g) = softpose_sampler::Density::log_density_and_grad(&mut target, &u);
+        let settled = target.settled(&u).unwrap();
+        let h = 0.01;
+        let rolled = |d: f64| {
+            let mut p = settled;
+            p.0.rotation = nalgebra::UnitQuaternion::from_scaled_axis(settled.axis() * d) * p.0.rotation;
+            p
+        };
+        let l = probe.loss(&[rolled(h), rolled(-h)]).unwrap();
+        let fd = -(l[0] - l[1]) / (2.0 * h) / tau;
+        eprintln!("scene {i}: roll gradient {:.3}, central difference {fd:.3}", g[3]);
+        if fd.abs() > 0.5 {
+            checked += 1;
+            assert!((g[3] - fd).abs() < 0.2 * fd.abs() + 0.5, "scene {i}: {} vs {fd}", g[3]);
+        }
+    }
+    assert!(checked >= 2, "the roll barely changed the loss on most scenes");
 }

@@ -58,13 +58,21 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         observed,
         network,
         start,
+        starts,
+        chain_observation,
         ..
-    } = bench.trial(a.trial.seed, 0, init)?;
+    } = bench.trial(a.trial.seed, 0, init, a.trial.chains)?;
     println!("scene 0 of seed {}", a.trial.seed);
     println!("true pose      [x,y,z,qw,qx,qy,qz]: {truth}");
     println!("network pose   {network}");
     println!("start ({}) {start}", a.trial.init);
-    let r = bench.refine(&observed, &start, &settings, a.trial.seed, &mut |_| false)?;
+    let r = bench.refine(
+        &chain_observation,
+        &starts,
+        &settings,
+        a.trial.seed,
+        &mut |_| false,
+    )?;
     println!("refined pose   {}", r.answer);
     let (en, es, er) = (
         PoseErrors::between(&network, &truth),

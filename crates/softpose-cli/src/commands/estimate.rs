@@ -3,6 +3,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Pose, RgbaImage, rng};
+use softpose_eval::candidates::{Candidate, Found, SearchSettings, Source, propose, search};
 use softpose_eval::start::{Start, StartMethod, estimate_start};
 use softpose_net::PoseEstimator;
 
@@ -136,8 +137,9 @@ pub fn model_points(mesh: &softpose_assets::Mesh) -> Vec<nalgebra::Point3<f64>> 
 pub struct Args {
     #[command(flatten)]
     pub obs: ObservationArgs,
-    /// auto (the network when it was trained with this camera, else the silhouette), network,
-    /// or silhouette (the region that differs from --background, cast onto the floor).
+    /// auto (candidates from the silhouette and the network at both ends and 12 rolls, scored
+    /// in one batched render; the best is printed, settled), silhouette (its candidates only) or
+    /// network (its estimate as it is).
     #[arg(long, default_value = "auto")]
     pub start: String,
     /// The write-up's variant: the network's position with a uniform random yaw (lying can).
@@ -164,6 +166,88 @@ pub fn with_random_yaw(estimate: &Pose, rng: &mut impl rand::Rng) -> anyhow::Res
         t.z,
         rng.random_range(0.0..std::f64::consts::TAU),
     )?)
+}
+
+/// Candidate starts for `init`: auto (the silhouette's and, when a checkpoint loads, the
+/// network's candidates), silhouette (its candidates), network (its estimate alone) or a pose.
+/// An observation in which the silhouette finds no object is an error, not an answer.
+pub fn candidates_for(
+    init: &str,
+    obs: &ObservationArgs,
+    ctx: &Context,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+) -> anyhow::Result<Vec<Candidate>> {
+    let one = |source, pose| Candidate {
+        source,
+        flipped: false,
+        roll: 0.0,
+        pose,
+        settled: None,
+        mean_l1: f64::INFINITY,
+    };
+    match init {
+        "auto" | "silhouette" => {
+            let estimator = match init {
+                "auto" => Some(load_estimator(obs.checkpoint.as_ref())?),
+                _ => None,
+            };
+            let camera = ctx.config.camera()?;
+            let (matched, _) =
+                softpose_eval::appearance::match_background(observed, background)?;
+            let p = propose(
+                &matched,
+                Some(background),
+                &camera,
+                &ctx.config,
+                estimator.as_ref(),
+                &SearchSettings::default(),
+            );
+            if p.silhouette.is_none() {
+                anyhow::bail!("{}", p.notes.join("; "));
+            }
+            for n in &p.notes {
+                eprintln!("note: {n}");
+            }
+            Ok(p.candidates)
+        }
+        "network" => {
+            let e = load_estimator(obs.checkpoint.as_ref())?;
+            Ok(vec![one(Source::Network, e.estimate_one(observed)?)])
+        }
+        pose => Ok(vec![one(
+            Source::Given,
+            Pose::parse(pose).context("--init must be auto, silhouette, network or a pose")?,
+        )]),
+    }
+}
+
+/// Which candidate won the start search, and what it cost.
+pub fn print_search(found: &Found) {
+    let best = &found.starts[0];
+    eprintln!(
+        "start: {} (meanL1 {:.3}), best of {} candidate(s) scored in {:.2} s",
+        best.describe(),
+        best.mean_l1,
+        found.candidates.len(),
+        found.seconds
+    );
+    for (c, s) in found.starts.iter().enumerate().skip(1) {
+        eprintln!("  chain {c} starts at {} (meanL1 {:.3})", s.describe(), s.mean_l1);
+    }
+    let (e, a, l) = (&found.exposure, &found.appearance, &found.light);
+    eprintln!(
+        "  light: ambient {:.2}, directional {:.2} from [{:.2}, {:.2}, {:.2}]",
+        l.ambient, l.directional, l.direction[0], l.direction[1], l.direction[2]
+    );
+    eprintln!(
+        "  exposure against the background: gain [{:.2}, {:.2}, {:.2}], offset [{:+.3}, {:+.3}, {:+.3}]",
+        e.gain[0], e.gain[1], e.gain[2], e.offset[0], e.offset[1], e.offset[2]
+    );
+    eprintln!(
+        "  object appearance: gain [{:.2}, {:.2}, {:.2}], offset [{:+.3}, {:+.3}, {:+.3}] ({} pixels)",
+        a.gain[0], a.gain[1], a.gain[2], a.offset[0], a.offset[1], a.offset[2], a.pixels
+    );
 }
 
 /// The start for a user's observation by `method` (the network is loaded only when needed).
@@ -194,27 +278,38 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let ctx = Context::new(&args.scene)?;
     let observed = args.obs.observed(&ctx)?;
     let truth = args.obs.truth()?;
-    let background = match method {
-        StartMethod::Network => RgbaImage::filled(1, 1, [0, 0, 0, 255]),
-        _ => args.obs.background(&ctx)?,
+    let mut pose = match method {
+        StartMethod::Network => {
+            let empty = RgbaImage::filled(1, 1, [0, 0, 0, 255]);
+            let start = start_for(method, &args.obs, &ctx, &observed, &empty)?;
+            eprintln!("by the network; yaw {:.4} rad", start.pose.yaw());
+            start.pose
+        }
+        _ => {
+            let background = args.obs.background(&ctx)?;
+            let init = match method {
+                StartMethod::Auto => "auto",
+                _ => "silhouette",
+            };
+            let cands = candidates_for(init, &args.obs, &ctx, &observed, &background)?;
+            let mut soft = ctx.soft_renderer(&background)?;
+            let found = search(
+                &mut soft,
+                &ctx.physics,
+                &observed,
+                &background,
+                cands,
+                1,
+                &SearchSettings::default(),
+            )?;
+            print_search(&found);
+            found.starts[0].settled.unwrap_or(found.starts[0].pose)
+        }
     };
-    let start = start_for(method, &args.obs, &ctx, &observed, &background)?;
-    let mut pose = start.pose;
     if args.position_only {
         pose = with_random_yaw(&pose, &mut rng::seeded(args.seed, 0x6573_7469))?;
     }
     println!("{pose}");
-    eprintln!(
-        "by the {}; yaw {:.4} rad",
-        match start.method {
-            StartMethod::Network => "network",
-            _ => "silhouette",
-        },
-        pose.yaw()
-    );
-    if let Some(why) = &start.note {
-        eprintln!("  (not the network: {why})");
-    }
     if let Some(t) = truth {
         eprintln!(
             "error: {}",

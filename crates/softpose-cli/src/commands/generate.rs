@@ -2,7 +2,12 @@ use std::path::Path;
 
 use softpose_core::dataset::{CameraRecord, DatasetWriter, FORMAT, Meta, Shard, VERSION};
 
+use softpose_core::{augment, rng};
+
 use crate::{Context, SceneArgs};
+
+/// Stream of the randomised looks: scene i of seed s draws from `seeded(s ^ RANDOMIZE_STREAM, i)`.
+const RANDOMIZE_STREAM: u64 = 0x5241_4e44_4f4d_0000;
 
 pub fn run(
     args: &SceneArgs,
@@ -11,6 +16,7 @@ pub fn run(
     out: &Path,
     shard: Option<&str>,
     force: bool,
+    randomize: bool,
 ) -> anyhow::Result<()> {
     if count == 0 {
         anyhow::bail!("--count must be at least 1");
@@ -19,7 +25,10 @@ pub fn run(
         Some(s) => Shard::parse(s)?,
         None => Shard::WHOLE,
     };
-    let ctx = Context::new(args)?;
+    let mut ctx = Context::new(args)?;
+    if randomize {
+        ctx.config.randomize.enabled = true;
+    }
     let mut renderer = ctx.hard_renderer()?;
     let camera = *renderer.camera();
     let meta = Meta {
@@ -36,9 +45,30 @@ pub fn run(
     writer.write_background(&renderer.render(None)?)?;
     let range = shard.range(count);
     let bar = super::progress(range.end - range.start, "generate");
+    let randomize = &ctx.config.randomize;
     for index in range.clone() {
         let scene = ctx.physics.generate(seed, index)?;
-        let img = renderer.render(Some(&scene.settled.pose))?;
+        let img = if randomize.enabled {
+            let mut r = rng::seeded(seed ^ RANDOMIZE_STREAM, index);
+            let (look, sensor) = randomize.draw(&ctx.config, &mut r);
+            let mut mesh = ctx.mesh.clone();
+            for (c, g) in mesh.base_color.iter_mut().zip(sensor.object_gain) {
+                *c *= g as f32;
+            }
+            let mut img = ctx
+                .hard_renderer_for(&look, &mesh)?
+                .render(Some(&scene.settled.pose))?;
+            if let Some(sigma) = sensor.blur {
+                img = augment::blur(&img, sigma);
+            }
+            augment::add_noise(&mut img, sensor.noise, &mut r);
+            if let Some(q) = sensor.jpeg {
+                img = augment::jpeg_round_trip(&img, q)?;
+            }
+            img
+        } else {
+            renderer.render(Some(&scene.settled.pose))?
+        };
         writer.add(index, &img, scene.settled.pose, scene.spawn)?;
         bar.inc(1);
     }

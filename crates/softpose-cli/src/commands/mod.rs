@@ -35,10 +35,12 @@ pub struct TrialArgs {
     /// Warm-up iterations (step sizes adapt for mala and hmc; searched for the answer too).
     #[arg(long, default_value_t = 20)]
     pub warmup: usize,
-    /// network (the estimate, settled), network-position (its position at a uniform random
-    /// yaw: the write-up's main test) or perturbed (the truth moved 10 mm and turned 20 degrees
-    /// in random directions: the full-mode test).
-    #[arg(long, default_value = "network-position")]
+    /// scored (the default: the silhouette's and the network's candidates at both ends and 12
+    /// rolls, scored in one batched render, one distinct start per chain), network (the
+    /// estimate, settled), network-position (its position at a uniform random yaw: the
+    /// write-up's main test, with --roll fixed --coordinates planar) or perturbed (the truth
+    /// moved 10 mm and turned 20 degrees in random directions: the full-mode test).
+    #[arg(long, default_value = "scored")]
     pub init: String,
     /// Likelihood temperature: log p = -meanL1 / tau (the write-up's is 1); default 0.03 in
     /// lying coordinates, 0.01 in full.
@@ -57,8 +59,8 @@ pub struct TrialArgs {
     /// Network checkpoint (NAME.json beside NAME.bpk; default: the one shipped in assets/posenet).
     #[arg(long)]
     pub checkpoint: Option<std::path::PathBuf>,
-    /// What the chains move: lying (x, y, yaw, the write-up's) or full (translation and a
-    /// rotation tangent: 6-DoF, for --poses full).
+    /// What the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at the start's roll:
+    /// the write-up's) or full (translation and a rotation tangent: 6-DoF, for --poses full).
     #[arg(long, value_enum, default_value_t = crate::CoordinateKind::Lying)]
     pub coordinates: crate::CoordinateKind,
 }

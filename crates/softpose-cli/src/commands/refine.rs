@@ -4,7 +4,7 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
-use softpose_eval::start::StartMethod;
+use softpose_eval::candidates::{SearchSettings, search};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
 use softpose_sampler::{Coordinates, Likelihood, PoseTarget};
 
@@ -14,8 +14,10 @@ use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 pub struct Args {
     #[command(flatten)]
     pub obs: super::estimate::ObservationArgs,
-    /// Where the chains start: a pose x,y,z,qw,qx,qy,qz, or auto (the network when it was
-    /// trained with this camera, else the silhouette), network, or silhouette (see `estimate`).
+    /// Where the chains start: auto (candidates from the silhouette and the network, at both
+    /// ends of the axis and 12 rolls, scored together; one distinct start per chain),
+    /// silhouette (its candidates only), network (its estimate as it is), or a pose
+    /// x,y,z,qw,qx,qy,qz.
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     pub init: String,
     #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
@@ -38,8 +40,8 @@ pub struct Args {
     /// camera's raster image (the write-up's exact setting; mh only).
     #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
     pub render: RenderKind,
-    /// Pose coordinates the chains move: lying (x, y, yaw) or full (translation and a
-    /// rotation tangent about --init).
+    /// Pose coordinates the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at the
+    /// start's roll: the write-up's) or full (translation and a rotation tangent about the start).
     #[arg(long, value_enum, default_value_t = CoordinateKind::Lying)]
     pub coordinates: CoordinateKind,
     /// HMC leapfrog steps per iteration.
@@ -49,6 +51,12 @@ pub struct Args {
     /// sampler; 0 gives the plain kernels, the write-up's MH among them).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
     pub jump: f64,
+    /// Steps of a final stage at the camera's full size (soft renders at the camera's
+    /// resolution, up to 320x240; at most --steps, plus a third as many warm-up steps), every
+    /// chain started at the answer of the first stage; 0 skips it. The first stage's half-size likelihood places a foreign image's can to about
+    /// 4 mm, the full size to about 1.5 mm (docs/RESULTS.md).
+    #[arg(long, default_value_t = 30)]
+    pub polish: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// BOP ids of the image and object in the results CSV: scene_id,im_id,obj_id.
@@ -107,42 +115,39 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
     let background = a.obs.background(&ctx)?;
-    let (init, init_method) = match StartMethod::parse(&a.init) {
-        Ok(method) => {
-            let s = super::estimate::start_for(method, &a.obs, &ctx, &observed, &background)?;
-            if let Some(why) = &s.note {
-                eprintln!("starting from the silhouette, not the network: {why}");
-            }
-            let name = match s.method {
-                StartMethod::Network => "network",
-                _ => "silhouette",
-            };
-            (s.pose, name)
-        }
-        Err(_) => (
-            Pose::parse(&a.init).context("--init must be auto, network, silhouette or a pose")?,
-            "given",
-        ),
-    };
-    if a.coordinates == CoordinateKind::Lying && init.tilt() > 0.3 {
+    let candidates = super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
+    super::prepare_output(&a.out, a.force)?;
+    let mut soft = ctx.soft_renderer(&background)?;
+    let settings_search = SearchSettings::default();
+    let found = search(
+        &mut soft,
+        &ctx.physics,
+        &observed,
+        &background,
+        candidates,
+        a.chains,
+        &settings_search,
+    )?;
+    super::estimate::print_search(&found);
+    let init = found.starts[0].pose;
+    let init_method = found.starts[0].source.name();
+    if a.coordinates != CoordinateKind::Full && init.tilt() > 0.3 {
         eprintln!(
-            "note: the start's axis is tilted {:.2} rad from the floor but --coordinates lying keeps              the can on its side; use --coordinates full for upright or leaning cans",
-            init.tilt()
+            "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
+             the can on its side; use --coordinates full for upright or leaning cans",
+            init.tilt(),
+            a.coordinates
         );
     }
     let start = ctx
         .physics
         .settle(&init)
         .with_context(|| format!("--init {init} cannot be settled"))?;
-    super::prepare_output(&a.out, a.force)?;
+    let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
 
     let mut hard = ctx.hard_renderer()?;
     let likelihood = match a.render {
-        RenderKind::Soft => {
-            let mut soft = ctx.soft_renderer(&background)?;
-            soft.set_observation(&observed)?;
-            Likelihood::Soft(soft)
-        }
+        RenderKind::Soft => Likelihood::Soft(soft),
         RenderKind::Hard => Likelihood::Hard {
             renderer: ctx.hard_renderer()?,
             observed: observed.clone(),
@@ -167,11 +172,55 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     };
     // All chains advance together: each round's proposals are settled, then rendered in one
     // batch; in lying mode they start spread evenly in yaw.
-    let refined =
-        softpose_eval::refine::refine(&mut target, &init, &settings, a.seed, &mut |_| false)?;
+    let mut refined =
+        softpose_eval::refine::refine(&mut target, &starts, &settings, a.seed, &mut |_| false)?;
+    let full = ctx.config.camera()?.intrinsics;
+    // The camera's size divided by the smallest whole number that gives at most 320x240.
+    let fine_size = (1..=64u32)
+        .find(|k| {
+            full.width % k == 0 && full.height % k == 0 && full.width / k <= 320 && full.height / k <= 240
+        })
+        .map(|k| (full.width / k, full.height / k));
+    let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
+    if let Some((fw, fh)) = fine_size
+        && a.polish > 0
+        && a.render == RenderKind::Soft
+        && (fw, fh) != soft_size
+    {
+        let mut cfg = ctx.config.clone();
+        (cfg.soft.width, cfg.soft.height) = (fw, fh);
+        let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
+        let l = found.light;
+        fine.set_lighting(l.ambient, l.directional, l.direction)?;
+        fine.set_observation(&found.corrected)?;
+        let mut fine_target =
+            PoseTarget::new(ctx.physics.clone(), fine, tau, coords, refined.answer)?;
+        let steps = a.polish.min(a.steps);
+        let polish = softpose_eval::RefineSettings {
+            warmup: steps.div_ceil(3),
+            steps,
+            ..settings.clone()
+        };
+        let starts = vec![refined.answer; a.chains];
+        let fine_run =
+            softpose_eval::refine::refine(&mut fine_target, &starts, &polish, a.seed ^ 0x504f, &mut |_| false)?;
+        println!(
+            "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
+            a.chains,
+            polish.warmup,
+            polish.steps,
+            fine_run.start_mean_l1,
+            fine_run.answer_mean_l1,
+            fine_run.seconds
+        );
+        refined.answer = fine_run.answer;
+        refined.answer_mean_l1 = fine_run.answer_mean_l1;
+        refined.seconds += fine_run.seconds;
+    }
     let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
     let names: &[&str] = match a.coordinates {
-        CoordinateKind::Lying => &["x", "y", "yaw"],
+        CoordinateKind::Lying => &["x", "y", "yaw", "roll"],
+        CoordinateKind::Planar => &["x", "y", "yaw"],
         CoordinateKind::Full => &["x", "y", "z", "wx", "wy", "wz"],
     };
     let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
@@ -222,6 +271,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "coordinates": names,
         "init": init,
         "init_method": init_method,
+        "search": {
+            "seconds": found.seconds,
+            "candidates": found.candidates.len(),
+            "starts": found.starts,
+            "appearance": found.appearance,
+        },
         "start_settled": start.pose,
         "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
         "start_mean_l1": refined.start_mean_l1,

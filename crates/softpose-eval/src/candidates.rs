@@ -1,0 +1,437 @@
+//! Scored starts: candidate poses from the silhouette and from the network, each at both ends
+//! of the can's axis and at several rolls about it, settled and scored together in one batched
+//! forward render against the observation. The best candidates that differ from each other
+//! (distinct modes) seed the chains. Nothing is trusted unscored: a network that has never seen
+//! this camera, light or can simply loses.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use softpose_core::{Camera, Pose, RgbaImage, SceneConfig};
+use softpose_net::PoseEstimator;
+use softpose_physics::Physics;
+use softpose_render::{SoftImage, SoftRenderer};
+
+use crate::appearance::Appearance;
+use crate::start::{SilhouetteStart, silhouette_start};
+use crate::{Error, Result};
+
+/// Where a candidate came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    Silhouette,
+    Network,
+    Given,
+}
+
+impl Source {
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Silhouette => "silhouette",
+            Source::Network => "network",
+            Source::Given => "given",
+        }
+    }
+}
+
+/// One candidate start.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Candidate {
+    pub source: Source,
+    /// Turned half a turn (the axis's other end) from its source's estimate.
+    pub flipped: bool,
+    /// Turn about the can's own axis added to the source's estimate (rad).
+    pub roll: f64,
+    /// The pose before settling (what a chain starts from).
+    pub pose: Pose,
+    /// The settled pose, if it stayed in the bin.
+    pub settled: Option<Pose>,
+    /// meanL1 of the settled pose's soft render against the observation (infinite when the
+    /// candidate left the bin).
+    pub mean_l1: f64,
+}
+
+impl Candidate {
+    /// "silhouette, flipped, roll 1.57".
+    pub fn describe(&self) -> String {
+        format!(
+            "{}{}, roll {:+.2}",
+            self.source.name(),
+            if self.flipped { ", other end" } else { "" },
+            self.roll
+        )
+    }
+}
+
+/// How the start search runs; every knob with its default.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SearchSettings {
+    /// Rolls per axis end (default 12: 30 degrees apart, within the basin the label's
+    /// likelihood keeps for a chain).
+    pub rolls: usize,
+    /// Two candidates are the same mode when their settled poses are closer than both
+    /// `distinct_m` (default 0.02 m) and `distinct_rad` (default 0.5 rad) apart.
+    pub distinct_m: f64,
+    pub distinct_rad: f64,
+    /// Candidates scored again after the appearance fit (default 8).
+    pub rescore: usize,
+    /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
+    /// config's.
+    pub fit_light: bool,
+}
+
+impl Default for SearchSettings {
+    fn default() -> Self {
+        SearchSettings {
+            rolls: 12,
+            distinct_m: 0.02,
+            distinct_rad: 0.5,
+            rescore: 8,
+            fit_light: true,
+        }
+    }
+}
+
+/// Candidates around `base` at both ends of its axis and `rolls` turns about it. A base whose
+/// axis is within 0.5 rad of vertical is treated as upright (ends are top up and top down,
+/// turns are about the vertical); otherwise it is laid flat at its yaw.
+pub fn around(base: &Pose, source: Source, rolls: usize, config: &SceneConfig) -> Vec<Candidate> {
+    let t = base.translation();
+    let drop = config.spawn.drop_height;
+    let mut out = Vec::with_capacity(2 * rolls);
+    let upright = base.axis().z.abs() > 0.5f64.cos();
+    for flipped in [false, true] {
+        for k in 0..rolls {
+            let roll = std::f64::consts::TAU * k as f64 / rolls as f64;
+            let pose = if upright {
+                let z = config.bin.floor_top + 0.5 * config.object.height + drop;
+                let end = if flipped {
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                } else {
+                    UnitQuaternion::identity()
+                };
+                let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
+                Pose::from_parts(Vector3::new(t.x, t.y, z), turn * end)
+            } else {
+                let yaw = base.yaw() + if flipped { std::f64::consts::PI } else { 0.0 };
+                // At rest already (see `Physics::at_rest_on_the_floor`), as lying chains place it.
+                let z = config.resting_height();
+                // Flipping the axis mirrors the roll's sense; keep the base's own roll at k = 0.
+                let base_roll = if flipped { -base.roll() } else { base.roll() };
+                Pose::lying_rolled(t.x, t.y, z, yaw, base_roll + roll)
+            };
+            if let Ok(pose) = pose {
+                out.push(Candidate {
+                    source,
+                    flipped,
+                    roll,
+                    pose,
+                    settled: None,
+                    mean_l1: f64::INFINITY,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// What the search was given and found.
+pub struct Proposals {
+    pub candidates: Vec<Candidate>,
+    pub silhouette: Option<SilhouetteStart>,
+    /// Why a source gave no candidates (for example the silhouette found no object).
+    pub notes: Vec<String>,
+}
+
+/// Candidates from the silhouette (when a background is given) and from the network (when
+/// one is given and accepts the image's size).
+pub fn propose(
+    observed: &RgbaImage,
+    background: Option<&RgbaImage>,
+    camera: &Camera,
+    config: &SceneConfig,
+    estimator: Option<&PoseEstimator>,
+    s: &SearchSettings,
+) -> Proposals {
+    let mut p = Proposals {
+        candidates: vec![],
+        silhouette: None,
+        notes: vec![],
+    };
+    if let Some(bg) = background {
+        match silhouette_start(observed, bg, camera, config) {
+            Ok(sil) => {
+                p.candidates
+                    .extend(around(&sil.pose, Source::Silhouette, s.rolls, config));
+                p.silhouette = Some(sil);
+            }
+            Err(e) => p.notes.push(format!("silhouette: {e}")),
+        }
+    }
+    if let Some(est) = estimator {
+        match est.estimate_one(observed) {
+            Ok(pose) => p
+                .candidates
+                .extend(around(&pose, Source::Network, s.rolls, config)),
+            Err(e) => p.notes.push(format!("network: {e}")),
+        }
+    }
+    p
+}
+
+/// Scores every settled candidate in one batched forward render (`soft` holds the
+/// observation; candidates that left the bin score infinity) and sorts them best first.
+pub fn score(cands: &mut [Candidate], soft: &mut SoftRenderer) -> Result<()> {
+    let idx: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].settled.is_some()).collect();
+    let poses: Vec<Pose> = idx.iter().map(|&i| cands[i].settled.expect("filtered")).collect();
+    let losses = soft.loss(&poses)?;
+    for c in cands.iter_mut() {
+        c.mean_l1 = f64::INFINITY;
+    }
+    for (i, l) in idx.into_iter().zip(losses) {
+        cands[i].mean_l1 = l;
+    }
+    cands.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+    Ok(())
+}
+
+/// Up to `k` candidates, best first, no two in the same mode (see [`SearchSettings`]); when
+/// fewer distinct modes exist, the best is repeated to make `k`.
+pub fn distinct_best(cands: &[Candidate], k: usize, s: &SearchSettings) -> Result<Vec<Candidate>> {
+    let mut out: Vec<Candidate> = vec![];
+    for c in cands.iter().filter(|c| c.mean_l1.is_finite()) {
+        if out.len() == k {
+            break;
+        }
+        let sc = c.settled.expect("finite scores are settled");
+        let same = out.iter().any(|o| {
+            let so = o.settled.expect("picked candidates are settled");
+            (so.translation() - sc.translation()).norm() < s.distinct_m
+                && so.rotation().angle_to(&sc.rotation()) < s.distinct_rad
+        });
+        if !same {
+            out.push(c.clone());
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::Other(
+            "no candidate start stayed in the bin after settling".into(),
+        ));
+    }
+    while out.len() < k {
+        out.push(out[0].clone());
+    }
+    Ok(out)
+}
+
+/// What [`search`] found.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Found {
+    /// One start per chain, best first.
+    pub starts: Vec<Candidate>,
+    /// Every candidate, best first (the best `rescore` of them scored again against the
+    /// corrected observation under the chosen light).
+    pub candidates: Vec<Candidate>,
+    /// The whole observation's exposure against the background (undone first).
+    pub exposure: Appearance,
+    /// The light the renderer now uses (chosen among [`light_hypotheses`]).
+    pub light: Light,
+    /// The object's appearance under that light, fitted at the best candidate.
+    pub appearance: Appearance,
+    /// The observation with exposure and appearance undone (what `soft` now holds).
+    #[serde(skip)]
+    pub corrected: RgbaImage,
+    pub notes: Vec<String>,
+    pub seconds: f64,
+}
+
+/// A light of the soft renderer: `ambient + directional * max(n . direction, 0)`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Light {
+    pub ambient: f64,
+    pub directional: f64,
+    /// World direction towards the light (unit).
+    pub direction: [f64; 3],
+}
+
+/// The lights the search tries: the config's own, then straight above and tilted 40 degrees
+/// towards six headings, each with a mostly ambient and a mostly directional mix (the
+/// appearance's gain absorbs the overall intensity).
+pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
+    let l = &config.lights;
+    let mut out = vec![Light {
+        ambient: l.ambient,
+        directional: l.directional,
+        direction: l.direction,
+    }];
+    let tilt = 40f64.to_radians();
+    let mut dirs = vec![[0.0, 0.0, 1.0]];
+    for k in 0..6 {
+        let h = std::f64::consts::TAU * k as f64 / 6.0;
+        dirs.push([tilt.sin() * h.cos(), tilt.sin() * h.sin(), tilt.cos()]);
+    }
+    for d in dirs {
+        for (ambient, directional) in [(0.5, 0.5), (0.15, 0.85)] {
+            out.push(Light {
+                ambient,
+                directional,
+                direction: d,
+            });
+        }
+    }
+    out
+}
+
+/// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
+/// 0-255 scale (all three images at the soft size).
+fn predicted_l1(render: &SoftImage, background: &RgbaImage, observed: &RgbaImage, a: &Appearance) -> f64 {
+    let mut sum = 0.0;
+    for ((c, b), o) in render
+        .data
+        .chunks_exact(4)
+        .zip(background.data.chunks_exact(4))
+        .zip(observed.data.chunks_exact(4))
+    {
+        let al = c[3] as f64;
+        for k in 0..3 {
+            let bk = b[k] as f64 / 255.0;
+            let f = if al > 1e-6 { (c[k] as f64 - (1.0 - al) * bk) / al } else { 0.0 };
+            let p = al * (a.gain[k] * f + a.offset[k]) + (1.0 - al) * bk;
+            sum += (p - o[k] as f64 / 255.0).abs();
+        }
+    }
+    255.0 * sum / (3.0 * (render.width * render.height) as f64)
+}
+
+/// The start search for one observation over `candidates` (from [`propose`] on the
+/// exposure-matched observation, see [`crate::appearance::match_background`], or a single given
+/// pose): score them all, choose the light and fit the object's appearance at the best (see
+/// [`crate::appearance`]), score the best `s.rescore` again against the corrected observation,
+/// and pick `chains` distinct starts (a single candidate is the one start every chain spreads
+/// from). `soft` is left with the chosen light and the corrected observation: the target the
+/// chains should sample.
+pub fn search(
+    soft: &mut SoftRenderer,
+    physics: &Physics,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+    mut candidates: Vec<Candidate>,
+    chains: usize,
+    s: &SearchSettings,
+) -> Result<Found> {
+    let t0 = std::time::Instant::now();
+    if candidates.is_empty() {
+        return Err(Error::Other("no candidate start".into()));
+    }
+    let (observed, exposure) = crate::appearance::match_background(observed, background)?;
+    let observed = &observed;
+    soft.set_observation(observed)?;
+    for c in candidates.iter_mut() {
+        c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
+    }
+    score(&mut candidates, soft)?;
+    let best = candidates[0]
+        .settled
+        .ok_or_else(|| Error::Other("no candidate start stayed in the bin after settling".into()))?;
+    // The light and appearance that explain the best candidate best.
+    let (obs_soft, bg_soft) = {
+        let m = soft.model();
+        (m.fit_observation(observed)?, m.background.clone())
+    };
+    let mut chosen: Option<(f64, Light, Appearance)> = None;
+    let hypotheses = if s.fit_light {
+        light_hypotheses(physics.config())
+    } else {
+        light_hypotheses(physics.config())[..1].to_vec()
+    };
+    for h in hypotheses {
+        soft.set_lighting(h.ambient, h.directional, h.direction)?;
+        let render = soft.render(&[best])?.remove(0);
+        let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
+        let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
+        if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+            chosen = Some((l1, h, a));
+        }
+    }
+    let (_, light, appearance) = chosen.expect("at least one light");
+    soft.set_lighting(light.ambient, light.directional, light.direction)?;
+    let corrected = crate::appearance::corrected(observed, background, &appearance)?;
+    soft.set_observation(&corrected)?;
+    let k = s.rescore.min(candidates.len());
+    score(&mut candidates[..k], soft)?;
+    let starts = if candidates.len() == 1 {
+        candidates.clone()
+    } else {
+        distinct_best(&candidates[..k], chains, s)?
+    };
+    Ok(Found {
+        starts,
+        candidates,
+        exposure,
+        light,
+        appearance,
+        corrected,
+        notes: vec![],
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softpose_core::pose::angle_distance;
+
+    #[test]
+    fn candidates_cover_both_ends_and_every_roll() {
+        let cfg = SceneConfig::default();
+        let base = Pose::lying_rolled(0.01, 0.02, 0.05, 0.4, 0.3).unwrap();
+        let c = around(&base, Source::Silhouette, 8, &cfg);
+        assert_eq!(c.len(), 16);
+        for cand in &c {
+            let t = cand.pose.translation();
+            assert!((t.x - 0.01).abs() < 1e-12 && (t.y - 0.02).abs() < 1e-12);
+            assert!(cand.pose.tilt() < 1e-9);
+            let dyaw = angle_distance(cand.pose.yaw(), 0.4);
+            assert!(if cand.flipped { (dyaw - std::f64::consts::PI).abs() < 1e-9 } else { dyaw < 1e-9 });
+        }
+        // The unflipped k = 0 candidate is the base itself; rolls are 45 degrees apart.
+        assert!(c[0].pose.rotation().angle_to(&base.rotation()) < 1e-9);
+        assert!((c[1].pose.rotation().angle_to(&c[0].pose.rotation()) - 0.25 * std::f64::consts::PI).abs() < 1e-9);
+        // Every pair of candidates is a different rotation.
+        for i in 0..c.len() {
+            for j in 0..i {
+                assert!(c[i].pose.rotation().angle_to(&c[j].pose.rotation()) > 0.7, "{i} {j}");
+            }
+        }
+        // An upright base gives upright candidates, top up and top down.
+        let up = Pose::from_parts(Vector3::new(0.0, 0.0, 0.07), UnitQuaternion::identity()).unwrap();
+        let c = around(&up, Source::Network, 4, &cfg);
+        assert_eq!(c.iter().filter(|c| c.pose.axis().z > 0.99).count(), 4);
+        assert_eq!(c.iter().filter(|c| c.pose.axis().z < -0.99).count(), 4);
+    }
+
+    #[test]
+    fn distinct_best_skips_candidates_of_the_same_mode() {
+        let cfg = SceneConfig::default();
+        let base = Pose::lying(0.0, 0.0, 0.05, 0.0).unwrap();
+        let mut c = around(&base, Source::Silhouette, 12, &cfg);
+        for (i, cand) in c.iter_mut().enumerate() {
+            cand.settled = Some(cand.pose);
+            cand.mean_l1 = i as f64;
+        }
+        // Neighbouring rolls (30 degrees = 0.52 rad) are distinct at 0.5 rad ...
+        let s = SearchSettings::default();
+        let b = distinct_best(&c, 3, &s).unwrap();
+        assert_eq!(b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(), vec![0.0, 1.0, 2.0]);
+        // ... and merge at 0.6 rad.
+        let wide = SearchSettings { distinct_rad: 0.6, ..s.clone() };
+        let b = distinct_best(&c, 3, &wide).unwrap();
+        assert_eq!(b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(), vec![0.0, 2.0, 4.0]);
+        // Candidates that left the bin are never picked; one mode is repeated to fill.
+        for cand in c.iter_mut().skip(1) {
+            cand.mean_l1 = f64::INFINITY;
+        }
+        let b = distinct_best(&c, 2, &s).unwrap();
+        assert_eq!(b.len(), 2);
+        assert_eq!(b[1].mean_l1, 0.0);
+    }
+}

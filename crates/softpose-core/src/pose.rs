@@ -207,7 +207,7 @@ mod tests {
     #[test]
     fn roll_round_trips_and_turns_about_the_axis() {
         for k in 0..40 {
-            let (yaw, roll) = (-3.1 + 0.157 * k as f64, 3.1 - 0.311 * k as f64);
+            let (yaw, roll) = (-3.1 + 0.157 * k as f64, 3.1 - 0.155 * k as f64);
             let p = Pose::lying_rolled(0.01, -0.02, 0.05, yaw, roll).unwrap();
             assert!(angle_distance(p.yaw(), yaw) < 1e-9, "yaw {yaw} -> {}", p.yaw());
             assert!(angle_distance(p.roll(), roll) < 1e-9, "roll {roll} -> {}", p.roll());

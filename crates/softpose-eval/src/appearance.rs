@@ -229,7 +229,7 @@ mod tests {
             for x in 0..w {
                 let i = (y * w + x) as usize;
                 let inside = (10..30).contains(&x) && (8..22).contains(&y);
-                let f = [0.3 + 0.02 * x as f32, 0.9 - 0.02 * y as f32, 0.5];
+                let f = [0.3 + 0.02 * x as f32, 0.9 - 0.02 * y as f32, 0.2 + 0.01 * (x + y) as f32];
                 let px = &mut render.data[4 * i..4 * i + 4];
                 if inside {
                     px.copy_from_slice(&[f[0], f[1], f[2], 1.0]);
@@ -254,6 +254,19 @@ mod tests {
         // Without object pixels the appearance stays the identity.
         let none = fit(&render, &bg, &bg).unwrap();
         assert_eq!(none, Appearance::IDENTITY);
+        // Quantiles, not a pixel-wise fit: the observation shifted 2 pixels against the render
+        // (a start a little off) still gives the gains.
+        let mut shifted = bg.clone();
+        for y in 0..h {
+            for x in 2..w {
+                let (i, j) = (4 * (y * w + x) as usize, 4 * (y * w + x - 2) as usize);
+                shifted.data[i..i + 4].copy_from_slice(&obs.data[j..j + 4]);
+            }
+        }
+        let a = fit(&render, &bg, &shifted).unwrap();
+        for k in 0..3 {
+            assert!((a.gain[k] - gain[k]).abs() < 0.1, "{a:?}");
+        }
         // An exposure change of the whole image is undone against the background.
         let mut textured = bg.clone();
         for (i, p) in textured.data.chunks_exact_mut(4).enumerate() {

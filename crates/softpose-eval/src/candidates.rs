@@ -329,9 +329,15 @@ pub fn search(
         c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
     }
     score(&mut candidates, soft)?;
-    let best = candidates[0]
-        .settled
-        .ok_or_else(|| Error::Other("no candidate start stayed in the bin after settling".into()))?;
+    let Some(best) = candidates[0].settled else {
+        let why = physics
+            .settle(&candidates[0].pose)
+            .err()
+            .map_or_else(String::new, |e| format!(" (the best: {e})"));
+        return Err(Error::Other(format!(
+            "no candidate start stays in the bin when settled{why}"
+        )));
+    };
     // The light and appearance that explain the best candidate best.
     let (obs_soft, bg_soft) = {
         let m = soft.model();

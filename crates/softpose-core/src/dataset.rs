@@ -270,6 +270,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .tempfile_in(dir)
         .map_err(write_err(path))?;
     tmp.write_all(bytes).map_err(write_err(path))?;
+    // Temporary files are created private (0600); results are for everyone to read.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(write_err(path))?;
+    }
     tmp.as_file().sync_all().map_err(write_err(path))?;
     tmp.persist(path).map_err(|e| Error::Write {
         path: path.to_owned(),
@@ -478,5 +486,32 @@ mod tests {
         assert!((gt.cam_t_m2c[2] - 601.1).abs() < 1e-6);
         let c = BopCamera::new(&cam);
         assert!((c.cam_K[0] - 289.7).abs() < 0.05);
+    }
+}
+
+#[cfg(test)]
+mod atomic_tests {
+    use super::*;
+
+    #[test]
+    fn atomic_writes_replace_whole_files_readably_and_refuse_special_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.png");
+        write_atomic(&p, b"first").unwrap();
+        write_atomic(&p, b"second").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"second");
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o644);
+        }
+        // A folder (or a device such as /dev/full) is not replaced; nothing is left behind.
+        let e = write_atomic(dir.path(), b"x").unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let e = write_atomic(&dir.path().join("missing/b.png"), b"x").unwrap_err();
+        assert!(e.to_string().contains("missing"), "{e}");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "only a.png remains");
     }
 }

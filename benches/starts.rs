@@ -20,7 +20,10 @@ fn scene() -> (SceneConfig, Mesh, RgbaImage, RgbaImage, &'static str) {
     let set = root.join("../tests/data/foreign/overhead");
     let mut cfg = SceneConfig::default();
     if ycb.exists() {
-        CameraFile::load(&set.join("camera.json")).unwrap().apply(&mut cfg).unwrap();
+        CameraFile::load(&set.join("camera.json"))
+            .unwrap()
+            .apply(&mut cfg)
+            .unwrap();
         let mesh = Mesh::load(&ycb)
             .unwrap()
             .transformed(&softpose_assets::ycb::object_from_gltf());
@@ -31,8 +34,16 @@ fn scene() -> (SceneConfig, Mesh, RgbaImage, RgbaImage, &'static str) {
     let mesh = default_can::mesh();
     let gpu = Arc::new(Gpu::new().unwrap());
     let mut hard = HardRenderer::new(gpu, &cfg, &mesh).unwrap();
-    let truth = Physics::new(&cfg).unwrap().generate(1, 0).unwrap().settled.pose;
-    let (obs, bg) = (hard.render(Some(&truth)).unwrap(), hard.render(None).unwrap());
+    let truth = Physics::new(&cfg)
+        .unwrap()
+        .generate(1, 0)
+        .unwrap()
+        .settled
+        .pose;
+    let (obs, bg) = (
+        hard.render(Some(&truth)).unwrap(),
+        hard.render(None).unwrap(),
+    );
     (cfg, mesh, obs, bg, "default_can_own")
 }
 
@@ -64,7 +75,10 @@ fn starts(c: &mut Criterion) {
             .unwrap()
         })
     });
-    let no_light = SearchSettings { fit_light: false, ..settings.clone() };
+    let no_light = SearchSettings {
+        fit_light: false,
+        ..settings.clone()
+    };
     group.bench_function("search_24_candidates_config_light", |b| {
         b.iter(|| {
             search(

@@ -365,7 +365,11 @@ fn refine_switches_samplers_and_rejects_bad_input() {
     // The write-up's exact setting (hard renders, MH) and full 6-DoF coordinates.
     for (extra, sampler, dims) in [
         (&["--render", "hard"][..], "mh", 4),
-        (&["--render", "hard", "--coordinates", "planar"][..], "mh", 3),
+        (
+            &["--render", "hard", "--coordinates", "planar"][..],
+            "mh",
+            3,
+        ),
         (&["--coordinates", "full"][..], "mala", 6),
     ] {
         let out = d.join(format!("{sampler}-{}", extra.join("-")));
@@ -1146,7 +1150,10 @@ fn ycb_mesh() -> Option<PathBuf> {
         "SOFTPOSE_REQUIRE_YCB is set but {} is missing",
         ycb.display()
     );
-    eprintln!("skipping: {} not found (../shared/ycb is optional)", ycb.display());
+    eprintln!(
+        "skipping: {} not found (../shared/ycb is optional)",
+        ycb.display()
+    );
     None
 }
 
@@ -1160,7 +1167,12 @@ fn foreign_images_rendered_by_another_engine() {
     let set = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/foreign");
     let dir = tempfile::tempdir().unwrap();
     let index = std::fs::read_to_string(set.join("index.jsonl")).unwrap();
-    let want = ["overhead/000.png", "overhead/005.png", "oblique/018.png", "oblique/023.png"];
+    let want = [
+        "overhead/000.png",
+        "overhead/005.png",
+        "oblique/018.png",
+        "oblique/023.png",
+    ];
     let mut seen = 0;
     for line in index.lines() {
         let rec: serde_json::Value = serde_json::from_str(line).unwrap();

@@ -72,12 +72,20 @@ impl Context {
 
     /// The soft renderer over `background` (the empty bin, camera or soft size).
     /// A camera renderer of another look of the scene (domain randomisation).
-    pub fn hard_renderer_for(&self, config: &SceneConfig, mesh: &Mesh) -> anyhow::Result<HardRenderer> {
+    pub fn hard_renderer_for(
+        &self,
+        config: &SceneConfig,
+        mesh: &Mesh,
+    ) -> anyhow::Result<HardRenderer> {
         Ok(HardRenderer::new(self.gpu()?, config, mesh)?)
     }
 
     /// The soft renderer of another config (another soft size) over `background`.
-    pub fn soft_renderer_for(&self, config: &SceneConfig, background: &RgbaImage) -> anyhow::Result<SoftRenderer> {
+    pub fn soft_renderer_for(
+        &self,
+        config: &SceneConfig,
+        background: &RgbaImage,
+    ) -> anyhow::Result<SoftRenderer> {
         SoftRenderer::new(self.gpu()?, config, &self.mesh, background)
             .context("setting up the soft renderer")
     }

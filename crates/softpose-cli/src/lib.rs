@@ -161,7 +161,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             force,
             randomize,
             scene,
-        } => commands::generate::run(&scene, count, seed, &out, shard.as_deref(), force, randomize),
+        } => commands::generate::run(
+            &scene,
+            count,
+            seed,
+            &out,
+            shard.as_deref(),
+            force,
+            randomize,
+        ),
         Command::Render {
             pose,
             hard: _,

@@ -32,9 +32,9 @@ fn main() -> ExitCode {
         }
     };
     if let Some(dir) = std::env::var_os("XDG_RUNTIME_DIR")
-        && std::path::Path::new(&dir)
-            .file_name()
-            .is_some_and(|n| n.to_string_lossy() == format!("softpose-runtime-{}", std::process::id()))
+        && std::path::Path::new(&dir).file_name().is_some_and(|n| {
+            n.to_string_lossy() == format!("softpose-runtime-{}", std::process::id())
+        })
     {
         let _ = std::fs::remove_dir_all(dir);
     }

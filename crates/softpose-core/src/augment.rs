@@ -4,7 +4,7 @@
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::{Error, RgbaImage, Result};
+use crate::{Error, Result, RgbaImage};
 
 /// Adds zero-mean Gaussian noise of standard deviation `std` (0-255 scale) to RGB.
 pub fn add_noise(img: &mut RgbaImage, std: f64, rng: &mut impl Rng) {

@@ -420,7 +420,11 @@ impl RandomizeConfig {
         cfg.lights.directional = u(self.directional);
         let tilt = u([0.0, self.light_tilt]);
         let heading = u([0.0, std::f64::consts::TAU]);
-        cfg.lights.direction = [tilt.sin() * heading.cos(), tilt.sin() * heading.sin(), tilt.cos()];
+        cfg.lights.direction = [
+            tilt.sin() * heading.cos(),
+            tilt.sin() * heading.sin(),
+            tilt.cos(),
+        ];
         let c = self.bin_color;
         for col in [&mut cfg.bin.floor_color, &mut cfg.bin.wall_color] {
             for v in col.iter_mut() {
@@ -438,10 +442,15 @@ impl RandomizeConfig {
         cam.position = (Vector3::from(cam.position) + shift).into();
         cam.right = (turn * Vector3::from(cam.right)).into();
         cam.down = (turn * Vector3::from(cam.down)).into();
-        let object_gain = [u(self.object_gain), u(self.object_gain), u(self.object_gain)];
+        let object_gain = [
+            u(self.object_gain),
+            u(self.object_gain),
+            u(self.object_gain),
+        ];
         let noise = u(self.noise);
         let blur = (u([0.0, 1.0]) < self.blur_probability).then(|| u(self.blur_sigma));
-        let jpeg = (u([0.0, 1.0]) < self.jpeg_probability).then(|| u(self.jpeg_quality).round() as u8);
+        let jpeg =
+            (u([0.0, 1.0]) < self.jpeg_probability).then(|| u(self.jpeg_quality).round() as u8);
         (
             cfg,
             SensorDraw {

@@ -209,8 +209,16 @@ mod tests {
         for k in 0..40 {
             let (yaw, roll) = (-3.1 + 0.157 * k as f64, 3.1 - 0.155 * k as f64);
             let p = Pose::lying_rolled(0.01, -0.02, 0.05, yaw, roll).unwrap();
-            assert!(angle_distance(p.yaw(), yaw) < 1e-9, "yaw {yaw} -> {}", p.yaw());
-            assert!(angle_distance(p.roll(), roll) < 1e-9, "roll {roll} -> {}", p.roll());
+            assert!(
+                angle_distance(p.yaw(), yaw) < 1e-9,
+                "yaw {yaw} -> {}",
+                p.yaw()
+            );
+            assert!(
+                angle_distance(p.roll(), roll) < 1e-9,
+                "roll {roll} -> {}",
+                p.roll()
+            );
             assert!(p.tilt() < 1e-9);
             // Rolling leaves the axis where it was and turns the can about it.
             let q = Pose::lying(0.01, -0.02, 0.05, yaw).unwrap();

@@ -75,7 +75,10 @@ pub fn fit(render: &SoftImage, background: &RgbaImage, observed: &RgbaImage) -> 
     let mut samples: Vec<([f64; 3], [f64; 3])> = vec![];
     for i in 0..n {
         let c = &render.data[4 * i..4 * i + 4];
-        let (b, o) = (&background.data[4 * i..4 * i + 4], &observed.data[4 * i..4 * i + 4]);
+        let (b, o) = (
+            &background.data[4 * i..4 * i + 4],
+            &observed.data[4 * i..4 * i + 4],
+        );
         if c[3] < OBJECT_ALPHA || object_weight(o, b) < 1.0 {
             continue;
         }
@@ -145,7 +148,10 @@ fn l1_line(pts: impl Iterator<Item = (f64, f64)> + Clone) -> (f64, f64) {
 /// gain * background + offset over every pixel (L1, so the object's few pixels do not pull it),
 /// and the observation mapped back through it. A camera whose exposure or white balance moved
 /// between the empty shot and this one then still matches its background.
-pub fn match_background(observed: &RgbaImage, background: &RgbaImage) -> Result<(RgbaImage, Appearance)> {
+pub fn match_background(
+    observed: &RgbaImage,
+    background: &RgbaImage,
+) -> Result<(RgbaImage, Appearance)> {
     if observed.data.len() != background.data.len() {
         return Err(Error::Other(format!(
             "the background is {}x{} but the observation {}x{}",
@@ -176,7 +182,11 @@ pub fn match_background(observed: &RgbaImage, background: &RgbaImage) -> Result<
 
 /// The observation with its object's pixels mapped back through the appearance (weighted by how
 /// far each differs from `background`); background pixels are unchanged.
-pub fn corrected(observed: &RgbaImage, background: &RgbaImage, a: &Appearance) -> Result<RgbaImage> {
+pub fn corrected(
+    observed: &RgbaImage,
+    background: &RgbaImage,
+    a: &Appearance,
+) -> Result<RgbaImage> {
     if observed.data.len() != background.data.len() {
         return Err(Error::Other(format!(
             "appearance: observation {}x{} and background {}x{} differ in size",
@@ -184,7 +194,11 @@ pub fn corrected(observed: &RgbaImage, background: &RgbaImage, a: &Appearance) -
         )));
     }
     let mut out = observed.clone();
-    for (p, b) in out.data.chunks_exact_mut(4).zip(background.data.chunks_exact(4)) {
+    for (p, b) in out
+        .data
+        .chunks_exact_mut(4)
+        .zip(background.data.chunks_exact(4))
+    {
         let w = object_weight(p, b);
         if w == 0.0 {
             continue;
@@ -205,10 +219,12 @@ mod tests {
 
     #[test]
     fn l1_line_recovers_a_line_through_outliers() {
-        let mut pts: Vec<(f64, f64)> = (0..200).map(|i| {
-            let x = i as f64 / 200.0;
-            (x, 0.7 * x + 0.05)
-        }).collect();
+        let mut pts: Vec<(f64, f64)> = (0..200)
+            .map(|i| {
+                let x = i as f64 / 200.0;
+                (x, 0.7 * x + 0.05)
+            })
+            .collect();
         // A quarter of the points are wild (a misaligned label, a shadow).
         for i in (0..200).step_by(4) {
             pts[i].1 = 1.0 - pts[i].1;
@@ -222,14 +238,22 @@ mod tests {
     fn fit_finds_the_gain_and_the_correction_undoes_it() {
         let (w, h) = (40u32, 30u32);
         let bg = RgbaImage::filled(w, h, [40, 40, 40, 255]);
-        let mut render = SoftImage { width: w, height: h, data: vec![0.0; (4 * w * h) as usize] };
+        let mut render = SoftImage {
+            width: w,
+            height: h,
+            data: vec![0.0; (4 * w * h) as usize],
+        };
         let mut obs = bg.clone();
         let (gain, offset) = ([0.6, 0.8, 1.3], [0.05, -0.02, 0.0]);
         for y in 0..h {
             for x in 0..w {
                 let i = (y * w + x) as usize;
                 let inside = (10..30).contains(&x) && (8..22).contains(&y);
-                let f = [0.3 + 0.02 * x as f32, 0.9 - 0.02 * y as f32, 0.2 + 0.01 * (x + y) as f32];
+                let f = [
+                    0.3 + 0.02 * x as f32,
+                    0.9 - 0.02 * y as f32,
+                    0.2 + 0.01 * (x + y) as f32,
+                ];
                 let px = &mut render.data[4 * i..4 * i + 4];
                 if inside {
                     px.copy_from_slice(&[f[0], f[1], f[2], 1.0]);
@@ -249,7 +273,12 @@ mod tests {
         }
         let c = corrected(&obs, &bg, &a).unwrap();
         let back = render.to_rgba8();
-        let worst = c.data.iter().zip(&back.data).map(|(p, q)| (*p as i32 - *q as i32).abs()).max();
+        let worst = c
+            .data
+            .iter()
+            .zip(&back.data)
+            .map(|(p, q)| (*p as i32 - *q as i32).abs())
+            .max();
         assert!(worst.unwrap() <= 3, "worst {worst:?}");
         // Without object pixels the appearance stays the identity.
         let none = fit(&render, &bg, &bg).unwrap();
@@ -281,7 +310,10 @@ mod tests {
             }
         }
         let (back, e) = match_background(&dark, &textured).unwrap();
-        assert!((e.gain[0] - 0.8).abs() < 0.01 && (e.offset[0] - 6.0 / 255.0).abs() < 0.005, "{e:?}");
+        assert!(
+            (e.gain[0] - 0.8).abs() < 0.01 && (e.offset[0] - 6.0 / 255.0).abs() < 0.005,
+            "{e:?}"
+        );
         assert!(back.mean_l1(&textured).unwrap() < 0.6);
     }
 }

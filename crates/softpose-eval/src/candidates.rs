@@ -181,8 +181,13 @@ pub fn propose(
 /// Scores every settled candidate in one batched forward render (`soft` holds the
 /// observation; candidates that left the bin score infinity) and sorts them best first.
 pub fn score(cands: &mut [Candidate], soft: &mut SoftRenderer) -> Result<()> {
-    let idx: Vec<usize> = (0..cands.len()).filter(|&i| cands[i].settled.is_some()).collect();
-    let poses: Vec<Pose> = idx.iter().map(|&i| cands[i].settled.expect("filtered")).collect();
+    let idx: Vec<usize> = (0..cands.len())
+        .filter(|&i| cands[i].settled.is_some())
+        .collect();
+    let poses: Vec<Pose> = idx
+        .iter()
+        .map(|&i| cands[i].settled.expect("filtered"))
+        .collect();
     let losses = soft.loss(&poses)?;
     for c in cands.iter_mut() {
         c.mean_l1 = f64::INFINITY;
@@ -283,7 +288,12 @@ pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
 
 /// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
 /// 0-255 scale (all three images at the soft size).
-fn predicted_l1(render: &SoftImage, background: &RgbaImage, observed: &RgbaImage, a: &Appearance) -> f64 {
+fn predicted_l1(
+    render: &SoftImage,
+    background: &RgbaImage,
+    observed: &RgbaImage,
+    a: &Appearance,
+) -> f64 {
     let mut sum = 0.0;
     for ((c, b), o) in render
         .data
@@ -294,7 +304,11 @@ fn predicted_l1(render: &SoftImage, background: &RgbaImage, observed: &RgbaImage
         let al = c[3] as f64;
         for k in 0..3 {
             let bk = b[k] as f64 / 255.0;
-            let f = if al > 1e-6 { (c[k] as f64 - (1.0 - al) * bk) / al } else { 0.0 };
+            let f = if al > 1e-6 {
+                (c[k] as f64 - (1.0 - al) * bk) / al
+            } else {
+                0.0
+            };
             let p = al * (a.gain[k] * f + a.offset[k]) + (1.0 - al) * bk;
             sum += (p - o[k] as f64 / 255.0).abs();
         }
@@ -397,19 +411,31 @@ mod tests {
             assert!((t.x - 0.01).abs() < 1e-12 && (t.y - 0.02).abs() < 1e-12);
             assert!(cand.pose.tilt() < 1e-9);
             let dyaw = angle_distance(cand.pose.yaw(), 0.4);
-            assert!(if cand.flipped { (dyaw - std::f64::consts::PI).abs() < 1e-9 } else { dyaw < 1e-9 });
+            assert!(if cand.flipped {
+                (dyaw - std::f64::consts::PI).abs() < 1e-9
+            } else {
+                dyaw < 1e-9
+            });
         }
         // The unflipped k = 0 candidate is the base itself; rolls are 45 degrees apart.
         assert!(c[0].pose.rotation().angle_to(&base.rotation()) < 1e-9);
-        assert!((c[1].pose.rotation().angle_to(&c[0].pose.rotation()) - 0.25 * std::f64::consts::PI).abs() < 1e-9);
+        assert!(
+            (c[1].pose.rotation().angle_to(&c[0].pose.rotation()) - 0.25 * std::f64::consts::PI)
+                .abs()
+                < 1e-9
+        );
         // Every pair of candidates is a different rotation.
         for i in 0..c.len() {
             for j in 0..i {
-                assert!(c[i].pose.rotation().angle_to(&c[j].pose.rotation()) > 0.7, "{i} {j}");
+                assert!(
+                    c[i].pose.rotation().angle_to(&c[j].pose.rotation()) > 0.7,
+                    "{i} {j}"
+                );
             }
         }
         // An upright base gives upright candidates, top up and top down.
-        let up = Pose::from_parts(Vector3::new(0.0, 0.0, 0.07), UnitQuaternion::identity()).unwrap();
+        let up =
+            Pose::from_parts(Vector3::new(0.0, 0.0, 0.07), UnitQuaternion::identity()).unwrap();
         let c = around(&up, Source::Network, 4, &cfg);
         assert_eq!(c.iter().filter(|c| c.pose.axis().z > 0.99).count(), 4);
         assert_eq!(c.iter().filter(|c| c.pose.axis().z < -0.99).count(), 4);
@@ -427,11 +453,20 @@ mod tests {
         // Neighbouring rolls (30 degrees = 0.52 rad) are distinct at 0.5 rad ...
         let s = SearchSettings::default();
         let b = distinct_best(&c, 3, &s).unwrap();
-        assert_eq!(b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(), vec![0.0, 1.0, 2.0]);
+        assert_eq!(
+            b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(),
+            vec![0.0, 1.0, 2.0]
+        );
         // ... and merge at 0.6 rad.
-        let wide = SearchSettings { distinct_rad: 0.6, ..s.clone() };
+        let wide = SearchSettings {
+            distinct_rad: 0.6,
+            ..s.clone()
+        };
         let b = distinct_best(&c, 3, &wide).unwrap();
-        assert_eq!(b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(), vec![0.0, 2.0, 4.0]);
+        assert_eq!(
+            b.iter().map(|c| c.mean_l1).collect::<Vec<_>>(),
+            vec![0.0, 2.0, 4.0]
+        );
         // Candidates that left the bin are never picked; one mode is repeated to fill.
         for cand in c.iter_mut().skip(1) {
             cand.mean_l1 = f64::INFINITY;

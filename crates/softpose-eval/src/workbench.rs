@@ -181,7 +181,11 @@ impl Workbench {
     }
 
     /// Scored starts for `observed` (see [`crate::candidates::search`]).
-    pub fn search(&mut self, observed: &RgbaImage, chains: usize) -> Result<crate::candidates::Found> {
+    pub fn search(
+        &mut self,
+        observed: &RgbaImage,
+        chains: usize,
+    ) -> Result<crate::candidates::Found> {
         let soft = self
             .soft
             .as_mut()

@@ -171,9 +171,14 @@ mod roll_tests {
             let r = sc.settled.pose.roll();
             bins[((r + std::f64::consts::PI) / std::f64::consts::FRAC_PI_2).min(3.0) as usize] += 1;
             // Settling rolls the can by the distance it travels over its radius, no more.
-            let travel = (sc.settled.pose.translation() - sc.spawn.translation()).xy().norm();
+            let travel = (sc.settled.pose.translation() - sc.spawn.translation())
+                .xy()
+                .norm();
             let turned = angle_distance(r, sc.spawn.roll());
-            assert!(turned < travel / ph.config().object.radius + 0.05, "{i}: {turned} {travel}");
+            assert!(
+                turned < travel / ph.config().object.radius + 0.05,
+                "{i}: {turned} {travel}"
+            );
         }
         assert!(bins.iter().all(|&b| b >= 5), "rolls by quarter: {bins:?}");
     }

@@ -204,7 +204,9 @@ impl PoseTarget {
             Coordinates::Lying => {
                 let [gx, gy, gyaw] = g.lying();
                 let w = Vector3::new(g.grad[3], g.grad[4], g.grad[5]);
-                [gx, gy, gyaw, w.dot(&settled.axis())].map(|v| -v / self.tau).to_vec()
+                [gx, gy, gyaw, w.dot(&settled.axis())]
+                    .map(|v| -v / self.tau)
+                    .to_vec()
             }
             Coordinates::Planar => g.lying().map(|v| -v / self.tau).to_vec(),
             Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),

@@ -143,7 +143,8 @@ fn lying_roll_gradient_matches_a_central_difference() {
         let mut probe = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
         probe.set_observation(&observed).unwrap();
         let tau = 0.1;
-        let mut target = PoseTarget::new(physics.clone(), soft, tau, Coordinates::Lying, truth).unwrap();
+        let mut target =
+            PoseTarget::new(physics.clone(), soft, tau, Coordinates::Lying, truth).unwrap();
         let mut u = target.coordinates(&truth);
         assert_eq!(u.len(), 4);
         assert!(angle_distance(u[3], truth.roll()) < 1e-12);
@@ -153,16 +154,27 @@ fn lying_roll_gradient_matches_a_central_difference() {
         let h = 0.01;
         let rolled = |d: f64| {
             let mut p = settled;
-            p.0.rotation = nalgebra::UnitQuaternion::from_scaled_axis(settled.axis() * d) * p.0.rotation;
+            p.0.rotation =
+                nalgebra::UnitQuaternion::from_scaled_axis(settled.axis() * d) * p.0.rotation;
             p
         };
         let l = probe.loss(&[rolled(h), rolled(-h)]).unwrap();
         let fd = -(l[0] - l[1]) / (2.0 * h) / tau;
-        eprintln!("scene {i}: roll gradient {:.3}, central difference {fd:.3}", g[3]);
+        eprintln!(
+            "scene {i}: roll gradient {:.3}, central difference {fd:.3}",
+            g[3]
+        );
         if fd.abs() > 0.5 {
             checked += 1;
-            assert!((g[3] - fd).abs() < 0.2 * fd.abs() + 0.5, "scene {i}: {} vs {fd}", g[3]);
+            assert!(
+                (g[3] - fd).abs() < 0.2 * fd.abs() + 0.5,
+                "scene {i}: {} vs {fd}",
+                g[3]
+            );
         }
     }
-    assert!(checked >= 2, "the roll barely changed the loss on most scenes");
+    assert!(
+        checked >= 2,
+        "the roll barely changed the loss on most scenes"
+    );
 }

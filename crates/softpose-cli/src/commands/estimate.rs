@@ -193,8 +193,7 @@ pub fn candidates_for(
                 _ => None,
             };
             let camera = ctx.config.camera()?;
-            let (matched, _) =
-                softpose_eval::appearance::match_background(observed, background)?;
+            let (matched, _) = softpose_eval::appearance::match_background(observed, background)?;
             let p = propose(
                 &matched,
                 Some(background),
@@ -233,7 +232,11 @@ pub fn print_search(found: &Found) {
         found.seconds
     );
     for (c, s) in found.starts.iter().enumerate().skip(1) {
-        eprintln!("  chain {c} starts at {} (meanL1 {:.3})", s.describe(), s.mean_l1);
+        eprintln!(
+            "  chain {c} starts at {} (meanL1 {:.3})",
+            s.describe(),
+            s.mean_l1
+        );
     }
     let (e, a, l) = (&found.exposure, &found.appearance, &found.light);
     eprintln!(

@@ -115,7 +115,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
     let background = a.obs.background(&ctx)?;
-    let candidates = super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
+    let candidates =
+        super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
     super::prepare_output(&a.out, a.force)?;
     let mut soft = ctx.soft_renderer(&background)?;
     let settings_search = SearchSettings::default();
@@ -178,7 +179,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     // The camera's size divided by the smallest whole number that gives at most 320x240.
     let fine_size = (1..=64u32)
         .find(|k| {
-            full.width % k == 0 && full.height % k == 0 && full.width / k <= 320 && full.height / k <= 240
+            full.width % k == 0
+                && full.height % k == 0
+                && full.width / k <= 320
+                && full.height / k <= 240
         })
         .map(|k| (full.width / k, full.height / k));
     let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
@@ -202,8 +206,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             ..settings.clone()
         };
         let starts = vec![refined.answer; a.chains];
-        let fine_run =
-            softpose_eval::refine::refine(&mut fine_target, &starts, &polish, a.seed ^ 0x504f, &mut |_| false)?;
+        let fine_run = softpose_eval::refine::refine(
+            &mut fine_target,
+            &starts,
+            &polish,
+            a.seed ^ 0x504f,
+            &mut |_| false,
+        )?;
         println!(
             "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
             a.chains,

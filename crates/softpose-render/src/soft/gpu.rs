@@ -166,12 +166,20 @@ impl SoftRenderer {
 
     /// Lights later renders with `ambient + directional * max(n . l, 0)`, `l` the unit world
     /// direction towards the light (`direction` need not be unit length).
-    pub fn set_lighting(&mut self, ambient: f64, directional: f64, direction: [f64; 3]) -> Result<()> {
+    pub fn set_lighting(
+        &mut self,
+        ambient: f64,
+        directional: f64,
+        direction: [f64; 3],
+    ) -> Result<()> {
         let l = nalgebra::Vector3::from(direction)
             .try_normalize(1e-12)
             .filter(|v| v.iter().all(|c| c.is_finite()))
-            .ok_or_else(|| Error::Config(format!("light direction {direction:?} must be non-zero")))?;
-        if !(ambient.is_finite() && directional.is_finite() && ambient >= 0.0 && directional >= 0.0) {
+            .ok_or_else(|| {
+                Error::Config(format!("light direction {direction:?} must be non-zero"))
+            })?;
+        if !(ambient.is_finite() && directional.is_finite() && ambient >= 0.0 && directional >= 0.0)
+        {
             return Err(Error::Config(format!(
                 "ambient {ambient} and directional {directional} must be numbers >= 0"
             )));

@@ -684,6 +684,48 @@ impl SceneConfig {
 mod tests {
     use super::*;
 
+    /// Randomised looks stay inside their ranges, vary, and repeat for the same seed.
+    #[test]
+    fn randomized_looks_are_seeded_and_in_range() {
+        let base = SceneConfig::default();
+        let r = RandomizeConfig::default();
+        let draw = |i| r.draw(&base, &mut crate::rng::seeded(3, i));
+        let (a, sa) = draw(0);
+        let (b, sb) = draw(0);
+        assert_eq!((&a, sa), (&b, sb));
+        let (c, _) = draw(1);
+        assert_ne!(a.lights, c.lights);
+        for i in 0..50 {
+            let (cfg, s) = draw(i);
+            cfg.validate().unwrap();
+            let l = &cfg.lights;
+            assert!((r.ambient[0]..=r.ambient[1]).contains(&l.ambient));
+            assert!((r.directional[0]..=r.directional[1]).contains(&l.directional));
+            assert!(
+                l.direction[2] >= r.light_tilt.cos() - 1e-12,
+                "{:?}",
+                l.direction
+            );
+            for k in 0..3 {
+                assert!((cfg.camera.position[k] - base.camera.position[k]).abs() <= r.camera_shift);
+                assert!(
+                    (cfg.bin.floor_color[k] - base.bin.floor_color[k]).abs() <= r.bin_color + 1e-12
+                );
+                assert!((r.object_gain[0]..=r.object_gain[1]).contains(&s.object_gain[k]));
+            }
+            assert!((r.noise[0]..=r.noise[1]).contains(&s.noise));
+            assert!(s.jpeg.is_none_or(|q| (50..=90).contains(&q)));
+        }
+        let mut bad = r.clone();
+        bad.blur_probability = 2.0;
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("blur_probability")
+        );
+    }
+
     #[test]
     fn defaults_are_valid_and_the_write_ups() {
         let c = SceneConfig::default();

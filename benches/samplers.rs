@@ -22,7 +22,9 @@ fn kernel(name: &str) -> Box<dyn Kernel> {
 
 fn samplers(c: &mut Criterion) {
     let gpu = Arc::new(Gpu::new().unwrap());
-    let cfg = SceneConfig::default();
+    // Planar chains sample the write-up's fixed-roll scenes.
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.roll = softpose_core::config::SpawnRoll::Fixed;
     let physics = Physics::new(&cfg).unwrap();
     let mesh = default_can::mesh();
     let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();

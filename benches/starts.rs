@@ -10,7 +10,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use softpose_assets::{Mesh, default_can};
 use softpose_core::{CameraFile, RgbaImage, SceneConfig};
 use softpose_eval::appearance;
-use softpose_eval::candidates::{SearchSettings, propose, score, search};
+use softpose_eval::candidates::{SearchSettings, coarse_renderer, propose, score, search};
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
 

@@ -134,7 +134,7 @@ pub enum RenderKind {
 pub enum CoordinateKind {
     /// x, y, yaw and roll of a can on its side.
     Lying,
-    /// x, y and yaw at the start's roll: the write-up's.
+    /// x, y and yaw at roll 0, dropped and settled: the write-up's (for `--roll fixed` scenes).
     Planar,
     /// Translation and a rotation tangent: 6-DoF.
     Full,

@@ -77,6 +77,10 @@ pub struct SearchSettings {
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
     pub fit_light: bool,
+    /// Every candidate is scored, and the light chosen, at the soft size divided by this
+    /// (default 2; 1 scores everything at full size) and with the soft mesh's triangles divided
+    /// by it; only the best `rescore` are then scored at full size. See [`coarse_renderer`].
+    pub coarse: u32,
 }
 
 impl Default for SearchSettings {
@@ -87,6 +91,7 @@ impl Default for SearchSettings {
             distinct_rad: 0.5,
             rescore: 8,
             fit_light: true,
+            coarse: 2,
         }
     }
 }
@@ -247,6 +252,23 @@ pub struct Found {
     pub corrected: RgbaImage,
     pub notes: Vec<String>,
     pub seconds: f64,
+    /// Where `seconds` went.
+    pub timings: SearchTimings,
+}
+
+/// Seconds spent in each part of [`search`].
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct SearchTimings {
+    /// Exposure matched to the background and the observation uploaded.
+    pub exposure: f64,
+    /// Every candidate settled by physics.
+    pub settle: f64,
+    /// The batched forward render of every candidate.
+    pub score: f64,
+    /// The light hypotheses rendered and the appearance fitted under each.
+    pub light: f64,
+    /// The corrected observation uploaded and the best candidates scored again.
+    pub rescore: f64,
 }
 
 /// A light of the soft renderer: `ambient + directional * max(n . direction, 0)`.
@@ -316,15 +338,33 @@ fn predicted_l1(
     255.0 * sum / (3.0 * (render.width * render.height) as f64)
 }
 
+/// The renderer [`search`] scores every candidate with first: `soft` at its size and its
+/// triangles divided by `s.coarse` (dividing the triangles by its square, as the pixels are,
+/// made the YCB can's coarse image rank a 5 mm move above the truth: see the render crate's
+/// test `coarse_model_ranks_poses_like_the_full_one`), or `None` when the factor is 1 or does
+/// not divide the soft size.
+pub fn coarse_renderer(soft: &SoftRenderer, s: &SearchSettings) -> Result<Option<SoftRenderer>> {
+    let m = soft.model();
+    let (w, h, f) = (m.width, m.height, s.coarse);
+    if f <= 1 || !w.is_multiple_of(f) || !h.is_multiple_of(f) {
+        return Ok(None);
+    }
+    let triangles = (m.triangles.len() / f as usize).max(16);
+    Ok(Some(soft.resized(w / f, h / f, triangles)?))
+}
+
 /// The start search for one observation over `candidates` (from [`propose`] on the
 /// exposure-matched observation, see [`crate::appearance::match_background`], or a single given
 /// pose): score them all, choose the light and fit the object's appearance at the best (see
 /// [`crate::appearance`]), score the best `s.rescore` again against the corrected observation,
 /// and pick `chains` distinct starts (a single candidate is the one start every chain spreads
-/// from). `soft` is left with the chosen light and the corrected observation: the target the
-/// chains should sample.
+/// from). Scoring every candidate and choosing the light use `coarse` when given (see
+/// [`coarse_renderer`]); the rescoring uses `soft`. `soft` is left with the chosen light and the
+/// corrected observation: the target the chains should sample.
+#[allow(clippy::too_many_arguments)]
 pub fn search(
     soft: &mut SoftRenderer,
+    mut coarse: Option<&mut SoftRenderer>,
     physics: &Physics,
     observed: &RgbaImage,
     background: &RgbaImage,
@@ -336,13 +376,34 @@ pub fn search(
     if candidates.is_empty() {
         return Err(Error::Other("no candidate start".into()));
     }
+    let mut timings = SearchTimings::default();
+    let mut lap = std::time::Instant::now();
+    let mut split = |slot: &mut f64| {
+        *slot = lap.elapsed().as_secs_f64();
+        lap = std::time::Instant::now();
+    };
     let (observed, exposure) = crate::appearance::match_background(observed, background)?;
     let observed = &observed;
+    // The first scoring uses the config's light, whatever an earlier search chose.
+    let l = &physics.config().lights;
+    soft.set_lighting(l.ambient, l.directional, l.direction)?;
     soft.set_observation(observed)?;
+    if let Some(c) = coarse.as_deref_mut() {
+        c.set_lighting(l.ambient, l.directional, l.direction)?;
+        c.set_observation(observed)?;
+    }
+    split(&mut timings.exposure);
     for c in candidates.iter_mut() {
         c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
     }
-    score(&mut candidates, soft)?;
+    split(&mut timings.settle);
+    let is_coarse = coarse.is_some();
+    let first: &mut SoftRenderer = match coarse {
+        Some(c) => c,
+        None => &mut *soft,
+    };
+    score(&mut candidates, first)?;
+    split(&mut timings.score);
     let Some(best) = candidates[0].settled else {
         let why = physics
             .settle(&candidates[0].pose)
@@ -354,7 +415,7 @@ pub fn search(
     };
     // The light and appearance that explain the best candidate best.
     let (obs_soft, bg_soft) = {
-        let m = soft.model();
+        let m = first.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
     let mut chosen: Option<(f64, Light, Appearance)> = None;
@@ -364,8 +425,8 @@ pub fn search(
         light_hypotheses(physics.config())[..1].to_vec()
     };
     for h in hypotheses {
-        soft.set_lighting(h.ambient, h.directional, h.direction)?;
-        let render = soft.render(&[best])?.remove(0);
+        first.set_lighting(h.ambient, h.directional, h.direction)?;
+        let render = first.render(&[best])?.remove(0);
         let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
         let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
         if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
@@ -373,11 +434,21 @@ pub fn search(
         }
     }
     let (_, light, appearance) = chosen.expect("at least one light");
-    soft.set_lighting(light.ambient, light.directional, light.direction)?;
+    first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
+    // With a coarse renderer every candidate is scored again, cheaply, against the corrected
+    // observation first: before the correction a dim or low-contrast image ranks the rolls
+    // poorly (measured on foreign image oblique/019: the truth's roll was not among the 8).
+    if is_coarse {
+        first.set_observation(&corrected)?;
+        score(&mut candidates, first)?;
+    }
+    split(&mut timings.light);
+    soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
     let k = s.rescore.min(candidates.len());
     score(&mut candidates[..k], soft)?;
+    split(&mut timings.rescore);
     let starts = if candidates.len() == 1 {
         candidates.clone()
     } else {
@@ -392,6 +463,7 @@ pub fn search(
         corrected,
         notes: vec![],
         seconds: t0.elapsed().as_secs_f64(),
+        timings,
     })
 }
 

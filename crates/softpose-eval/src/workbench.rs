@@ -102,6 +102,8 @@ pub struct Workbench {
     pub physics: Physics,
     pub hard: HardRenderer,
     soft: Option<SoftRenderer>,
+    /// `soft` at the start search's coarse size (see `candidates::coarse_renderer`).
+    coarse: Option<SoftRenderer>,
     pub background: RgbaImage,
     pub estimator: PoseEstimator,
     /// Up to 500 of the mesh's vertices (object frame, every k-th), for ADD and ADD-S.
@@ -119,11 +121,16 @@ impl Workbench {
         let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
         let background = hard.render(None)?;
         let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
+        let coarse = crate::candidates::coarse_renderer(
+            &soft,
+            &crate::candidates::SearchSettings::default(),
+        )?;
         let model_points = mesh.sample_points(MODEL_POINTS);
         Ok(Workbench {
             physics,
             hard,
             soft: Some(soft),
+            coarse,
             background,
             estimator,
             model_points,
@@ -203,6 +210,7 @@ impl Workbench {
         );
         let mut found = crate::candidates::search(
             soft,
+            self.coarse.as_mut(),
             &self.physics,
             observed,
             &self.background,

@@ -329,6 +329,74 @@ fn simplified_ycb_mesh_renders_like_the_full_one() {
     assert!(worst_vs_hard < 0.25, "{worst_vs_hard}");
 }
 
+/// The coarse model (half size, half the triangles) ranks poses against an observation
+/// as the full model does: for the camera's image of a pose, the pose itself beats copies moved
+/// 5 mm or more or rolled at both sizes, and the copies score in nearly the same order.
+#[test]
+fn coarse_model_ranks_poses_like_the_full_one() {
+    let Some(m) = ycb() else { return };
+    let cfg = scene(160, 120);
+    let (mut full, mut hard) = setup(&cfg, &m);
+    let mut coarse = full.resized(80, 60, 500).unwrap();
+    let cm = coarse.model();
+    assert!(cm.triangles.len() <= 500 && cm.triangles.len() > 100);
+    assert_eq!(
+        (cm.width, cm.background.width, cm.camera.intrinsics.width),
+        (80, 80, 80)
+    );
+    assert!((cm.camera.intrinsics.fx - 0.5 * full.model().camera.intrinsics.fx).abs() < 1e-9);
+    for (k, truth) in random_poses(3, 12, &cfg).into_iter().enumerate() {
+        let observed = hard.render(Some(&truth)).unwrap();
+        full.set_observation(&observed).unwrap();
+        coarse.set_observation(&observed).unwrap();
+        let mut poses = vec![truth];
+        for d in [0.002, 0.005, 0.01] {
+            poses.push(
+                Pose::from_parts(
+                    truth.translation() + Vector3::new(d, -d, 0.0),
+                    truth.rotation(),
+                )
+                .unwrap(),
+            );
+        }
+        for roll in [0.5, 1.5, std::f64::consts::PI] {
+            let turn = nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(truth.axis()),
+                roll,
+            );
+            poses.push(Pose::from_parts(truth.translation(), turn * truth.rotation()).unwrap());
+        }
+        let lf = full.loss(&poses).unwrap();
+        let lc = coarse.loss(&poses).unwrap();
+        eprintln!("scene {k}: full {lf:.3?}\n         coarse {lc:.3?}");
+        // The truth beats every copy moved 5 mm or more or rolled at both sizes (at the coarse
+        // size a 2 mm move is half a pixel and may tie).
+        for i in 2..poses.len() {
+            assert!(lf[0] < lf[i] && lc[0] < lc[i], "scene {k}: pose {i}");
+        }
+        assert!(lf[0] < lf[1], "scene {k}");
+        // Pairs ordered alike (Kendall's tau over the 21 pairs).
+        let (mut agree, mut pairs) = (0, 0);
+        for i in 0..poses.len() {
+            for j in 0..i {
+                pairs += 1;
+                if (lf[i] - lf[j]).signum() == (lc[i] - lc[j]).signum() {
+                    agree += 1;
+                }
+            }
+        }
+        assert!(
+            agree * 10 >= pairs * 8,
+            "scene {k}: {agree} of {pairs} pairs agree"
+        );
+    }
+    assert!(full.resized(0, 60, 500).is_err());
+    assert!(
+        full.resized(70, 60, 500).is_err(),
+        "160 is not a multiple of 70"
+    );
+}
+
 #[test]
 fn forward_only_loss_equals_the_loss_of_loss_grad() {
     let cfg = scene(80, 60);

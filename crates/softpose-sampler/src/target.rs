@@ -21,8 +21,8 @@ pub enum Coordinates {
     /// (x, y, yaw, roll) of a can lying on its side: roll turns it about its own axis. The pose
     /// is placed at the resting height, so away from the walls settling is the identity.
     Lying,
-    /// (x, y, yaw) of a can lying on its side at the reference's roll, dropped from
-    /// `spawn.drop_height` and settled: the write-up's.
+    /// (x, y, yaw) of a can lying on its side at roll 0, dropped from `spawn.drop_height` and
+    /// settled: the write-up's (its scenes are `SpawnRoll::Fixed`).
     Planar,
     /// (dt, omega) about a reference pose: translation plus rotation exp(omega) R.
     Full,
@@ -161,9 +161,7 @@ impl PoseTarget {
                 let z = self.physics.config().resting_height();
                 Pose::lying_rolled(u[0], u[1], z, u[2], u[3])
             }
-            Coordinates::Planar => {
-                Pose::lying_rolled(u[0], u[1], self.drop_z(), u[2], self.reference.roll())
-            }
+            Coordinates::Planar => Pose::lying(u[0], u[1], self.drop_z(), u[2]),
             Coordinates::Full => {
                 let p = self.reference.perturbed(
                     Vector3::new(u[0], u[1], u[2]),

@@ -15,7 +15,9 @@ use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run, run_
 #[test]
 fn samplers_improve_yaw_from_a_nearby_start() {
     let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let cfg = SceneConfig::default();
+    // Planar chains sample the write-up's fixed-roll scenes.
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.roll = softpose_core::config::SpawnRoll::Fixed;
     let physics = Physics::new(&cfg).unwrap();
     let mesh = default_can::mesh();
     let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
@@ -68,7 +70,9 @@ fn samplers_improve_yaw_from_a_nearby_start() {
 #[test]
 fn batched_chains_equal_chains_run_alone_and_share_renders() {
     let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let cfg = SceneConfig::default();
+    // Planar chains sample the write-up's fixed-roll scenes.
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.roll = softpose_core::config::SpawnRoll::Fixed;
     let physics = Physics::new(&cfg).unwrap();
     let mesh = default_can::mesh();
     let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();

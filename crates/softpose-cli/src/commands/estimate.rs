@@ -3,7 +3,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Pose, RgbaImage, rng};
-use softpose_eval::candidates::{Candidate, Found, SearchSettings, Source, propose, search};
+use softpose_eval::candidates::{
+    Candidate, Found, SearchSettings, Source, coarse_renderer, propose, search,
+};
 use softpose_eval::start::{Start, StartMethod, estimate_start};
 use softpose_net::PoseEstimator;
 
@@ -231,6 +233,11 @@ pub fn print_search(found: &Found) {
         found.candidates.len(),
         found.seconds
     );
+    let t = &found.timings;
+    eprintln!(
+        "  (exposure {:.3} s, settling {:.3} s, scoring {:.3} s, lights {:.3} s, rescoring {:.3} s)",
+        t.exposure, t.settle, t.score, t.light, t.rescore
+    );
     for (c, s) in found.starts.iter().enumerate().skip(1) {
         eprintln!(
             "  chain {c} starts at {} (meanL1 {:.3})",
@@ -296,14 +303,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             };
             let cands = candidates_for(init, &args.obs, &ctx, &observed, &background)?;
             let mut soft = ctx.soft_renderer(&background)?;
+            let settings = SearchSettings::default();
+            let mut coarse = coarse_renderer(&soft, &settings)?;
             let found = search(
                 &mut soft,
+                coarse.as_mut(),
                 &ctx.physics,
                 &observed,
                 &background,
                 cands,
                 1,
-                &SearchSettings::default(),
+                &settings,
             )?;
             print_search(&found);
             found.starts[0].settled.unwrap_or(found.starts[0].pose)

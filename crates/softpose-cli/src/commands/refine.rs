@@ -4,7 +4,7 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
-use softpose_eval::candidates::{SearchSettings, search};
+use softpose_eval::candidates::{SearchSettings, coarse_renderer, search};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
 use softpose_sampler::{Coordinates, Likelihood, PoseTarget};
 
@@ -120,8 +120,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     super::prepare_output(&a.out, a.force)?;
     let mut soft = ctx.soft_renderer(&background)?;
     let settings_search = SearchSettings::default();
+    let mut coarse = coarse_renderer(&soft, &settings_search)?;
     let found = search(
         &mut soft,
+        coarse.as_mut(),
         &ctx.physics,
         &observed,
         &background,
@@ -282,6 +284,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "init_method": init_method,
         "search": {
             "seconds": found.seconds,
+            "timings": found.timings,
             "candidates": found.candidates.len(),
             "starts": found.starts,
             "appearance": found.appearance,

@@ -164,6 +164,16 @@ impl SoftRenderer {
         &self.model
     }
 
+    /// A renderer of the same model and lights at `width` x `height` (an integer divisor of the
+    /// soft size) with at most `max_triangles` (see [`SoftModel::resized`]), without an
+    /// observation.
+    pub fn resized(&self, width: u32, height: u32, max_triangles: usize) -> Result<SoftRenderer> {
+        Self::from_model(
+            self.gpu.clone(),
+            self.model.resized(width, height, max_triangles)?,
+        )
+    }
+
     /// Lights later renders with `ambient + directional * max(n . l, 0)`, `l` the unit world
     /// direction towards the light (`direction` need not be unit length).
     pub fn set_lighting(

@@ -116,6 +116,40 @@ impl SoftModel {
         })
     }
 
+    /// The same model seen at `width` x `height` (an integer divisor of the soft size) with at
+    /// most `max_triangles` (the mesh clustered further when it has more): for scoring many
+    /// candidates cheaply before the survivors are scored at full size. Sigma and the cut-off
+    /// stay in pixels, so the coarse image is blurrier in world terms.
+    pub fn resized(&self, width: u32, height: u32, max_triangles: usize) -> Result<SoftModel> {
+        if width == 0 || height == 0 || max_triangles == 0 {
+            return Err(Error::Config(format!(
+                "a soft model cannot be {width}x{height} with {max_triangles} triangles"
+            )));
+        }
+        let mesh = Mesh {
+            name: "soft model".into(),
+            positions: self.positions.clone(),
+            normals: self.normals.clone(),
+            uvs: self.uvs.clone(),
+            triangles: self.triangles.clone(),
+            texture: RgbaImage::filled(1, 1, [255; 4]),
+            base_color: [1.0; 4],
+        };
+        let (lod, cell) = softpose_assets::simplify::simplify_to(&mesh, max_triangles);
+        Ok(SoftModel {
+            width,
+            height,
+            camera: self.camera.resized(width, height),
+            background: fit_to(&self.background, width, height, "background image")?,
+            positions: lod.positions,
+            normals: lod.normals,
+            uvs: lod.uvs,
+            triangles: lod.triangles,
+            lod_cell: if cell > 0.0 { cell } else { self.lod_cell },
+            ..self.clone()
+        })
+    }
+
     /// An observation at the soft size (box-filtered down from the camera's size if needed).
     pub fn fit_observation(&self, observed: &RgbaImage) -> Result<RgbaImage> {
         fit_to(observed, self.width, self.height, "observed image")

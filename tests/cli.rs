@@ -597,6 +597,10 @@ fn train_writes_a_checkpoint_and_estimate_reads_it() {
     assert!(e.contains("labels.jsonl"), "{e}");
 }
 
+fn argv(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
@@ -1267,4 +1271,236 @@ fn full_mode_refinement_lowers_the_rotation_error() {
             .count();
         assert!(better >= 8, "{sampler}: {better}/10 closer in rotation");
     }
+}
+
+/// Work is not lost: an interrupted `generate` resumes to the uninterrupted result; `--force`
+/// deletes what it replaces (and nothing softpose did not write); a second run cannot write a
+/// locked folder; a file that cannot be written is an error.
+#[test]
+fn interrupted_work_resumes_and_outputs_are_never_silently_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let gen_args = |out: &Path, count: &str, extra: &[&str]| {
+        let mut args = vec!["generate", "--count", count, "--seed", "4", "--out", s(out)];
+        args.extend_from_slice(extra);
+        args.iter().map(|a| a.to_string()).collect::<Vec<_>>()
+    };
+    let run = |args: Vec<String>| ok(&argv(&args));
+    let whole = d.join("whole");
+    run(gen_args(&whole, "6", &[]));
+
+    // Interrupted after scene 3: scenes 4 and 5 missing, the label of 3 cut short; labels are
+    // written as scenes finish, so scenes 0-2 survive.
+    let cut = d.join("cut");
+    run(gen_args(&cut, "6", &[]));
+    let labels = std::fs::read_to_string(cut.join("labels.jsonl")).unwrap();
+    let lines: Vec<&str> = labels.lines().collect();
+    let partial = format!("{}\n{}", lines[..3].join("\n"), &lines[3][..20]);
+    std::fs::write(cut.join("labels.jsonl"), partial).unwrap();
+    std::fs::remove_file(cut.join("rgb/000004.png")).unwrap();
+    std::fs::remove_file(cut.join("rgb/000005.png")).unwrap();
+    let e = fails(&argv(&gen_args(&cut, "6", &[])));
+    assert!(e.contains("not empty"), "{e}");
+    let e = fails(&[
+        "generate",
+        "--count",
+        "6",
+        "--seed",
+        "5",
+        "--out",
+        s(&cut),
+        "--resume",
+    ]);
+    assert!(e.contains("other settings"), "{e}");
+    let out = softpose(&argv(&gen_args(&cut, "6", &["--resume"])));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("3 of 6 scenes already written, 3 to make"),
+        "{stderr}"
+    );
+    for f in ["labels.jsonl", "scene_gt.json", "scene_camera.json"] {
+        assert_eq!(
+            std::fs::read(cut.join(f)).unwrap(),
+            std::fs::read(whole.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert_eq!(files(&cut).len(), 6);
+    for (x, y) in files(&cut).iter().zip(&files(&whole)) {
+        assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap());
+    }
+    let e = fails(&[
+        "generate",
+        "--count",
+        "2",
+        "--resume",
+        "--out",
+        s(&d.join("none")),
+    ]);
+    assert!(e.contains("nothing to resume"), "{e}");
+
+    // --force replaces: no stale image stays beside the new ones.
+    run(gen_args(&whole, "2", &["--force"]));
+    assert_eq!(files(&whole).len(), 2);
+    assert_eq!(
+        softpose_core::dataset::read_labels(&whole).unwrap().len(),
+        2
+    );
+    // ... but never deletes what softpose did not write.
+    let mine = d.join("mine");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("thesis.tex"), "x").unwrap();
+    let e = fails(&argv(&gen_args(&mine, "1", &["--force"])));
+    assert!(
+        e.contains("thesis.tex") && e.contains("did not write"),
+        "{e}"
+    );
+    assert!(mine.join("thesis.tex").exists());
+
+    // A folder another live run holds (this test's own process id) is refused.
+    let held = d.join("held");
+    std::fs::create_dir_all(&held).unwrap();
+    std::fs::write(held.join(".softpose-lock"), std::process::id().to_string()).unwrap();
+    let e = fails(&argv(&gen_args(&held, "1", &[])));
+    assert!(e.contains("another softpose run"), "{e}");
+    // A lock left by a process that no longer exists is taken over, and released at the end.
+    std::fs::write(held.join(".softpose-lock"), "4000000000").unwrap();
+    run(gen_args(&held, "1", &[]));
+    assert!(!held.join(".softpose-lock").exists());
+
+    // Files: an existing image needs --force; a device that cannot hold it is an error.
+    let png = d.join("x.png");
+    ok(&["render", "--out", s(&png)]);
+    let e = fails(&["render", "--out", s(&png)]);
+    assert!(e.contains("--force"), "{e}");
+    ok(&["render", "--out", s(&png), "--force"]);
+    if Path::new("/dev/full").exists() {
+        let e = fails(&["render", "--out", "/dev/full", "--force"]);
+        assert!(e.contains("/dev/full"), "{e}");
+    }
+}
+
+/// Numbers that would exhaust memory or never end are refused before anything is written,
+/// negative values get the value's own message, and a full stdout neither panics nor stops a
+/// command before its files are written.
+#[test]
+fn out_of_range_numbers_are_refused_and_stdout_cannot_break_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("out");
+    for (args, want) in [
+        (vec!["demo", "--steps", "2000000"], "1000000"),
+        (vec!["demo", "--chains", "100000"], "chains"),
+        (vec!["demo", "--tau", "-1"], "tau"),
+        (vec!["experiment", "--tau", "-1"], "tau"),
+        (vec!["compare", "--tau", "-1"], "tau"),
+        (
+            vec!["generate", "--count", "3", "--shard", "-1/2"],
+            "--shard",
+        ),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--out", s(&out)]);
+        let e = fails(&a);
+        assert!(e.contains(want), "{args:?}: {e}");
+        assert!(!out.exists(), "{args:?} created its output folder");
+    }
+    let e = softpose(&["generate", "--count", "-3", "--out", s(&out)]);
+    let msg = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        !e.status.success() && msg.contains("invalid value '-3'"),
+        "{msg}"
+    );
+    for (toml, want) in [
+        ("[physics]\nduration = 1e9\n", "physics.duration"),
+        (
+            "[physics]\nsolver_iterations = 100000000\n",
+            "physics.solver_iterations",
+        ),
+        ("[physics]\ndt = 10\n", "physics.dt"),
+    ] {
+        let cfg = d.join("c.toml");
+        std::fs::write(&cfg, toml).unwrap();
+        let e = fails(&["settle", "--pose", "0,0,0.06,1,0,0,0", "--config", s(&cfg)]);
+        assert!(e.contains(want), "{e}");
+    }
+
+    // stdout on a full device: the command still writes its files and succeeds.
+    if Path::new("/dev/full").exists() {
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_softpose"))
+            .args(["demo", "--steps", "3", "--out", s(&out)])
+            .args(["--warmup", "2"])
+            .stdout(std::fs::File::create("/dev/full").unwrap())
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&status.stderr);
+        assert!(status.status.success(), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(out.join("result.json").exists() && out.join("panel.png").exists());
+    }
+}
+
+/// An image with no object in it gets no answer: the empty bin and an all-black image are
+/// reported as "no object found", with exit 1 and no BOP line; the scene itself is found.
+#[test]
+fn images_without_the_object_get_no_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (empty, observed) = (d.join("empty.png"), d.join("obs.png"));
+    ok(&["render", "--out", s(&empty)]);
+    let pose = "0.02,0.03,0.0335,0.7071068,0.7071068,0,0";
+    ok(&["render", "--pose", pose, "--settle", "--out", s(&observed)]);
+    let black = d.join("black.png");
+    softpose_core::RgbaImage::filled(320, 240, [0, 0, 0, 255])
+        .save_png(&black)
+        .unwrap();
+    let refine = |img: &Path, out: &Path| {
+        vec![
+            "refine".to_string(),
+            "--observed".into(),
+            s(img).into(),
+            "--background".into(),
+            s(&empty).into(),
+            format!("--init={pose}"),
+            "--steps".into(),
+            "8".into(),
+            "--warmup".into(),
+            "4".into(),
+            "--polish".into(),
+            "4".into(),
+            "--out".into(),
+            s(out).into(),
+        ]
+    };
+    let found = d.join("found");
+    let v = refine(&observed, &found);
+    let text = ok(&argv(&v));
+    assert!(text.contains("found: the answer explains"), "{text}");
+    assert!(found.join("softpose-mh_user-test.csv").exists());
+    let report = json(&found.join("report.json"));
+    assert!(
+        report["detection"]["explained"].as_f64().unwrap() > 0.4,
+        "{report}"
+    );
+    for (img, name) in [(&empty, "empty"), (&black, "black")] {
+        let out = d.join(name);
+        let e = fails(&argv(&refine(img, &out)));
+        assert!(e.contains("no object found"), "{name}: {e}");
+        assert!(!out.join("softpose-mh_user-test.csv").exists(), "{name}");
+        let report = json(&out.join("report.json"));
+        assert_eq!(report["detection"]["found"], false, "{name}");
+    }
+    // Without a silhouette the scored start already refuses the empty bin.
+    let e = fails(&[
+        "refine",
+        "--observed",
+        s(&empty),
+        "--background",
+        s(&empty),
+        "--out",
+        s(&d.join("auto")),
+    ]);
+    assert!(e.contains("silhouette"), "{e}");
 }

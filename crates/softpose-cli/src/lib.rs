@@ -1,6 +1,15 @@
 //! The `softpose` command line. Argument parsing, progress bars and file output only: the work
 //! lives in the library crates.
 
+/// `println!` that never panics: a closed or full stdout (`softpose refine ... | head -1`) must
+/// not stop a command before it has written its files, so write errors are dropped.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 mod commands;
 mod context;
 
@@ -19,6 +28,25 @@ pub use context::Context;
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+}
+
+impl Cli {
+    /// Parses the process arguments. Every option that takes a value accepts a negative number
+    /// (`--tau -1`, `--count -3`), so a bad sign gets the value's own error, not "unexpected
+    /// argument".
+    pub fn parse_args() -> Cli {
+        use clap::{CommandFactory, FromArgMatches};
+        let negative = |a: clap::Arg| {
+            if a.get_action().takes_values() {
+                a.allow_negative_numbers(true)
+            } else {
+                a
+            }
+        };
+        let cmd = Cli::command().mut_subcommands(|sc| sc.mut_args(negative));
+        let mut matches = cmd.get_matches();
+        Cli::from_arg_matches_mut(&mut matches).unwrap_or_else(|e| e.exit())
+    }
 }
 
 /// Options every scene-making command shares.
@@ -55,26 +83,7 @@ pub enum Command {
     /// refinement, the errors and the observed | start | refined panel.
     Demo(commands::demo::Args),
     /// Write a dataset: images, the write-up's 7-vector labels and the BOP layout.
-    Generate {
-        #[arg(long)]
-        count: u64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-        /// Write only part I of N of the dataset (I counts from 0), e.g. --shard 0/4.
-        #[arg(long, value_name = "I/N")]
-        shard: Option<String>,
-        /// Overwrite a non-empty output folder.
-        #[arg(long)]
-        force: bool,
-        /// Domain randomisation: every scene with its own lights, bin colours, object colour,
-        /// camera jitter, noise, blur and JPEG (ranges in the config's `[randomize]`).
-        #[arg(long)]
-        randomize: bool,
-        #[command(flatten)]
-        scene: SceneArgs,
-    },
+    Generate(commands::generate::Args),
     /// Render the scene with the object at a pose (or the empty bin) to a PNG.
     Render {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion); omit for the empty bin.
@@ -91,6 +100,9 @@ pub enum Command {
         settle: bool,
         #[arg(long)]
         out: PathBuf,
+        /// Replace --out if it exists.
+        #[arg(long)]
+        force: bool,
         #[command(flatten)]
         scene: SceneArgs,
     },
@@ -153,31 +165,16 @@ impl From<CoordinateKind> for softpose_sampler::Coordinates {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => commands::demo::run(&args),
-        Command::Generate {
-            count,
-            seed,
-            out,
-            shard,
-            force,
-            randomize,
-            scene,
-        } => commands::generate::run(
-            &scene,
-            count,
-            seed,
-            &out,
-            shard.as_deref(),
-            force,
-            randomize,
-        ),
+        Command::Generate(args) => commands::generate::run(&args),
         Command::Render {
             pose,
             hard: _,
             soft,
             settle,
             out,
+            force,
             scene,
-        } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out),
+        } => commands::render::run(&scene, pose.as_deref(), settle, soft, &out, force),
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
         Command::Refine(args) => commands::refine::run(&args),
         Command::Train(args) => commands::train::run(&args),

@@ -1,7 +1,5 @@
 use std::process::ExitCode;
 
-use clap::Parser;
-
 /// Mesa's Vulkan loader prints an error on every device creation when `XDG_RUNTIME_DIR` is
 /// unset (headless machines, containers). Nothing here uses the directory; give it a private one.
 fn quiet_mesa_runtime_dir() {
@@ -23,7 +21,7 @@ fn quiet_mesa_runtime_dir() {
 
 fn main() -> ExitCode {
     quiet_mesa_runtime_dir();
-    let cli = softpose_cli::Cli::parse();
+    let cli = softpose_cli::Cli::parse_args();
     let code = match softpose_cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -588,10 +588,26 @@ impl SceneConfig {
                 p.angular_damping
             )));
         }
-        if p.solver_iterations == 0 {
-            return Err(Error::Config(
-                "physics.solver_iterations must be >= 1".into(),
-            ));
+        if p.solver_iterations == 0 || p.solver_iterations > 100 {
+            return Err(Error::Config(format!(
+                "physics.solver_iterations must be in 1..=100 (default 4), got {}",
+                p.solver_iterations
+            )));
+        }
+        // A can falls 1 cm in 45 ms: longer steps let contacts miss and a floating can count as
+        // settled.
+        if p.dt > 0.02 {
+            return Err(Error::Config(format!(
+                "physics.dt must be at most 0.02 s (default 1/240), got {}",
+                p.dt
+            )));
+        }
+        if p.duration > 60.0 || p.duration / p.dt > 100_000.0 {
+            return Err(Error::Config(format!(
+                "physics.duration must be at most 60 s and 100,000 steps of physics.dt \
+                 (default 1 s), got {} s at dt {}",
+                p.duration, p.dt
+            )));
         }
         let c = &self.camera;
         finite("camera.position", &c.position)?;

@@ -217,36 +217,178 @@ impl BopCamera {
     }
 }
 
-/// Creates `dir` for a command's output; an existing folder that holds anything is refused
-/// unless `overwrite`, so results are never replaced silently.
-pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<()> {
-    if dir.exists() {
-        let non_empty = std::fs::read_dir(dir)
-            .map_err(|source| Error::Read {
-                path: dir.to_owned(),
-                source,
-            })?
-            .next()
-            .is_some();
-        if non_empty && !overwrite {
+/// A command's output folder, held for the command's lifetime: it carries a lock file that a
+/// second run writing to the same folder finds (and refuses), removed when this is dropped.
+#[derive(Debug)]
+pub struct OutputDir {
+    path: PathBuf,
+    lock: PathBuf,
+}
+
+impl OutputDir {
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for OutputDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.lock);
+    }
+}
+
+/// Held while a command writes the folder; holds the writer's process id.
+pub const LOCK_FILE: &str = ".softpose-lock";
+/// Left in every folder softpose wrote, so `--force` knows what it may delete.
+pub const MARKER_FILE: &str = ".softpose";
+
+/// What `--force` deletes in a folder without [`MARKER_FILE`] (one written by an older
+/// softpose): the folders and file kinds softpose writes. Anything else stops it.
+fn written_by_softpose(entry: &std::fs::DirEntry) -> bool {
+    let name = entry.file_name();
+    let name = name.to_string_lossy();
+    let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+    if is_dir {
+        return matches!(name.as_ref(), "rgb" | "mask" | "mask_visib" | "depth");
+    }
+    let ext = Path::new(name.as_ref())
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase());
+    matches!(
+        ext.as_deref(),
+        Some("png" | "jpg" | "json" | "jsonl" | "csv" | "svg" | "bpk" | "txt" | "tmp")
+    )
+}
+
+fn pid_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new("/proc").join(pid.to_string()).exists()
+    } else {
+        true
+    }
+}
+
+/// Takes `dir/.softpose-lock` (a lock left by a process that no longer runs is taken over).
+fn take_lock(dir: &Path) -> Result<PathBuf> {
+    use std::io::Write as _;
+    let lock = dir.join(LOCK_FILE);
+    for _ in 0..2 {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&lock)
+        {
+            Ok(mut f) => {
+                write!(f, "{}", std::process::id()).map_err(write_err(&lock))?;
+                return Ok(lock);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                let holder = std::fs::read_to_string(&lock)
+                    .ok()
+                    .and_then(|t| t.trim().parse::<u32>().ok());
+                match holder {
+                    Some(pid) if pid_alive(pid) => {
+                        return Err(Error::Other(format!(
+                            "another softpose run (process {pid}) is writing to {}; wait for it \
+                             to end or choose another folder (if no such run exists, delete {})",
+                            dir.display(),
+                            lock.display()
+                        )));
+                    }
+                    _ => {
+                        let _ = std::fs::remove_file(&lock);
+                    }
+                }
+            }
+            Err(e) => return Err(write_err(&lock)(e)),
+        }
+    }
+    Err(Error::Other(format!(
+        "cannot take the lock {}; delete it if no softpose run writes there",
+        lock.display()
+    )))
+}
+
+/// Creates `dir` for a command's output and locks it (see [`OutputDir`]). An existing folder
+/// that holds anything is refused unless `overwrite`, so results are never replaced silently;
+/// with `overwrite` its contents are deleted first, so nothing stale stays beside the new
+/// files, but only when softpose wrote them (see [`MARKER_FILE`]).
+pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<OutputDir> {
+    if let Ok(m) = std::fs::metadata(dir)
+        && !m.is_dir()
+    {
+        return Err(Error::Other(format!(
+            "output {} exists and is not a folder; choose a folder path",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(write_err(dir))?;
+    let lock = take_lock(dir)?;
+    let guard = OutputDir {
+        path: dir.to_owned(),
+        lock,
+    };
+    let read = |dir: &Path| -> Result<Vec<std::fs::DirEntry>> {
+        let entries = std::fs::read_dir(dir).map_err(|source| Error::Read {
+            path: dir.to_owned(),
+            source,
+        })?;
+        Ok(entries
+            .filter_map(|e| e.ok())
+            .filter(|e| {
+                let n = e.file_name();
+                n != LOCK_FILE && n != MARKER_FILE
+            })
+            .collect())
+    };
+    let entries = read(dir)?;
+    if !entries.is_empty() {
+        if !overwrite {
             return Err(Error::Other(format!(
                 "output folder {} is not empty; choose a new folder or pass --force to \
                  overwrite it",
                 dir.display()
             )));
         }
+        let marked = dir.join(MARKER_FILE).exists();
+        if !marked && let Some(e) = entries.iter().find(|e| !written_by_softpose(e)) {
+            return Err(Error::Other(format!(
+                "--force would delete {}, which softpose did not write; move it away or choose \
+                 another folder",
+                e.path().display()
+            )));
+        }
+        for e in entries {
+            let p = e.path();
+            let r = if e.file_type().is_ok_and(|t| t.is_dir()) {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+            r.map_err(write_err(&p))?;
+        }
     }
-    std::fs::create_dir_all(dir).map_err(write_err(dir))
+    let marker = dir.join(MARKER_FILE);
+    std::fs::write(&marker, "written by softpose\n").map_err(write_err(&marker))?;
+    Ok(guard)
 }
 
-/// Writes one dataset folder (one shard).
+/// Writes one dataset folder (one shard). Each image is written, then its label appended to
+/// `labels.jsonl` at once, so an interrupted run keeps every finished scene and
+/// [`DatasetWriter::resume`] continues it; the BOP files are rewritten every
+/// [`BOP_FLUSH_EVERY`] scenes and at the end.
 pub struct DatasetWriter {
     dir: PathBuf,
     camera: Camera,
     labels: Vec<Label>,
     gt: BTreeMap<u64, Vec<BopGt>>,
     cams: BTreeMap<u64, BopCamera>,
+    label_file: std::fs::File,
+    _out: OutputDir,
 }
+
+/// Scenes between rewrites of `scene_gt.json` and `scene_camera.json` while generating.
+pub const BOP_FLUSH_EVERY: usize = 100;
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, flushed and synced
 /// before it is renamed over `path`: a reader never sees a partial file, and every failure
@@ -296,21 +438,106 @@ fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 impl DatasetWriter {
     /// Creates `dir` (which must be absent or empty unless `overwrite`) and writes `dataset.json`.
     pub fn create(dir: &Path, meta: &Meta, camera: &Camera, overwrite: bool) -> Result<Self> {
-        prepare_output_dir(dir, overwrite)?;
+        let out = prepare_output_dir(dir, overwrite)?;
         let rgb = dir.join("rgb");
         std::fs::create_dir_all(&rgb).map_err(write_err(&rgb))?;
-        let meta_path = dir.join(META_FILE);
         let text = serde_json::to_string_pretty(meta).expect("metadata serialises");
-        std::fs::write(&meta_path, text).map_err(write_err(&meta_path))?;
+        write_atomic(&dir.join(META_FILE), text.as_bytes())?;
         let c = &meta.config.camera;
         crate::CameraFile::from_camera(camera, c.near, c.far).save(&dir.join(CAMERA_FILE))?;
+        let labels_path = dir.join(LABELS_FILE);
+        let label_file = std::fs::File::create(&labels_path).map_err(write_err(&labels_path))?;
         Ok(DatasetWriter {
             dir: dir.to_owned(),
             camera: *camera,
             labels: vec![],
             gt: BTreeMap::new(),
             cams: BTreeMap::new(),
+            label_file,
+            _out: out,
         })
+    }
+
+    /// Continues an interrupted run in `dir`, which must have been started with the same
+    /// `meta` (seed, count, shard, configuration). Returns the writer and the indices already
+    /// written (labelled and with their image), which the caller passes to
+    /// [`DatasetWriter::add_written`]; a label line cut short by the interruption is dropped
+    /// and its scene made again.
+    pub fn resume(dir: &Path, meta: &Meta, camera: &Camera) -> Result<(Self, Vec<u64>)> {
+        if !dir.join(META_FILE).exists() {
+            return Err(Error::Other(format!(
+                "{} holds no {META_FILE}: nothing to resume; run without --resume",
+                dir.display()
+            )));
+        }
+        let lock = take_lock(dir)?;
+        let out = OutputDir {
+            path: dir.to_owned(),
+            lock,
+        };
+        let old = read_meta(dir)?;
+        let same = |m: &Meta| {
+            let mut v = serde_json::to_value(m).expect("metadata serialises");
+            v.as_object_mut().map(|o| o.remove("generator"));
+            v
+        };
+        if same(&old) != same(meta) {
+            return Err(Error::Other(format!(
+                "{} was started with other settings (seed {}, count {}, shard {:?}, or another \
+                 configuration); resume with the same command, or use --force to start over",
+                dir.display(),
+                old.seed,
+                old.count,
+                old.shard
+            )));
+        }
+        let labels_path = dir.join(LABELS_FILE);
+        let text = std::fs::read_to_string(&labels_path).unwrap_or_default();
+        // Kept as written (a parsed and printed pose may differ in the last digit).
+        let mut kept: BTreeMap<u64, &str> = BTreeMap::new();
+        for line in text.lines() {
+            if let Ok(l) = serde_json::from_str::<Label>(line)
+                && dir.join(&l.image).is_file()
+            {
+                kept.entry(l.index).or_insert(line);
+            }
+        }
+        let mut body = String::new();
+        for line in kept.values() {
+            body.push_str(line);
+            body.push('\n');
+        }
+        write_atomic(&labels_path, body.as_bytes())?;
+        let label_file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&labels_path)
+            .map_err(write_err(&labels_path))?;
+        Ok((
+            DatasetWriter {
+                dir: dir.to_owned(),
+                camera: *camera,
+                labels: vec![],
+                gt: BTreeMap::new(),
+                cams: BTreeMap::new(),
+                label_file,
+                _out: out,
+            },
+            kept.into_keys().collect(),
+        ))
+    }
+
+    /// Records scene `index` that an interrupted run already wrote (see
+    /// [`DatasetWriter::resume`]): its label and BOP entries, made again from the scene itself so
+    /// the finished files equal an uninterrupted run's.
+    pub fn add_written(&mut self, index: u64, pose: Pose, spawn: Pose) {
+        self.labels.push(Label {
+            index,
+            image: Self::image_name(index),
+            pose,
+            spawn,
+        });
+        self.gt.insert(index, vec![BopGt::new(&self.camera, &pose)]);
+        self.cams.insert(index, BopCamera::new(&self.camera));
     }
 
     pub fn image_name(index: u64) -> String {
@@ -321,22 +548,44 @@ impl DatasetWriter {
         img.save_png(&self.dir.join(BACKGROUND_FILE))
     }
 
-    /// Writes the image now; labels are flushed by [`DatasetWriter::finish`].
+    /// Writes the image, then appends its label to `labels.jsonl`.
     pub fn add(&mut self, index: u64, image: &RgbaImage, pose: Pose, spawn: Pose) -> Result<()> {
+        use std::io::Write as _;
         let name = Self::image_name(index);
         image.save_png(&self.dir.join(&name))?;
-        self.labels.push(Label {
+        let label = Label {
             index,
             image: name,
             pose,
             spawn,
-        });
+        };
+        let mut line = serde_json::to_string(&label).expect("label serialises");
+        line.push('\n');
+        let labels_path = self.dir.join(LABELS_FILE);
+        self.label_file
+            .write_all(line.as_bytes())
+            .and_then(|_| self.label_file.flush())
+            .map_err(write_err(&labels_path))?;
+        self.labels.push(label);
         self.gt.insert(index, vec![BopGt::new(&self.camera, &pose)]);
         self.cams.insert(index, BopCamera::new(&self.camera));
+        if self.labels.len().is_multiple_of(BOP_FLUSH_EVERY) {
+            self.write_bop()?;
+        }
         Ok(())
     }
 
-    /// Writes `labels.jsonl`, `scene_gt.json` and `scene_camera.json`.
+    fn write_bop(&self) -> Result<()> {
+        // BOP keys are image ids; integer map keys serialise as strings, in numeric order.
+        write_atomic(&self.dir.join(SCENE_GT_FILE), bop_json(&self.gt).as_bytes())?;
+        write_atomic(
+            &self.dir.join(SCENE_CAMERA_FILE),
+            bop_json(&self.cams).as_bytes(),
+        )
+    }
+
+    /// Rewrites `labels.jsonl` in index order and writes `scene_gt.json` and
+    /// `scene_camera.json`.
     pub fn finish(mut self) -> Result<PathBuf> {
         self.labels.sort_by_key(|l| l.index);
         let mut lines = String::new();
@@ -344,15 +593,9 @@ impl DatasetWriter {
             lines.push_str(&serde_json::to_string(l).expect("label serialises"));
             lines.push('\n');
         }
-        let write = |name: &str, text: String| {
-            let p = self.dir.join(name);
-            std::fs::write(&p, text).map_err(write_err(&p))
-        };
-        write(LABELS_FILE, lines)?;
-        // BOP keys are image ids; integer map keys serialise as strings, in numeric order.
-        write(SCENE_GT_FILE, bop_json(&self.gt))?;
-        write(SCENE_CAMERA_FILE, bop_json(&self.cams))?;
-        Ok(self.dir)
+        write_atomic(&self.dir.join(LABELS_FILE), lines.as_bytes())?;
+        self.write_bop()?;
+        Ok(self.dir.clone())
     }
 }
 

@@ -4,6 +4,7 @@
 pub mod appearance;
 pub mod candidates;
 pub mod compare;
+pub mod detection;
 pub mod experiment;
 pub mod plot;
 pub mod refine;

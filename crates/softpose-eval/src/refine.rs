@@ -154,12 +154,33 @@ pub struct RefineSettings {
     pub coordinates: Coordinates,
 }
 
+/// Most warm-up plus steps per chain: a chain keeps every state, and at the renders per second
+/// of a CPU machine a million iterations already take days.
+pub const MAX_ITERATIONS: usize = 1_000_000;
+/// Most chains per refinement (every round renders all of them in one batch).
+pub const MAX_CHAINS: usize = 256;
+/// Most leapfrog steps per HMC iteration.
+pub const MAX_LEAPFROG: usize = 1_000;
+
 impl RefineSettings {
     pub fn validate(&self) -> Result<()> {
         if self.steps == 0 || self.chains == 0 || self.leapfrog == 0 {
             return Err(Error::Other(
                 "steps, chains and leapfrog must be at least 1".into(),
             ));
+        }
+        if self.steps.saturating_add(self.warmup) > MAX_ITERATIONS {
+            return Err(Error::Other(format!(
+                "warm-up plus steps is {}, more than the {MAX_ITERATIONS} a chain may run",
+                self.steps as u128 + self.warmup as u128
+            )));
+        }
+        if self.chains > MAX_CHAINS || self.leapfrog > MAX_LEAPFROG {
+            return Err(Error::Other(format!(
+                "{} chains and {} leapfrog steps: at most {MAX_CHAINS} chains and \
+                 {MAX_LEAPFROG} leapfrog steps",
+                self.chains, self.leapfrog
+            )));
         }
         if !(0.0..=1.0).contains(&self.jump) {
             return Err(Error::Other(format!(

@@ -43,12 +43,13 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         coordinates: a.trial.coordinates(),
         max_steps: 100_000,
     };
-    if !(cfg.tau.is_finite() && cfg.tau > 0.0) || cfg.leapfrog == 0 || cfg.trials == 0 {
-        anyhow::bail!("--tau must be positive, --leapfrog and --trials at least 1");
+    if cfg.trials == 0 {
+        anyhow::bail!("--trials must be at least 1");
     }
+    a.trial.settings(cfg.samplers[0], 1)?;
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
-    super::prepare_output(&a.out, a.force)?;
+    let _out = super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
     let bar = super::progress((cfg.trials * cfg.samplers.len()) as u64, "runs");
     let result = compare::run(&cfg, &mut bench, |r| {
@@ -70,7 +71,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         c.gradient_seconds * 1e3,
         c.gradient_cost
     );
-    println!("{table}");
+    say!("{table}");
     std::fs::write(a.out.join("summary.md"), &table)?;
     compare::write_csv(&a.out.join("traces.csv"), &result.rows)?;
     std::fs::write(
@@ -80,7 +81,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         )?,
     )?;
     compare::plot(&a.out.join("convergence.png"), &cfg, &result.rows)?;
-    println!(
+    say!(
         "wrote {0}/summary.md, traces.csv, runs.json and convergence.png",
         a.out.display()
     );

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use serde_json::json;
 use softpose_core::RgbaImage;
 use softpose_core::metrics::PoseErrors;
-use softpose_eval::{RefineSettings, SamplerKind, Workbench};
+use softpose_eval::{SamplerKind, Workbench};
 use softpose_render::Gpu;
 
 use crate::{Context, SceneArgs};
@@ -38,20 +38,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let sampler = SamplerKind::parse(&a.sampler)?;
     let init = a.trial.init()?;
-    let settings = RefineSettings {
-        sampler,
-        warmup: a.trial.warmup,
-        steps: a.steps,
-        chains: a.trial.chains,
-        tau: a.trial.tau(),
-        leapfrog: a.trial.leapfrog,
-        jump: a.trial.jump,
-        coordinates: a.trial.coordinates(),
-    };
-    settings.validate()?;
+    let settings = a.trial.settings(sampler, a.steps)?;
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
-    super::prepare_output(&a.out, a.force)?;
+    let _out = super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
     let softpose_eval::workbench::Trial {
         truth,
@@ -62,10 +52,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         chain_observation,
         ..
     } = bench.trial(a.trial.seed, 0, init, a.trial.chains)?;
-    println!("scene 0 of seed {}", a.trial.seed);
-    println!("true pose      [x,y,z,qw,qx,qy,qz]: {truth}");
-    println!("network pose   {network}");
-    println!("start ({}) {start}", a.trial.init);
+    say!("scene 0 of seed {}", a.trial.seed);
+    say!("true pose      [x,y,z,qw,qx,qy,qz]: {truth}");
+    say!("network pose   {network}");
+    say!("start ({}) {start}", a.trial.init);
     let r = bench.refine(
         &chain_observation,
         &starts,
@@ -73,16 +63,16 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         a.trial.seed,
         &mut |_| false,
     )?;
-    println!("refined pose   {}", r.answer);
+    say!("refined pose   {}", r.answer);
     let (en, es, er) = (
         PoseErrors::between(&network, &truth),
         PoseErrors::between(&start, &truth),
         PoseErrors::between(&r.answer, &truth),
     );
-    println!("{}", line("network", &en));
-    println!("{}", line("start", &es));
-    println!("{}", line("refined", &er));
-    println!(
+    say!("{}", line("network", &en));
+    say!("{}", line("start", &es));
+    say!("{}", line("refined", &er));
+    say!(
         "{} x ({} warm-up + {} steps): meanL1 {:.3} -> {:.3}, acceptance {:.2}, {} renders in {:.1} s",
         sampler.name(),
         a.trial.warmup,
@@ -105,7 +95,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         a.out.join("result.json"),
         serde_json::to_string_pretty(&record)?,
     )?;
-    println!(
+    say!(
         "wrote {}/observed.png, panel.png (observed | start | refined), result.json in {:.1} s",
         a.out.display(),
         t0.elapsed().as_secs_f64()

@@ -322,7 +322,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if args.position_only {
         pose = with_random_yaw(&pose, &mut rng::seeded(args.seed, 0x6573_7469))?;
     }
-    println!("{pose}");
+    say!("{pose}");
     if let Some(t) = truth {
         eprintln!(
             "error: {}",

@@ -43,9 +43,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         init: a.trial.init()?,
         coordinates: a.trial.coordinates(),
     };
+    a.trial.settings(cfg.samplers[0], a.steps)?;
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
-    super::prepare_output(&a.out, a.force)?;
+    let _out = super::prepare_output(&a.out, a.force)?;
     let mut bench = Workbench::new(&ctx.config, &ctx.mesh, Arc::new(Gpu::new()?), estimator)?;
     let bar = super::progress((cfg.trials * cfg.samplers.len()) as u64, "trials");
     let mut figure_rows: Vec<TrialImages> = vec![];
@@ -76,7 +77,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let summaries = experiment::summarise(&records);
     let table = experiment::table(&summaries);
-    println!("{table}");
+    say!("{table}");
     std::fs::write(a.out.join("table.md"), &table)?;
     let json = serde_json::json!({ "config": cfg, "summary": summaries, "trials": records });
     std::fs::write(
@@ -92,7 +93,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             csv,
         )?;
     }
-    println!(
+    say!(
         "wrote {0}/table.md, {0}/trials.json, BOP results softpose-SAMPLER_synthetic-test.csv and {0}/figure.png (observed | start | refined, {1}, first {2} trials)",
         a.out.display(),
         cfg.samplers[0].name(),

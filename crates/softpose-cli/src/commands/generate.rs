@@ -1,4 +1,4 @@
-use std::path::Path;
+use std::path::PathBuf;
 
 use softpose_core::dataset::{CameraRecord, DatasetWriter, FORMAT, Meta, Shard, VERSION};
 
@@ -9,24 +9,43 @@ use crate::{Context, SceneArgs};
 /// Stream of the randomised looks: scene i of seed s draws from `seeded(s ^ RANDOMIZE_STREAM, i)`.
 const RANDOMIZE_STREAM: u64 = 0x5241_4e44_4f4d_0000;
 
-pub fn run(
-    args: &SceneArgs,
-    count: u64,
-    seed: u64,
-    out: &Path,
-    shard: Option<&str>,
-    force: bool,
-    randomize: bool,
-) -> anyhow::Result<()> {
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[arg(long)]
+    pub count: u64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write only part I of N of the dataset (I counts from 0), e.g. --shard 0/4.
+    #[arg(long, value_name = "I/N", allow_hyphen_values = true)]
+    pub shard: Option<String>,
+    /// Overwrite a non-empty output folder (deleting what an earlier run wrote there).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
+    /// Continue an interrupted run in --out: the scenes already written are kept, the rest
+    /// made (same seed, count, shard and configuration as the first run).
+    #[arg(long)]
+    pub resume: bool,
+    /// Domain randomisation: every scene with its own lights, bin colours, object colour,
+    /// camera jitter, noise, blur and JPEG (ranges in the config's `[randomize]`).
+    #[arg(long)]
+    pub randomize: bool,
+    #[command(flatten)]
+    pub scene: SceneArgs,
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    let (count, seed, out) = (a.count, a.seed, &a.out);
     if count == 0 {
         anyhow::bail!("--count must be at least 1");
     }
-    let shard = match shard {
+    let shard = match &a.shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::WHOLE,
     };
-    let mut ctx = Context::new(args)?;
-    if randomize {
+    let mut ctx = Context::new(&a.scene)?;
+    if a.randomize {
         ctx.config.randomize.enabled = true;
     }
     let mut renderer = ctx.hard_renderer()?;
@@ -41,12 +60,32 @@ pub fn run(
         camera: CameraRecord::new(&camera),
         generator: format!("softpose {}", env!("CARGO_PKG_VERSION")),
     };
-    let mut writer = DatasetWriter::create(out, &meta, &camera, force)?;
+    let (mut writer, done) = if a.resume {
+        DatasetWriter::resume(out, &meta, &camera)?
+    } else {
+        (DatasetWriter::create(out, &meta, &camera, a.force)?, vec![])
+    };
     writer.write_background(&renderer.render(None)?)?;
     let range = shard.range(count);
-    let bar = super::progress(range.end - range.start, "generate");
+    for &index in &done {
+        let scene = ctx.physics.generate(seed, index)?;
+        writer.add_written(index, scene.settled.pose, scene.spawn);
+    }
+    let todo: Vec<u64> = range
+        .clone()
+        .filter(|i| done.binary_search(i).is_err())
+        .collect();
+    if a.resume {
+        eprintln!(
+            "resuming: {} of {} scenes already written, {} to make",
+            done.len(),
+            range.end - range.start,
+            todo.len()
+        );
+    }
+    let bar = super::progress(todo.len() as u64, "generate");
     let randomize = &ctx.config.randomize;
-    for index in range.clone() {
+    for index in todo {
         let scene = ctx.physics.generate(seed, index)?;
         let img = if randomize.enabled {
             let mut r = rng::seeded(seed ^ RANDOMIZE_STREAM, index);
@@ -74,7 +113,7 @@ pub fn run(
     }
     bar.finish_and_clear();
     let dir = writer.finish()?;
-    println!(
+    say!(
         "wrote scenes {}..{} of {count} (seed {seed}) to {}",
         range.start,
         range.end,

@@ -22,7 +22,11 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
 }
 
 /// Creates `out` unless it holds files and `force` is not set.
-pub fn prepare_output(out: &std::path::Path, force: bool) -> anyhow::Result<()> {
+/// The command's output folder, locked until the returned guard is dropped.
+pub fn prepare_output(
+    out: &std::path::Path,
+    force: bool,
+) -> anyhow::Result<softpose_core::dataset::OutputDir> {
     Ok(softpose_core::dataset::prepare_output_dir(out, force)?)
 }
 
@@ -59,8 +63,8 @@ pub struct TrialArgs {
     /// Network checkpoint (NAME.json beside NAME.bpk; default: the one shipped in assets/posenet).
     #[arg(long)]
     pub checkpoint: Option<std::path::PathBuf>,
-    /// What the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at the start's roll:
-    /// the write-up's) or full (translation and a rotation tangent: 6-DoF, for --poses full).
+    /// What the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at roll 0: the
+    /// write-up's, for --roll fixed) or full (translation and a rotation tangent: 6-DoF, for --poses full).
     #[arg(long, value_enum, default_value_t = crate::CoordinateKind::Lying)]
     pub coordinates: crate::CoordinateKind,
 }
@@ -77,5 +81,28 @@ impl TrialArgs {
 
     pub fn init(&self) -> anyhow::Result<softpose_eval::InitMode> {
         Ok(softpose_eval::InitMode::parse(&self.init)?)
+    }
+
+    /// The refinement settings these flags give with `steps`, validated before anything is
+    /// written.
+    pub fn settings(
+        &self,
+        sampler: softpose_eval::SamplerKind,
+        steps: usize,
+    ) -> anyhow::Result<softpose_eval::RefineSettings> {
+        let s = softpose_eval::RefineSettings {
+            sampler,
+            warmup: self.warmup,
+            steps,
+            chains: self.chains,
+            tau: self.tau(),
+            leapfrog: self.leapfrog,
+            jump: self.jump,
+            coordinates: self.coordinates(),
+        };
+        use anyhow::Context as _;
+        s.validate()
+            .context("check --steps, --warmup, --chains, --leapfrog, --tau and --jump")?;
+        Ok(s)
     }
 }

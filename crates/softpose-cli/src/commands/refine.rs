@@ -64,6 +64,11 @@ pub struct Args {
     pub bop_ids: String,
     #[arg(long, default_value = "softpose-refine")]
     pub out: PathBuf,
+    /// The answer counts as the object found when its render explains at least this share of
+    /// the image's meanL1 difference from the empty scene; otherwise refine reports that no
+    /// object was found, exits 1 and writes no BOP line.
+    #[arg(long, default_value_t = softpose_eval::detection::DEFAULT_MIN_EXPLAINED)]
+    pub min_explained: f64,
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     pub force: bool,
@@ -87,23 +92,32 @@ fn parse_bop_ids(s: &str) -> anyhow::Result<(u64, u64, u32)> {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
-    if a.steps == 0 {
-        anyhow::bail!("--steps must be at least 1");
-    }
-    if a.chains == 0 {
-        anyhow::bail!("--chains must be at least 1");
-    }
     let tau = a
         .tau
         .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates.into()));
-    if !(tau.is_finite() && tau > 0.0) {
-        anyhow::bail!("--tau must be a positive number, got {tau}");
-    }
-    if !(0.0..=1.0).contains(&a.jump) {
-        anyhow::bail!("--jump must be a probability in [0, 1], got {}", a.jump);
-    }
-    if a.leapfrog == 0 {
-        anyhow::bail!("--leapfrog must be at least 1");
+    let coords: Coordinates = a.coordinates.into();
+    let settings = softpose_eval::RefineSettings {
+        sampler: match a.sampler {
+            SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
+            SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
+            SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
+        },
+        warmup: a.warmup,
+        steps: a.steps,
+        chains: a.chains,
+        tau,
+        leapfrog: a.leapfrog,
+        jump: a.jump,
+        coordinates: coords,
+    };
+    settings
+        .validate()
+        .context("check --steps, --warmup, --chains, --leapfrog, --tau and --jump")?;
+    if !(0.0..1.0).contains(&a.min_explained) {
+        anyhow::bail!(
+            "--min-explained must be a share in [0, 1), got {}",
+            a.min_explained
+        );
     }
     if a.render == RenderKind::Hard && a.sampler != SamplerKind::Mh {
         anyhow::bail!(
@@ -117,7 +131,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let background = a.obs.background(&ctx)?;
     let candidates =
         super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
-    super::prepare_output(&a.out, a.force)?;
+    let _out = super::prepare_output(&a.out, a.force)?;
     let mut soft = ctx.soft_renderer(&background)?;
     let settings_search = SearchSettings::default();
     let mut coarse = coarse_renderer(&soft, &settings_search)?;
@@ -149,6 +163,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
 
     let mut hard = ctx.hard_renderer()?;
+    // The empty scene against what the chains score, at the same size (see `detection`).
+    let mut empty_mean_l1 = match a.render {
+        RenderKind::Soft => {
+            let m = soft.model();
+            m.background
+                .mean_l1(&m.fit_observation(&found.corrected)?)?
+        }
+        RenderKind::Hard => background.mean_l1(&observed)?,
+    };
     let likelihood = match a.render {
         RenderKind::Soft => Likelihood::Soft(soft),
         RenderKind::Hard => Likelihood::Hard {
@@ -156,23 +179,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             observed: observed.clone(),
         },
     };
-    let coords: Coordinates = a.coordinates.into();
     let mut target = PoseTarget::new(ctx.physics.clone(), likelihood, tau, coords, init)?;
 
-    let settings = softpose_eval::RefineSettings {
-        sampler: match a.sampler {
-            SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
-            SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
-            SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
-        },
-        warmup: a.warmup,
-        steps: a.steps,
-        chains: a.chains,
-        tau,
-        leapfrog: a.leapfrog,
-        jump: a.jump,
-        coordinates: coords,
-    };
     // All chains advance together: each round's proposals are settled, then rendered in one
     // batch; in lying mode they start spread evenly in yaw.
     let mut refined =
@@ -196,6 +204,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         let mut cfg = ctx.config.clone();
         (cfg.soft.width, cfg.soft.height) = (fw, fh);
         let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
+        empty_mean_l1 = {
+            let m = fine.model();
+            m.background
+                .mean_l1(&m.fit_observation(&found.corrected)?)?
+        };
         let l = found.light;
         fine.set_lighting(l.ambient, l.directional, l.direction)?;
         fine.set_observation(&found.corrected)?;
@@ -215,7 +228,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             a.seed ^ 0x504f,
             &mut |_| false,
         )?;
-        println!(
+        say!(
             "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
             a.chains,
             polish.warmup,
@@ -229,6 +242,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         refined.seconds += fine_run.seconds;
     }
     let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
+    let detection = softpose_eval::detection::Detection::new(
+        refined.answer_mean_l1,
+        empty_mean_l1,
+        a.min_explained,
+    );
     let names: &[&str] = match a.coordinates {
         CoordinateKind::Lying => &["x", "y", "yaw", "roll"],
         CoordinateKind::Planar => &["x", "y", "yaw"],
@@ -241,17 +259,22 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .collect();
     let stats = refined.stats;
 
-    println!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
-    println!(
+    say!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
+    say!(
         "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
-        refined.answer_mean_l1, refined.start_mean_l1, tau
+        refined.answer_mean_l1,
+        refined.start_mean_l1,
+        tau
     );
-    println!(
+    say!(
         "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
-        a.sampler, a.chains, a.warmup, a.steps
+        a.sampler,
+        a.chains,
+        a.warmup,
+        a.steps
     );
     for (c, ch) in chains.iter().enumerate() {
-        println!(
+        say!(
             "  chain {c}: acceptance {:.2}, divergences {}, step size {}",
             ch.acceptance_rate(),
             ch.divergences(),
@@ -260,9 +283,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     for i in 0..names.len() {
         let r = rhat[i].map_or("-".into(), |r| format!("{r:.3}"));
-        println!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
+        say!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
     }
-    println!(
+    say!(
         "  {} settles, {} renders ({} cached), {} left the bin; {:.1} s, {:.1} renders/s",
         stats.settles,
         stats.renders,
@@ -291,6 +314,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         },
         "start_settled": start.pose,
         "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
+        "detection": detection,
         "start_mean_l1": refined.start_mean_l1,
         "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },
         "stats": {
@@ -303,11 +327,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let mut report = report;
     if let Some(t) = &truth {
         let points = super::estimate::model_points(&ctx.mesh);
-        println!(
+        say!(
             "error of the start:  {}",
             super::estimate::errors_line(&start.pose, t, &points)
         );
-        println!(
+        say!(
             "error of the answer: {}",
             super::estimate::errors_line(&answer, t, &points)
         );
@@ -317,9 +341,26 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "answer": super::estimate::errors_json(&answer, t, &points),
         });
     }
-    let p = a.out.join("report.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&report)?)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
+    softpose_core::dataset::write_atomic(
+        &a.out.join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    let panel = RgbaImage::hstack(&[
+        &observed,
+        &hard.render(Some(&start.pose))?,
+        &hard.render(Some(&answer))?,
+    ]);
+    panel.save_png(&a.out.join("panel.png"))?;
+    if !detection.found {
+        anyhow::bail!(
+            "no object found: {reason}. Check that the image shows the object, that --background \
+             is this camera's empty scene and that --camera and --mesh-pose are right; \
+             --min-explained 0 accepts any answer ({out}/report.json and {out}/panel.png were \
+             written, no BOP line)",
+            reason = detection.reason(),
+            out = a.out.display()
+        );
+    }
     let camera = ctx.config.camera()?;
     let bop = BopResult {
         scene_id: bop_ids.0,
@@ -333,17 +374,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "softpose-{}_user-test.csv",
         format!("{:?}", a.sampler).to_lowercase()
     );
-    std::fs::write(
-        a.out.join(&csv_name),
-        format!("{BOP_RESULTS_HEADER}\n{}\n", bop.csv_line()),
+    softpose_core::dataset::write_atomic(
+        &a.out.join(&csv_name),
+        format!("{BOP_RESULTS_HEADER}\n{}\n", bop.csv_line()).as_bytes(),
     )?;
-    let panel = RgbaImage::hstack(&[
-        &observed,
-        &hard.render(Some(&start.pose))?,
-        &hard.render(Some(&answer))?,
-    ]);
-    panel.save_png(&a.out.join("panel.png"))?;
-    println!(
+    say!(
+        "found: the answer explains {:.0} % of the image's difference from the empty scene",
+        100.0 * detection.explained
+    );
+    say!(
         "wrote {0}/report.json, {0}/{csv_name} (BOP results) and {0}/panel.png (observed | start | answer)",
         a.out.display()
     );

@@ -10,7 +10,14 @@ pub fn run(
     settle: bool,
     soft: bool,
     out: &Path,
+    force: bool,
 ) -> anyhow::Result<()> {
+    if out.exists() && !force {
+        anyhow::bail!(
+            "{} exists; pass --force to replace it or choose another file",
+            out.display()
+        );
+    }
     let ctx = Context::new(args)?;
     let mut pose = pose.map(Pose::parse).transpose()?;
     if let (Some(p), true) = (pose, settle) {
@@ -29,8 +36,8 @@ pub fn run(
     };
     img.save_png(out)?;
     match pose {
-        Some(p) => println!("rendered pose {p} to {}", out.display()),
-        None => println!("rendered the empty bin to {}", out.display()),
+        Some(p) => say!("rendered pose {p} to {}", out.display()),
+        None => say!("rendered the empty bin to {}", out.display()),
     }
     Ok(())
 }
@@ -38,7 +45,7 @@ pub fn run(
 pub fn settle(args: &SceneArgs, pose: &str) -> anyhow::Result<()> {
     let ctx = Context::new(args)?;
     let s = ctx.physics.settle(&Pose::parse(pose)?)?;
-    println!("{}", s.pose);
+    say!("{}", s.pose);
     eprintln!(
         "settled in {} steps ({})",
         s.steps,

@@ -62,7 +62,7 @@ pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let (width, height) = parse_size(&args.size)?;
-    super::prepare_output(&args.out, args.force)?;
+    let _out = super::prepare_output(&args.out, args.force)?;
     let cfg = TrainConfig {
         epochs: args.epochs,
         batch: args.batch,
@@ -117,7 +117,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             if let Some(b) = bar.take() {
                 b.finish_and_clear();
             }
-            println!(
+            say!(
                 "epoch {:>2}: train loss {:.4}  val loss {:.4}  position {:.4} m  rotation {:.3} rad  yaw {:.3} rad (mod pi {:.3})  {:.0} s{}",
                 r.epoch,
                 r.train_loss,
@@ -131,7 +131,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             );
         }
     })?;
-    println!(
+    say!(
         "checkpoint {}; log {}",
         report.checkpoint.display(),
         report.log.display()

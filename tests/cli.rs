@@ -1477,7 +1477,7 @@ fn images_without_the_object_get_no_answer() {
     let found = d.join("found");
     let v = refine(&observed, &found);
     let text = ok(&argv(&v));
-    assert!(text.contains("found: the answer explains"), "{text}");
+    assert!(text.contains("found: over the"), "{text}");
     assert!(found.join("softpose-mh_user-test.csv").exists());
     let report = json(&found.join("report.json"));
     assert!(

@@ -204,6 +204,41 @@ pub fn score(cands: &mut [Candidate], soft: &mut SoftRenderer) -> Result<()> {
     Ok(())
 }
 
+/// Like [`score`], but each candidate's meanL1 is taken after fitting the object's appearance
+/// to it (see [`crate::appearance::fit`]), so a dim or low-contrast observation ranks the
+/// candidates by shape and label rather than by brightness. `observed` and `background` are at
+/// the renderer's size. Returns the fitted appearance of each candidate, in the new order.
+pub fn score_fitted(
+    cands: &mut [Candidate],
+    soft: &mut SoftRenderer,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+) -> Result<Vec<Appearance>> {
+    let idx: Vec<usize> = (0..cands.len())
+        .filter(|&i| cands[i].settled.is_some())
+        .collect();
+    let poses: Vec<Pose> = idx
+        .iter()
+        .map(|&i| cands[i].settled.expect("filtered"))
+        .collect();
+    let renders = soft.render(&poses)?;
+    let mut fitted = vec![Appearance::IDENTITY; cands.len()];
+    for c in cands.iter_mut() {
+        c.mean_l1 = f64::INFINITY;
+    }
+    for (i, r) in idx.into_iter().zip(&renders) {
+        let a = crate::appearance::fit(r, background, observed)?;
+        cands[i].mean_l1 = predicted_l1(r, background, observed, &a);
+        fitted[i] = a;
+    }
+    let mut order: Vec<usize> = (0..cands.len()).collect();
+    order.sort_by(|&a, &b| cands[a].mean_l1.total_cmp(&cands[b].mean_l1));
+    let sorted: Vec<Candidate> = order.iter().map(|&i| cands[i].clone()).collect();
+    let fitted = order.iter().map(|&i| fitted[i]).collect();
+    cands.clone_from_slice(&sorted);
+    Ok(fitted)
+}
+
 /// Up to `k` candidates, best first, no two in the same mode (see [`SearchSettings`]); when
 /// fewer distinct modes exist, the best is repeated to make `k`.
 pub fn distinct_best(cands: &[Candidate], k: usize, s: &SearchSettings) -> Result<Vec<Candidate>> {
@@ -397,12 +432,15 @@ pub fn search(
         c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
     }
     split(&mut timings.settle);
-    let is_coarse = coarse.is_some();
     let first: &mut SoftRenderer = match coarse {
         Some(c) => c,
         None => &mut *soft,
     };
-    score(&mut candidates, first)?;
+    let (obs_soft, bg_soft) = {
+        let m = first.model();
+        (m.fit_observation(observed)?, m.background.clone())
+    };
+    score_fitted(&mut candidates, first, &obs_soft, &bg_soft)?;
     split(&mut timings.score);
     let Some(best) = candidates[0].settled else {
         let why = physics
@@ -413,12 +451,8 @@ pub fn search(
             "no candidate start stays in the bin when settled{why}"
         )));
     };
-    // The light and appearance that explain the best candidate best.
-    let (obs_soft, bg_soft) = {
-        let m = first.model();
-        (m.fit_observation(observed)?, m.background.clone())
-    };
-    let mut chosen: Option<(f64, Light, Appearance)> = None;
+    // The light that explains the best candidate best, its appearance fitted under each.
+    let mut chosen: Option<(f64, Light)> = None;
     let hypotheses = if s.fit_light {
         light_hypotheses(physics.config())
     } else {
@@ -429,20 +463,16 @@ pub fn search(
         let render = first.render(&[best])?.remove(0);
         let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
         let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
-        if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-            chosen = Some((l1, h, a));
+        if chosen.as_ref().is_none_or(|(b, _)| l1 < *b) {
+            chosen = Some((l1, h));
         }
     }
-    let (_, light, appearance) = chosen.expect("at least one light");
+    let (_, light) = chosen.expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
+    // Every candidate again under that light (the best may change), each with its own fitted
+    // appearance; the chains' observation is corrected with the new best's.
+    let appearance = score_fitted(&mut candidates, first, &obs_soft, &bg_soft)?[0];
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
-    // With a coarse renderer every candidate is scored again, cheaply, against the corrected
-    // observation first: before the correction a dim or low-contrast image ranks the rolls
-    // poorly (measured on foreign image oblique/019: the truth's roll was not among the 8).
-    if is_coarse {
-        first.set_observation(&corrected)?;
-        score(&mut candidates, first)?;
-    }
     split(&mut timings.light);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;

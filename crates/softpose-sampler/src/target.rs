@@ -152,6 +152,11 @@ impl PoseTarget {
         self.renderer
     }
 
+    /// What the target scores with (for example to render its answer).
+    pub fn likelihood_mut(&mut self) -> &mut Likelihood {
+        &mut self.renderer
+    }
+
     /// The pre-settle pose of coordinates `u`.
     pub fn pose(&self, u: &[f64]) -> Result<Pose> {
         match self.coords {

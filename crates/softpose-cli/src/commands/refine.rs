@@ -5,6 +5,7 @@ use serde_json::json;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
 use softpose_eval::candidates::{SearchSettings, coarse_renderer, search};
+use softpose_eval::detection::Detection;
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
 use softpose_sampler::{Coordinates, Likelihood, PoseTarget};
 
@@ -64,9 +65,9 @@ pub struct Args {
     pub bop_ids: String,
     #[arg(long, default_value = "softpose-refine")]
     pub out: PathBuf,
-    /// The answer counts as the object found when its render explains at least this share of
-    /// the image's meanL1 difference from the empty scene; otherwise refine reports that no
-    /// object was found, exits 1 and writes no BOP line.
+    /// The answer counts as the object found when, over the pixels its render covers, it
+    /// explains at least this share of the image's difference from the empty scene; otherwise
+    /// refine reports that no object was found, exits 1 and writes no BOP line.
     #[arg(long, default_value_t = softpose_eval::detection::DEFAULT_MIN_EXPLAINED)]
     pub min_explained: f64,
     /// Overwrite a non-empty output folder.
@@ -74,6 +75,26 @@ pub struct Args {
     pub force: bool,
     #[command(flatten)]
     pub scene: SceneArgs,
+}
+
+/// Whether the soft render of `answer` explains `corrected` over its footprint (see
+/// `softpose_eval::detection`), at the renderer's size.
+fn soft_detection(
+    soft: &mut softpose_render::SoftRenderer,
+    answer: &Pose,
+    corrected: &RgbaImage,
+    min_explained: f64,
+) -> anyhow::Result<Detection> {
+    let render = soft.render(&[*answer])?.remove(0);
+    let footprint: Vec<bool> = render.data.chunks_exact(4).map(|p| p[3] >= 0.5).collect();
+    let m = soft.model();
+    Ok(Detection::new(
+        &render.to_rgba8(),
+        &footprint,
+        &m.background,
+        &m.fit_observation(corrected)?,
+        min_explained,
+    )?)
 }
 
 /// "scene_id,im_id,obj_id".
@@ -163,15 +184,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
 
     let mut hard = ctx.hard_renderer()?;
-    // The empty scene against what the chains score, at the same size (see `detection`).
-    let mut empty_mean_l1 = match a.render {
-        RenderKind::Soft => {
-            let m = soft.model();
-            m.background
-                .mean_l1(&m.fit_observation(&found.corrected)?)?
-        }
-        RenderKind::Hard => background.mean_l1(&observed)?,
-    };
     let likelihood = match a.render {
         RenderKind::Soft => Likelihood::Soft(soft),
         RenderKind::Hard => Likelihood::Hard {
@@ -185,6 +197,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     // batch; in lying mode they start spread evenly in yaw.
     let mut refined =
         softpose_eval::refine::refine(&mut target, &starts, &settings, a.seed, &mut |_| false)?;
+    let mut detection = None;
     let full = ctx.config.camera()?.intrinsics;
     // The camera's size divided by the smallest whole number that gives at most 320x240.
     let fine_size = (1..=64u32)
@@ -204,11 +217,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         let mut cfg = ctx.config.clone();
         (cfg.soft.width, cfg.soft.height) = (fw, fh);
         let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
-        empty_mean_l1 = {
-            let m = fine.model();
-            m.background
-                .mean_l1(&m.fit_observation(&found.corrected)?)?
-        };
         let l = found.light;
         fine.set_lighting(l.ambient, l.directional, l.direction)?;
         fine.set_observation(&found.corrected)?;
@@ -240,13 +248,28 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         refined.answer = fine_run.answer;
         refined.answer_mean_l1 = fine_run.answer_mean_l1;
         refined.seconds += fine_run.seconds;
+        if let Likelihood::Soft(fine) = fine_target.likelihood_mut() {
+            detection = Some(soft_detection(
+                fine,
+                &refined.answer,
+                &found.corrected,
+                a.min_explained,
+            )?);
+        }
     }
     let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
-    let detection = softpose_eval::detection::Detection::new(
-        refined.answer_mean_l1,
-        empty_mean_l1,
-        a.min_explained,
-    );
+    let detection = match (detection, target.likelihood_mut()) {
+        (Some(d), _) => d,
+        (None, Likelihood::Soft(soft)) => {
+            soft_detection(soft, &answer, &found.corrected, a.min_explained)?
+        }
+        (None, Likelihood::Hard { renderer, .. }) => {
+            let render = renderer.render(Some(&answer))?;
+            let empty = renderer.render(None)?;
+            let footprint = render.diff_mask(&empty, 0)?;
+            Detection::new(&render, &footprint, &background, &observed, a.min_explained)?
+        }
+    };
     let names: &[&str] = match a.coordinates {
         CoordinateKind::Lying => &["x", "y", "yaw", "roll"],
         CoordinateKind::Planar => &["x", "y", "yaw"],
@@ -379,7 +402,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         format!("{BOP_RESULTS_HEADER}\n{}\n", bop.csv_line()).as_bytes(),
     )?;
     say!(
-        "found: the answer explains {:.0} % of the image's difference from the empty scene",
+        "found: over the {} pixels the answer covers it explains {:.0} % of the image's \
+         difference from the empty scene",
+        detection.footprint,
         100.0 * detection.explained
     );
     say!(

@@ -1,6 +1,9 @@
 //! The start search and its nuisance fits, on a foreign image of the YCB can (tests/data/foreign,
-//! rendered by Drake) when ../shared/ycb is present, else on the default can's own render:
-//! the whole search (48 candidates, exposure, 15 lights, appearance, 8 rescored), and its parts.
+//! rendered by Drake) when ../shared/ycb is present, else on the default can's own render: the
+//! whole search with the shipped network's candidates too (48: both ends x 12 rolls from the
+//! silhouette and from the network; exposure; every candidate scored at the coarse size with its
+//! own appearance fit; 15 lights; rescored under the light; the best 8 at full soft size), the
+//! same at full size only (`coarse: 1`, the baseline), and its parts.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -10,7 +13,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use softpose_assets::{Mesh, default_can};
 use softpose_core::{CameraFile, RgbaImage, SceneConfig};
 use softpose_eval::appearance;
-use softpose_eval::candidates::{SearchSettings, coarse_renderer, propose, score, search};
+use softpose_eval::candidates::{
+    SearchSettings, coarse_renderer, propose, score, score_fitted, search,
+};
+use softpose_net::PoseEstimator;
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
 
@@ -54,17 +60,30 @@ fn starts(c: &mut Criterion) {
     let camera = cfg.camera().unwrap();
     let mut soft = SoftRenderer::new(gpu, &cfg, &mesh, &background).unwrap();
     let settings = SearchSettings::default();
+    let mut coarse = coarse_renderer(&soft, &settings).unwrap().unwrap();
+    let checkpoint =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/posenet/posenet.json");
+    let estimator = PoseEstimator::load(&checkpoint).unwrap();
     let (matched, _) = appearance::match_background(&observed, &background).unwrap();
-    let proposals = propose(&matched, Some(&background), &camera, &cfg, None, &settings);
+    let proposals = propose(
+        &matched,
+        Some(&background),
+        &camera,
+        &cfg,
+        Some(&estimator),
+        &settings,
+    );
+    let n = proposals.candidates.len();
     let mut group = c.benchmark_group(format!("starts/{name}"));
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(8))
         .warm_up_time(Duration::from_secs(1));
-    group.bench_function("search_24_candidates", |b| {
+    group.bench_function(format!("search_{n}_candidates"), |b| {
         b.iter(|| {
             search(
                 &mut soft,
+                Some(&mut coarse),
                 &physics,
                 &observed,
                 &background,
@@ -75,14 +94,34 @@ fn starts(c: &mut Criterion) {
             .unwrap()
         })
     });
+    let full_only = SearchSettings {
+        coarse: 1,
+        ..settings.clone()
+    };
+    group.bench_function(format!("search_{n}_candidates_full_size_only"), |b| {
+        b.iter(|| {
+            search(
+                &mut soft,
+                None,
+                &physics,
+                &observed,
+                &background,
+                proposals.candidates.clone(),
+                2,
+                &full_only,
+            )
+            .unwrap()
+        })
+    });
     let no_light = SearchSettings {
         fit_light: false,
         ..settings.clone()
     };
-    group.bench_function("search_24_candidates_config_light", |b| {
+    group.bench_function(format!("search_{n}_candidates_config_light"), |b| {
         b.iter(|| {
             search(
                 &mut soft,
+                Some(&mut coarse),
                 &physics,
                 &observed,
                 &background,
@@ -93,19 +132,49 @@ fn starts(c: &mut Criterion) {
             .unwrap()
         })
     });
+    group.bench_function("propose_silhouette_and_network", |b| {
+        b.iter(|| {
+            propose(
+                &matched,
+                Some(&background),
+                &camera,
+                &cfg,
+                Some(&estimator),
+                &settings,
+            )
+        })
+    });
     let mut settled = proposals.candidates.clone();
     for cand in settled.iter_mut() {
         cand.settled = physics.settle(&cand.pose).ok().map(|s| s.pose);
     }
+    let (obs_coarse, bg_coarse) = (
+        coarse.model().fit_observation(&matched).unwrap(),
+        coarse.model().background.clone(),
+    );
+    group.bench_function(format!("score_{n}_coarse_with_appearance_fits"), |b| {
+        b.iter(|| {
+            let mut cs = settled.clone();
+            score_fitted(&mut cs, &mut coarse, &obs_coarse, &bg_coarse).unwrap();
+            cs
+        })
+    });
     soft.set_observation(&matched).unwrap();
-    group.bench_function("score_24_settled", |b| {
+    group.bench_function(format!("score_{n}_full_soft_size"), |b| {
         b.iter(|| {
             let mut cs = settled.clone();
             score(&mut cs, &mut soft).unwrap();
             cs
         })
     });
-    group.bench_function("settle_24", |b| {
+    group.bench_function("score_8_full_soft_size", |b| {
+        b.iter(|| {
+            let mut cs = settled[..8].to_vec();
+            score(&mut cs, &mut soft).unwrap();
+            cs
+        })
+    });
+    group.bench_function(format!("settle_{n}"), |b| {
         b.iter(|| {
             proposals
                 .candidates
@@ -117,21 +186,13 @@ fn starts(c: &mut Criterion) {
     group.bench_function("match_background", |b| {
         b.iter(|| appearance::match_background(&observed, &background).unwrap())
     });
-    let best = {
-        let mut cs = settled.clone();
-        score(&mut cs, &mut soft).unwrap();
-        cs[0].settled.unwrap()
-    };
-    let render = soft.render(&[best]).unwrap().remove(0);
-    let (obs_soft, bg_soft) = (
-        soft.model().fit_observation(&matched).unwrap(),
-        soft.model().background.clone(),
-    );
-    group.bench_function("appearance_fit", |b| {
-        b.iter(|| appearance::fit(&render, &bg_soft, &obs_soft).unwrap())
+    let best = settled[0].settled.unwrap();
+    let render = coarse.render(&[best]).unwrap().remove(0);
+    group.bench_function("appearance_fit_coarse", |b| {
+        b.iter(|| appearance::fit(&render, &bg_coarse, &obs_coarse).unwrap())
     });
-    group.bench_function("render_one_light_hypothesis", |b| {
-        b.iter(|| soft.render(&[best]).unwrap())
+    group.bench_function("render_one_light_hypothesis_coarse", |b| {
+        b.iter(|| coarse.render(&[best]).unwrap())
     });
     group.finish();
 }

@@ -72,8 +72,11 @@ pub struct SearchSettings {
     /// `distinct_m` (default 0.02 m) and `distinct_rad` (default 0.5 rad) apart.
     pub distinct_m: f64,
     pub distinct_rad: f64,
-    /// Candidates scored again after the appearance fit (default 8).
+    /// Candidates scored again at full size after the appearance fit: the best `rescore` by
+    /// meanL1 against the corrected observation (default 8) and, when a coarse size is used, the
+    /// best `rescore_fitted` by meanL1 after fitting each one's own appearance (default 4).
     pub rescore: usize,
+    pub rescore_fitted: usize,
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
     pub fit_light: bool,
@@ -90,6 +93,7 @@ impl Default for SearchSettings {
             distinct_m: 0.02,
             distinct_rad: 0.5,
             rescore: 8,
+            rescore_fitted: 4,
             fit_light: true,
             coarse: 2,
         }
@@ -432,15 +436,12 @@ pub fn search(
         c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
     }
     split(&mut timings.settle);
+    let is_coarse = coarse.is_some();
     let first: &mut SoftRenderer = match coarse {
         Some(c) => c,
         None => &mut *soft,
     };
-    let (obs_soft, bg_soft) = {
-        let m = first.model();
-        (m.fit_observation(observed)?, m.background.clone())
-    };
-    score_fitted(&mut candidates, first, &obs_soft, &bg_soft)?;
+    score(&mut candidates, first)?;
     split(&mut timings.score);
     let Some(best) = candidates[0].settled else {
         let why = physics
@@ -451,8 +452,12 @@ pub fn search(
             "no candidate start stays in the bin when settled{why}"
         )));
     };
-    // The light that explains the best candidate best, its appearance fitted under each.
-    let mut chosen: Option<(f64, Light)> = None;
+    // The light and appearance that explain the best candidate best.
+    let (obs_soft, bg_soft) = {
+        let m = first.model();
+        (m.fit_observation(observed)?, m.background.clone())
+    };
+    let mut chosen: Option<(f64, Light, Appearance)> = None;
     let hypotheses = if s.fit_light {
         light_hypotheses(physics.config())
     } else {
@@ -463,26 +468,53 @@ pub fn search(
         let render = first.render(&[best])?.remove(0);
         let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
         let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
-        if chosen.as_ref().is_none_or(|(b, _)| l1 < *b) {
-            chosen = Some((l1, h));
+        if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+            chosen = Some((l1, h, a));
         }
     }
-    let (_, light) = chosen.expect("at least one light");
+    let (_, light, appearance) = chosen.expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
-    // Every candidate again under that light (the best may change), each with its own fitted
-    // appearance; the chains' observation is corrected with the new best's.
-    let appearance = score_fitted(&mut candidates, first, &obs_soft, &bg_soft)?[0];
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
+    // Every candidate again under that light, two ways: against the corrected observation (with
+    // a coarse renderer), and each with its own fitted appearance, which ranks the rolls of a dim
+    // or low-contrast image better (measured on foreign image oblique/019: the truth's roll was
+    // not among the plain ranking's 8) but flatters wrong rolls elsewhere (oblique/020 and 026).
+    // The best of both are scored at full size against the corrected observation.
+    if is_coarse {
+        first.set_observation(&corrected)?;
+        score(&mut candidates, first)?;
+    }
+    let mut fitted = candidates.clone();
+    if is_coarse && s.rescore_fitted > 0 {
+        score_fitted(&mut fitted, first, &obs_soft, &bg_soft)?;
+    }
+    let same = |a: &Candidate, b: &Candidate| {
+        a.source == b.source && a.flipped == b.flipped && a.roll == b.roll
+    };
+    let k = s.rescore.min(candidates.len());
+    let mut pool: Vec<Candidate> = candidates[..k].to_vec();
+    if is_coarse {
+        for c in fitted.iter().take(s.rescore_fitted) {
+            if !pool.iter().any(|p| same(p, c)) {
+                pool.push(c.clone());
+            }
+        }
+    }
     split(&mut timings.light);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
-    let k = s.rescore.min(candidates.len());
-    score(&mut candidates[..k], soft)?;
+    score(&mut pool, soft)?;
     split(&mut timings.rescore);
+    let rest: Vec<Candidate> = candidates
+        .into_iter()
+        .filter(|c| !pool.iter().any(|p| same(p, c)))
+        .collect();
+    let n = pool.len();
+    let candidates: Vec<Candidate> = pool.into_iter().chain(rest).collect();
     let starts = if candidates.len() == 1 {
         candidates.clone()
     } else {
-        distinct_best(&candidates[..k], chains, s)?
+        distinct_best(&candidates[..n], chains, s)?
     };
     Ok(Found {
         starts,

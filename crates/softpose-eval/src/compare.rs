@@ -210,11 +210,12 @@ pub fn run(
             }
             // ESS of yaw per chain, summed: the chains start in different basins on purpose, so
             // a pooled (R-hat style) estimate would measure that instead of mixing.
+            let yaw_index = yaw_coordinate(cfg.coordinates);
             let ess: f64 = r
                 .chains
                 .iter()
                 .map(|c| {
-                    let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[2]).collect();
+                    let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[yaw_index]).collect();
                     if yaw.len() >= 8 {
                         bulk_ess(&[yaw])
                     } else {
@@ -270,10 +271,20 @@ pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
         .map_err(|e| Error::Other(format!("cannot write {}: {e}", path.display())))
 }
 
+/// The coordinate that turns the can about the vertical: yaw in lying and planar coordinates
+/// (index 2), the rotation tangent's world-z component in full ones (index 5; coordinate 2 is
+/// z there).
+pub fn yaw_coordinate(c: Coordinates) -> usize {
+    match c {
+        Coordinates::Full => 5,
+        Coordinates::Lying | Coordinates::Planar => 2,
+    }
+}
+
 /// Markdown summary, one row per sampler.
 pub fn table(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
     let mut t = String::from(
-        "| sampler | runs | median final yaw error (rad) | median final position error (m) | converged | median renders to converge | median seconds to converge | acceptance | median ESS/s (yaw) |\n\
+        "| sampler | runs | median final yaw error (rad) | median final position error (m) | converged | median renders to converge | median seconds to converge | acceptance | median ESS/s (yaw; wz in full coordinates) |\n\
          |---|---|---|---|---|---|---|---|---|\n",
     );
     for &s in &cfg.samplers {
@@ -458,5 +469,18 @@ fn fmt_num(v: f64, d: usize) -> String {
         format!("{v:.d$}")
     } else {
         "-".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Full coordinates are (dx, dy, dz, wx, wy, wz): index 2 is height, not yaw.
+    #[test]
+    fn the_yaw_coordinate_is_not_z_in_full_coordinates() {
+        assert_eq!(yaw_coordinate(Coordinates::Lying), 2);
+        assert_eq!(yaw_coordinate(Coordinates::Planar), 2);
+        assert_eq!(yaw_coordinate(Coordinates::Full), 5);
     }
 }

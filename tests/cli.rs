@@ -1406,6 +1406,19 @@ fn out_of_range_numbers_are_refused_and_stdout_cannot_break_a_run() {
         assert!(e.contains(want), "{args:?}: {e}");
         assert!(!out.exists(), "{args:?} created its output folder");
     }
+    // Devices and pipes are not files: refused at once, not read forever.
+    if Path::new("/dev/zero").exists() {
+        let e = fails(&["refine", "--observed", "/dev/zero", "--out", s(&out)]);
+        assert!(e.contains("not a regular file"), "{e}");
+        let e = fails(&[
+            "settle",
+            "--pose",
+            "0,0,0.06,1,0,0,0",
+            "--config",
+            "/dev/zero",
+        ]);
+        assert!(e.contains("not a regular file"), "{e}");
+    }
     let e = softpose(&["generate", "--count", "-3", "--out", s(&out)]);
     let msg = String::from_utf8_lossy(&e.stderr);
     assert!(

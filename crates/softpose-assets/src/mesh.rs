@@ -86,6 +86,28 @@ impl Mesh {
         if self.texture.width == 0 || self.texture.height == 0 {
             return Err("the mesh's texture is empty".into());
         }
+        // A mesh the renderers cannot agree on: every triangle of zero area (the soft renderer
+        // still blurs such a sliver into view, the camera's rasteriser draws nothing), or all
+        // vertices within a micrometre (a point).
+        let area: f64 = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let p = t.map(|i| {
+                    let v = self.positions[i as usize];
+                    nalgebra::Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+                });
+                0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm()
+            })
+            .sum();
+        let (lo, hi) = self.bounds();
+        let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
+        if extent < 1e-6 || area < 1e-12 {
+            return Err(format!(
+                "the mesh is degenerate (extent {extent:.2e} m, surface {area:.2e} m^2): its \
+                 triangles enclose no area; check the file's units and faces"
+            ));
+        }
         Ok(())
     }
 
@@ -150,5 +172,32 @@ pub(crate) fn mesh_err(path: &Path, msg: &str) -> Error {
     Error::Mesh {
         path: path.to_owned(),
         msg: msg.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_positions(positions: Vec<[f32; 3]>) -> Mesh {
+        let n = positions.len();
+        Mesh {
+            positions,
+            normals: vec![[0.0, 0.0, 1.0]; n],
+            uvs: vec![[0.0, 0.0]; n],
+            triangles: vec![[0, 1, 2]],
+            ..Mesh::empty("probe")
+        }
+    }
+
+    #[test]
+    fn degenerate_meshes_are_refused() {
+        let ok = with_positions(vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]]);
+        assert!(ok.validate().is_ok());
+        let sliver = with_positions(vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0]]);
+        assert!(sliver.validate().unwrap_err().contains("degenerate"));
+        let point = with_positions(vec![[0.1, 0.2, 0.3]; 3]);
+        assert!(point.validate().unwrap_err().contains("degenerate"));
+        assert!(crate::default_can::mesh().validate().is_ok());
     }
 }

@@ -39,10 +39,7 @@ pub struct CameraFile {
 
 impl CameraFile {
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = crate::files::read_text(path)?;
         let cam: CameraFile = serde_json::from_str(&text)
             .map_err(|e| Error::Config(format!("camera file {}: {e}; {HELP}", path.display())))?;
         cam.validate()

@@ -527,10 +527,7 @@ fn finite<const N: usize>(name: &str, v: &[f64; N]) -> Result<()> {
 impl SceneConfig {
     /// Reads a `.toml` or `.json` file; fields not given keep their defaults.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = crate::files::read_text(path)?;
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
         let mut cfg: SceneConfig = match ext {
             "toml" => toml::from_str(&text)

@@ -90,10 +90,7 @@ impl RgbaImage {
     }
 
     pub fn load_png(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let bytes = crate::files::read_capped(path, crate::files::MAX_IMAGE_BYTES)?;
         Self::decode(&bytes).map_err(|msg| Error::Image {
             path: path.to_owned(),
             msg,

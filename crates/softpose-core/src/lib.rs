@@ -7,6 +7,7 @@ pub mod camera_file;
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod files;
 pub mod image;
 pub mod metrics;
 pub mod pose;

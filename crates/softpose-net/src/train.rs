@@ -66,6 +66,35 @@ impl Default for TrainConfig {
     }
 }
 
+impl TrainConfig {
+    /// Checks the settings alone (before any data is read or file written).
+    pub fn validate(&self) -> Result<()> {
+        if self.epochs == 0 || self.batch == 0 {
+            return Err(Error::Training(
+                "epochs and batch must be at least 1".into(),
+            ));
+        }
+        if self.epochs > 10_000 || self.batch > 4_096 {
+            return Err(Error::Training(format!(
+                "{} epochs of batch {}: at most 10,000 epochs and batches of 4,096",
+                self.epochs, self.batch
+            )));
+        }
+        let lr_ok = |v: f64| v.is_finite() && v > 0.0;
+        if !lr_ok(self.lr)
+            || !(self.alpha.is_finite() && self.alpha >= 0.0)
+            || self.lr_final.is_some_and(|v| !lr_ok(v))
+        {
+            return Err(Error::Training(format!(
+                "lr and lr_final must be positive and alpha non-negative, got lr {} lr_final \
+                 {:?} alpha {}",
+                self.lr, self.lr_final, self.alpha
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// One row of the training log.
 #[derive(Clone, Debug, Serialize)]
 pub struct EpochRecord {
@@ -103,17 +132,7 @@ pub fn train(
     out: &Path,
     mut on_event: impl FnMut(TrainEvent),
 ) -> Result<TrainReport> {
-    if cfg.epochs == 0 || cfg.batch == 0 {
-        return Err(Error::Training(
-            "epochs and batch must be at least 1".into(),
-        ));
-    }
-    if !(cfg.lr.is_finite() && cfg.lr > 0.0) || !(cfg.alpha.is_finite() && cfg.alpha >= 0.0) {
-        return Err(Error::Training(format!(
-            "lr must be positive and alpha non-negative, got lr {} alpha {}",
-            cfg.lr, cfg.alpha
-        )));
-    }
+    cfg.validate()?;
     if train.source_size != val.source_size {
         return Err(Error::Training(format!(
             "training images are {}x{}, validation images {}x{}; use one camera",

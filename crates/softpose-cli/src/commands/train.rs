@@ -1,3 +1,4 @@
+use anyhow::Context as _;
 use std::path::PathBuf;
 
 use softpose_net::Precision;
@@ -62,7 +63,6 @@ pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let (width, height) = parse_size(&args.size)?;
-    let _out = super::prepare_output(&args.out, args.force)?;
     let cfg = TrainConfig {
         epochs: args.epochs,
         batch: args.batch,
@@ -80,6 +80,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         lr_final: args.lr_final,
         init: args.init.clone(),
     };
+    cfg.validate()
+        .context("check --epochs, --batch, --lr, --lr-final and --alpha")?;
+    let _out = super::prepare_output(&args.out, args.force)?;
     let load = |dir: &PathBuf, what: &str| -> anyhow::Result<PoseDataset> {
         let bar = super::progress(0, what);
         let ds = PoseDataset::load(dir, width, height, |done, total| {

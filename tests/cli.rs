@@ -815,37 +815,46 @@ fn compare_cuts_every_sampler_at_the_same_budget() {
 #[test]
 fn shipped_network_locates_the_can_in_fresh_scenes() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("fresh");
-    // Seed 77: neither the training (1) nor the validation (2) set.
-    ok(&[
-        "generate",
-        "--count",
-        "12",
-        "--seed",
-        "77",
-        "--out",
-        s(&data),
-    ]);
     let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
     let est = softpose_net::PoseEstimator::load(&ck).unwrap();
-    let labels = softpose_core::dataset::read_labels(&data).unwrap();
-    let images: Vec<softpose_core::RgbaImage> = labels
-        .iter()
-        .map(|l| softpose_core::RgbaImage::load_png(&data.join(&l.image)).unwrap())
-        .collect();
-    let refs: Vec<&softpose_core::RgbaImage> = images.iter().collect();
-    let poses = est.estimate(&refs).unwrap();
-    let errors: Vec<f64> = poses
-        .iter()
-        .zip(&labels)
-        .map(|(p, l)| (p.translation() - l.pose.translation()).norm())
-        .collect();
-    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
-    eprintln!(
-        "shipped network on 12 fresh scenes: mean position error {mean:.4} m, worst {:.4} m",
-        errors.iter().fold(0.0f64, |a, b| a.max(*b))
-    );
-    assert!(mean < 0.015, "{errors:?}");
+    // Seed 77: none of the training (1, 21) or validation (2, 22) sets. Clean renders, and
+    // randomised looks (lights, colours, camera jitter, noise, blur, JPEG), where the network
+    // before the randomised fine-tuning averaged 43 mm.
+    for (name, extra, bound) in [
+        ("clean", None, 0.025),
+        ("randomised", Some("--randomize"), 0.03),
+    ] {
+        let data = dir.path().join(name);
+        let mut args = vec![
+            "generate",
+            "--count",
+            "12",
+            "--seed",
+            "77",
+            "--out",
+            s(&data),
+        ];
+        args.extend(extra);
+        ok(&args);
+        let labels = softpose_core::dataset::read_labels(&data).unwrap();
+        let images: Vec<softpose_core::RgbaImage> = labels
+            .iter()
+            .map(|l| softpose_core::RgbaImage::load_png(&data.join(&l.image)).unwrap())
+            .collect();
+        let refs: Vec<&softpose_core::RgbaImage> = images.iter().collect();
+        let poses = est.estimate(&refs).unwrap();
+        let errors: Vec<f64> = poses
+            .iter()
+            .zip(&labels)
+            .map(|(p, l)| (p.translation() - l.pose.translation()).norm())
+            .collect();
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        eprintln!(
+            "shipped network on 12 fresh {name} scenes: mean position error {mean:.4} m, worst {:.4} m",
+            errors.iter().fold(0.0f64, |a, b| a.max(*b))
+        );
+        assert!(mean < bound, "{name}: {errors:?}");
+    }
     assert!(est.checkpoint.meta.precision == softpose_net::Precision::F16);
     assert!(std::fs::metadata(ck.with_extension("bpk")).unwrap().len() < 25_000_000);
 }

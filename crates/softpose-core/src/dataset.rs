@@ -50,7 +50,7 @@ impl Shard {
     pub fn parse(s: &str) -> Result<Shard> {
         let bad = || {
             Error::Config(format!(
-                "--shard {s:?}: expected I/N with 0 <= I < N, e.g. 0/4"
+                "shard {s:?}: expected I/N with 0 <= I < N, e.g. 0/4"
             ))
         };
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
@@ -345,16 +345,16 @@ pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<OutputDir> {
     if !entries.is_empty() {
         if !overwrite {
             return Err(Error::Other(format!(
-                "output folder {} is not empty; choose a new folder or pass --force to \
-                 overwrite it",
+                "output folder {} is not empty; choose a new folder or overwrite it (the \
+                 command line's --force)",
                 dir.display()
             )));
         }
         let marked = dir.join(MARKER_FILE).exists();
         if !marked && let Some(e) = entries.iter().find(|e| !written_by_softpose(e)) {
             return Err(Error::Other(format!(
-                "--force would delete {}, which softpose did not write; move it away or choose \
-                 another folder",
+                "overwriting would delete {}, which softpose did not write; move it away or \
+                 choose another folder",
                 e.path().display()
             )));
         }
@@ -484,7 +484,7 @@ impl DatasetWriter {
         if same(&old) != same(meta) {
             return Err(Error::Other(format!(
                 "{} was started with other settings (seed {}, count {}, shard {:?}, or another \
-                 configuration); resume with the same command, or use --force to start over",
+                 configuration); resume with the same settings, or overwrite it to start over",
                 dir.display(),
                 old.seed,
                 old.count,

@@ -42,7 +42,7 @@ impl Budget {
                 Budget::Renders(v)
             }),
             _ => Err(Error::Other(format!(
-                "--budget must be a positive number of renders (500) or seconds (20s), got {s:?}"
+                "a budget must be a positive number of renders (500) or seconds (20s), got {s:?}"
             ))),
         }
     }

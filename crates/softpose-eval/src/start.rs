@@ -78,7 +78,7 @@ pub fn silhouette_start(
         return Err(Error::Other(format!(
             "no object in the observation: only {} pixels differ from the background by more \
              than {SILHOUETTE_THRESHOLD}/255; check that --background is the empty scene from \
-             the same camera, or give --init",
+             the same camera, or give a start pose",
             region.len()
         )));
     }
@@ -96,7 +96,7 @@ pub fn silhouette_start(
         if pts.len() < MIN_PIXELS {
             return Err(Error::Other(
                 "the camera does not look down at the floor: the silhouette's rays do not meet \
-                 the bin's plane; give --init"
+                 the bin's plane; give a start pose"
                     .into(),
             ));
         }

@@ -128,7 +128,7 @@ impl PoseTarget {
     ) -> Result<Self> {
         if !(tau.is_finite() && tau > 0.0) {
             return Err(Error::Config(format!(
-                "--tau must be a positive number, got {tau}"
+                "tau must be a positive number, got {tau}"
             )));
         }
         Ok(PoseTarget {

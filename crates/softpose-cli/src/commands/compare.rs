@@ -1,3 +1,4 @@
+use anyhow::Context as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -32,7 +33,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let cfg = CompareConfig {
         samplers: SamplerKind::parse_list(&a.samplers)?,
         trials: a.trials,
-        budget: Budget::parse(&a.budget)?,
+        budget: Budget::parse(&a.budget).context("--budget")?,
         seed: a.trial.seed,
         warmup: a.trial.warmup,
         tau: a.trial.tau(),

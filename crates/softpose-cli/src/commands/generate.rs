@@ -1,3 +1,4 @@
+use anyhow::Context as _;
 use std::path::PathBuf;
 
 use softpose_core::dataset::{CameraRecord, DatasetWriter, FORMAT, Meta, Shard, VERSION};
@@ -41,7 +42,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         anyhow::bail!("--count must be at least 1");
     }
     let shard = match &a.shard {
-        Some(s) => Shard::parse(s)?,
+        Some(s) => Shard::parse(s).context("--shard")?,
         None => Shard::WHOLE,
     };
     let mut ctx = Context::new(&a.scene)?;

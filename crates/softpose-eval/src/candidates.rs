@@ -377,18 +377,28 @@ fn predicted_l1(
     255.0 * sum / (3.0 * (render.width * render.height) as f64)
 }
 
-/// The renderer [`search`] scores every candidate with first: `soft` at its size and its
-/// triangles divided by `s.coarse` (dividing the triangles by its square, as the pixels are,
-/// made the YCB can's coarse image rank a 5 mm move above the truth: see the render crate's
-/// test `coarse_model_ranks_poses_like_the_full_one`), or `None` when the factor is 1 or does
-/// not divide the soft size.
+/// Soft meshes with at most this many triangles are not clustered further for the coarse size.
+pub const COARSE_MIN_TRIANGLES: usize = 500;
+
+/// The renderer [`search`] scores every candidate with first: `soft` at its size and (above
+/// [`COARSE_MIN_TRIANGLES`]) its triangles divided by `s.coarse` (dividing the triangles by
+/// its square, as the pixels are, made the YCB can's coarse image rank a 5 mm move above the
+/// truth: see the render crate's test `coarse_model_ranks_poses_like_the_full_one`), or `None`
+/// when the factor is 1 or does not divide the soft size.
 pub fn coarse_renderer(soft: &SoftRenderer, s: &SearchSettings) -> Result<Option<SoftRenderer>> {
     let m = soft.model();
     let (w, h, f) = (m.width, m.height, s.coarse);
     if f <= 1 || !w.is_multiple_of(f) || !h.is_multiple_of(f) {
         return Ok(None);
     }
-    let triangles = (m.triangles.len() / f as usize).max(16);
+    // Meshes already coarse (the default can's 192 triangles) keep theirs: they cost little,
+    // and clustering them further changes their outline.
+    let n = m.triangles.len();
+    let triangles = if n > COARSE_MIN_TRIANGLES {
+        (n / f as usize).max(COARSE_MIN_TRIANGLES)
+    } else {
+        n
+    };
     Ok(Some(soft.resized(w / f, h / f, triangles)?))
 }
 

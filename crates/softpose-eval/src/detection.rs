@@ -8,8 +8,8 @@
 //! - the answer explains that difference better than the empty scene does (`explained = 1 -
 //!   L(answer) / L(empty)`, both mean absolute differences over the footprint).
 //!
-//! Measured on the foreign set (tests/data/foreign): contrast 9-35 and explained 0.19-0.54 for
-//! answers that found the can; the empty bin and an all-black frame give contrast about 1.
+//! Measured on the foreign set (tests/data/foreign): contrast 12-174 and explained 0.18-0.71 for
+//! the 31 answers given; the empty bin and an all-black frame give a contrast near 1.
 
 use softpose_core::RgbaImage;
 
@@ -103,6 +103,16 @@ impl Detection {
         })
     }
 
+    /// What was not found: the object itself (nothing stands out from the empty scene where
+    /// the answer looks), or a pose that explains an object that is there.
+    pub fn headline(&self) -> &'static str {
+        if self.footprint < MIN_FOOTPRINT || self.contrast < DEFAULT_MIN_CONTRAST {
+            "no object found"
+        } else {
+            "no pose found that explains the object"
+        }
+    }
+
     /// Why the answer does not count, in words (for an error message).
     pub fn reason(&self) -> String {
         if self.footprint < MIN_FOOTPRINT {
@@ -122,7 +132,8 @@ impl Detection {
         format!(
             "over the {} pixels the best pose covers, it explains {} of the image's difference \
              from the empty scene (mean difference {:.1} at the answer, {:.1} for the empty \
-             scene), under the {:.0} % an object in view explains",
+             scene), under the {:.0} % an object in view explains; the chains probably ended in a \
+             wrong mode (more chains, another start)",
             self.footprint,
             if self.explained.is_finite() {
                 format!("{:.0} %", 100.0 * self.explained.max(-9.99))
@@ -176,7 +187,8 @@ mod tests {
         assert!(d.contrast > 10.0 && d.outside_l1 > 7.0, "{d:?}");
         // The same object, but the answer explains little of it.
         let poor = img(w, h, |x, y| if inside(x, y) { 120 } else { 100 });
-        assert!(!Detection::new(&poor, &fp, &bg, &obs, 0.3).unwrap().found);
+        let d = Detection::new(&poor, &fp, &bg, &obs, 0.3).unwrap();
+        assert!(!d.found && d.headline().contains("no pose found"), "{d:?}");
         // An exposure change over the whole image: large differences everywhere, no contrast.
         let bright = img(w, h, |_, _| 190);
         let d = Detection::new(&render, &fp, &bg, &bright, 0.3).unwrap();
@@ -187,6 +199,7 @@ mod tests {
         // The empty bin and a black frame: not found.
         let d = Detection::new(&render, &fp, &bg, &bg, 0.3).unwrap();
         assert!(!d.found && d.explained == f64::NEG_INFINITY);
+        assert_eq!(d.headline(), "no object found");
         let black = img(w, h, |_, _| 0);
         let d = Detection::new(&render, &fp, &bg, &black, 0.3).unwrap();
         assert!(!d.found && d.contrast < 1.5, "{d:?}");

@@ -65,6 +65,10 @@ pub struct Args {
     pub bop_ids: String,
     #[arg(long, default_value = "softpose-refine")]
     pub out: PathBuf,
+    /// The start search scores every candidate at the soft size divided by this first (1: all
+    /// at full soft size; see `SearchSettings::coarse`).
+    #[arg(long, default_value_t = 2)]
+    pub search_coarse: u32,
     /// The answer counts as the object found when, over the pixels its render covers, it
     /// explains at least this share of the image's difference from the empty scene; otherwise
     /// refine reports that no object was found, exits 1 and writes no BOP line.
@@ -154,7 +158,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
     let _out = super::prepare_output(&a.out, a.force)?;
     let mut soft = ctx.soft_renderer(&background)?;
-    let settings_search = SearchSettings::default();
+    let settings_search = SearchSettings {
+        coarse: a.search_coarse.max(1),
+        ..SearchSettings::default()
+    };
     let mut coarse = coarse_renderer(&soft, &settings_search)?;
     let found = search(
         &mut soft,
@@ -376,10 +383,11 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     panel.save_png(&a.out.join("panel.png"))?;
     if !detection.found {
         anyhow::bail!(
-            "no object found: {reason}. Check that the image shows the object, that --background \
+            "{headline}: {reason}. Check that the image shows the object, that --background \
              is this camera's empty scene and that --camera and --mesh-pose are right; \
              --min-explained 0 accepts any answer ({out}/report.json and {out}/panel.png were \
              written, no BOP line)",
+            headline = detection.headline(),
             reason = detection.reason(),
             out = a.out.display()
         );

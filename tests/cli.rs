@@ -1180,11 +1180,13 @@ fn foreign_images_rendered_by_another_engine() {
     let set = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/foreign");
     let dir = tempfile::tempdir().unwrap();
     let index = std::fs::read_to_string(set.join("index.jsonl")).unwrap();
+    // Both cameras, four lights (sun, headlight, warm point, dim) and every effect (noise, an
+    // exposure change with JPEG, JPEG, blur with noise).
     let want = [
-        "overhead/000.png",
-        "overhead/005.png",
+        "overhead/001.png",
+        "overhead/004.png",
         "oblique/018.png",
-        "oblique/023.png",
+        "oblique/019.png",
     ];
     let mut seen = 0;
     for line in index.lines() {

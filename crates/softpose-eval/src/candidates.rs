@@ -347,6 +347,22 @@ pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
     out
 }
 
+/// meanL1 of a soft render against `observed` on the 0-255 scale, as
+/// [`SoftRenderer::loss`] computes it.
+fn plain_l1(render: &SoftImage, observed: &RgbaImage) -> f64 {
+    let mut sum = 0.0f64;
+    for (c, o) in render
+        .data
+        .chunks_exact(4)
+        .zip(observed.data.chunks_exact(4))
+    {
+        for k in 0..3 {
+            sum += (c[k] as f64 - o[k] as f64 / 255.0).abs();
+        }
+    }
+    255.0 * sum / (3.0 * (render.width * render.height) as f64)
+}
+
 /// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
 /// 0-255 scale (all three images at the soft size).
 fn predicted_l1(
@@ -490,13 +506,31 @@ pub fn search(
     // or low-contrast image better (measured on foreign image oblique/019: the truth's roll was
     // not among the plain ranking's 8) but flatters wrong rolls elsewhere (oblique/020 and 026).
     // The best of both are scored at full size against the corrected observation.
+    // Both rankings from one batched render of every candidate under that light.
+    let mut fitted = candidates.clone();
     if is_coarse {
         first.set_observation(&corrected)?;
-        score(&mut candidates, first)?;
-    }
-    let mut fitted = candidates.clone();
-    if is_coarse && s.rescore_fitted > 0 {
-        score_fitted(&mut fitted, first, &obs_soft, &bg_soft)?;
+        let corrected_soft = first.model().fit_observation(&corrected)?;
+        let idx: Vec<usize> = (0..candidates.len())
+            .filter(|&i| candidates[i].settled.is_some())
+            .collect();
+        let poses: Vec<Pose> = idx
+            .iter()
+            .map(|&i| candidates[i].settled.expect("filtered"))
+            .collect();
+        let renders = first.render(&poses)?;
+        for c in candidates.iter_mut().chain(fitted.iter_mut()) {
+            c.mean_l1 = f64::INFINITY;
+        }
+        for (&i, r) in idx.iter().zip(&renders) {
+            candidates[i].mean_l1 = plain_l1(r, &corrected_soft);
+            if s.rescore_fitted > 0 {
+                let a = crate::appearance::fit(r, &bg_soft, &obs_soft)?;
+                fitted[i].mean_l1 = predicted_l1(r, &bg_soft, &obs_soft, &a);
+            }
+        }
+        candidates.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+        fitted.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
     }
     let same = |a: &Candidate, b: &Candidate| {
         a.source == b.source && a.flipped == b.flipped && a.roll == b.roll

@@ -252,7 +252,7 @@ pub fn estimate_start(
                 (StartMethod::Auto, Some(why), _) => by_silhouette(Some(why)),
                 (_, Some(why), _) => Err(Error::Other(format!(
                     "the network cannot estimate this image: {why}; use the silhouette start \
-                     (--start silhouette) or a network trained with this camera"
+                     or a network trained with this camera"
                 ))),
                 (_, None, Some(e)) => Ok(Start {
                     pose: e.estimate_one(observed)?,

@@ -145,7 +145,7 @@ pub fn train(
             let ck = Checkpoint::load(p, &device)?;
             if (ck.meta.input.width, ck.meta.input.height) != (cfg.width, cfg.height) {
                 return Err(Error::Training(format!(
-                    "{} takes {}x{} input, training asked for {}x{}; pass --size {}x{}",
+                    "{} takes {}x{} input, training asked for {}x{}; train at {}x{}",
                     p.display(),
                     ck.meta.input.width,
                     ck.meta.input.height,

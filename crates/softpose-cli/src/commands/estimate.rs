@@ -291,7 +291,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut pose = match method {
         StartMethod::Network => {
             let empty = RgbaImage::filled(1, 1, [0, 0, 0, 255]);
-            let start = start_for(method, &args.obs, &ctx, &observed, &empty)?;
+            let start = start_for(method, &args.obs, &ctx, &observed, &empty).map_err(|e| {
+                anyhow::anyhow!(
+                    "{e:#} (--start silhouette, or --checkpoint with a network trained at this camera)"
+                )
+            })?;
             eprintln!("by the network; yaw {:.4} rad", start.pose.yaw());
             start.pose
         }

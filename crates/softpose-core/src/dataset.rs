@@ -492,7 +492,16 @@ impl DatasetWriter {
             )));
         }
         let labels_path = dir.join(LABELS_FILE);
-        let text = std::fs::read_to_string(&labels_path).unwrap_or_default();
+        let text = match std::fs::read_to_string(&labels_path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(source) => {
+                return Err(Error::Read {
+                    path: labels_path,
+                    source,
+                });
+            }
+        };
         // Kept as written (a parsed and printed pose may differ in the last digit).
         let mut kept: BTreeMap<u64, &str> = BTreeMap::new();
         for line in text.lines() {

@@ -187,16 +187,19 @@ pub fn propose(
     p
 }
 
+/// The indices and settled poses of the candidates that stayed in the bin.
+fn settled_poses(cands: &[Candidate]) -> (Vec<usize>, Vec<Pose>) {
+    cands
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.settled.map(|p| (i, p)))
+        .unzip()
+}
+
 /// Scores every settled candidate in one batched forward render (`soft` holds the
 /// observation; candidates that left the bin score infinity) and sorts them best first.
 pub fn score(cands: &mut [Candidate], soft: &mut SoftRenderer) -> Result<()> {
-    let idx: Vec<usize> = (0..cands.len())
-        .filter(|&i| cands[i].settled.is_some())
-        .collect();
-    let poses: Vec<Pose> = idx
-        .iter()
-        .map(|&i| cands[i].settled.expect("filtered"))
-        .collect();
+    let (idx, poses) = settled_poses(cands);
     let losses = soft.loss(&poses)?;
     for c in cands.iter_mut() {
         c.mean_l1 = f64::INFINITY;
@@ -218,13 +221,7 @@ pub fn score_fitted(
     observed: &RgbaImage,
     background: &RgbaImage,
 ) -> Result<Vec<Appearance>> {
-    let idx: Vec<usize> = (0..cands.len())
-        .filter(|&i| cands[i].settled.is_some())
-        .collect();
-    let poses: Vec<Pose> = idx
-        .iter()
-        .map(|&i| cands[i].settled.expect("filtered"))
-        .collect();
+    let (idx, poses) = settled_poses(cands);
     let renders = soft.render(&poses)?;
     let mut fitted = vec![Appearance::IDENTITY; cands.len()];
     for c in cands.iter_mut() {
@@ -345,22 +342,6 @@ pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
         }
     }
     out
-}
-
-/// meanL1 of a soft render against `observed` on the 0-255 scale, as
-/// [`SoftRenderer::loss`] computes it.
-fn plain_l1(render: &SoftImage, observed: &RgbaImage) -> f64 {
-    let mut sum = 0.0f64;
-    for (c, o) in render
-        .data
-        .chunks_exact(4)
-        .zip(observed.data.chunks_exact(4))
-    {
-        for k in 0..3 {
-            sum += (c[k] as f64 - o[k] as f64 / 255.0).abs();
-        }
-    }
-    255.0 * sum / (3.0 * (render.width * render.height) as f64)
 }
 
 /// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
@@ -511,19 +492,13 @@ pub fn search(
     if is_coarse {
         first.set_observation(&corrected)?;
         let corrected_soft = first.model().fit_observation(&corrected)?;
-        let idx: Vec<usize> = (0..candidates.len())
-            .filter(|&i| candidates[i].settled.is_some())
-            .collect();
-        let poses: Vec<Pose> = idx
-            .iter()
-            .map(|&i| candidates[i].settled.expect("filtered"))
-            .collect();
+        let (idx, poses) = settled_poses(&candidates);
         let renders = first.render(&poses)?;
         for c in candidates.iter_mut().chain(fitted.iter_mut()) {
             c.mean_l1 = f64::INFINITY;
         }
         for (&i, r) in idx.iter().zip(&renders) {
-            candidates[i].mean_l1 = plain_l1(r, &corrected_soft);
+            candidates[i].mean_l1 = r.mean_l1(&corrected_soft);
             if s.rescore_fitted > 0 {
                 let a = crate::appearance::fit(r, &bg_soft, &obs_soft)?;
                 fitted[i].mean_l1 = predicted_l1(r, &bg_soft, &obs_soft, &a);

@@ -237,19 +237,7 @@ impl SoftRenderer {
         }
         let images = self.render(poses)?;
         let obs = self.observed_image.as_ref().expect("checked above");
-        let scale = 255.0 / (3.0 * obs.width as f64 * obs.height as f64);
-        Ok(images
-            .iter()
-            .map(|img| {
-                let mut sum = 0.0f64;
-                for (c, o) in img.data.chunks_exact(4).zip(obs.data.chunks_exact(4)) {
-                    for k in 0..3 {
-                        sum += (c[k] as f64 - o[k] as f64 / 255.0).abs();
-                    }
-                }
-                sum * scale
-            })
-            .collect())
+        Ok(images.iter().map(|img| img.mean_l1(obs)).collect())
     }
 
     /// meanL1 against the observation and its pose gradient, for a batch of poses.

@@ -19,8 +19,8 @@ fn overlaps(bb: vec4<f32>, lo: vec2<f32>, hi: vec2<f32>) -> bool {
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let tile = gid.x;
     let b = gid.y;
-    let tiles_x = params.size.z;
-    let ntiles = tiles_x * params.size.w;
+    let tiles_x = params.tiles_x;
+    let ntiles = tiles_x * params.tiles_y;
     if (tile >= ntiles) {
         return;
     }
@@ -34,9 +34,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     // Centres of the tile's first and last pixels.
     let lo = vec2<f32>(f32(tx * TILE), f32(ty * TILE)) + vec2<f32>(0.5);
-    let last = vec2<u32>(min(tx * TILE + TILE - 1u, params.size.x - 1u), min(ty * TILE + TILE - 1u, params.size.y - 1u));
+    let last = vec2<u32>(min(tx * TILE + TILE - 1u, params.width - 1u), min(ty * TILE + TILE - 1u, params.height - 1u));
     let hi = vec2<f32>(last) + vec2<f32>(0.5);
-    let nt = params.counts.y;
+    let nt = params.triangles;
     var count = 0u;
     for (var ti = 0u; ti < nt; ti++) {
         if (overlaps(boxes[b * nt + ti], lo, hi)) {
@@ -44,7 +44,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     let offset = atomicAdd(&head[0], count);
-    if (offset + count > params.counts.w) {
+    if (offset + count > params.pool_capacity) {
         atomicMax(&head[1], 1u);
         ranges[out] = vec2<u32>(0u, 0u);
         return;

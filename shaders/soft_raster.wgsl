@@ -6,21 +6,21 @@
 // reduced over the workgroup in a fixed order; the host adds the tiles up. No float atomics.
 
 @group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
-// Only [b][0].w is read here: the background depth relative to the object's centre.
-@group(0) @binding(12) var<storage, read> poses: array<mat4x4<f32>>;
-@group(0) @binding(2) var<storage, read> uvs: array<vec2<f32>>;
-@group(0) @binding(3) var<storage, read> recs: array<VertexRec>;
-@group(0) @binding(13) var<storage, read> vals: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> boxes: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> ranges: array<vec2<u32>>;
-@group(0) @binding(6) var<storage, read> pool: array<u32>;
+// Only the background depth is read here.
+@group(0) @binding(2) var<storage, read> poses: array<PoseRec>;
+@group(0) @binding(3) var<storage, read> uvs: array<vec2<f32>>;
+@group(0) @binding(4) var<storage, read> recs: array<VertexRec>;
+@group(0) @binding(5) var<storage, read> vals: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> boxes: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> ranges: array<vec2<u32>>;
+@group(0) @binding(8) var<storage, read> pool: array<u32>;
 // RGBA8 packed, little-endian (r in the low byte).
-@group(0) @binding(7) var<storage, read> texture: array<u32>;
-@group(0) @binding(8) var<storage, read> background: array<u32>;
-@group(0) @binding(9) var<storage, read> observed: array<u32>;
-@group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read> texture: array<u32>;
+@group(0) @binding(10) var<storage, read> background: array<u32>;
+@group(0) @binding(11) var<storage, read> observed: array<u32>;
+@group(0) @binding(12) var<storage, read_write> image: array<vec4<f32>>;
 // Per pose and tile: (loss, dL/d dt), (dL/d omega, 0), in camera axes (the host turns them).
-@group(0) @binding(11) var<storage, read_write> partials: array<vec4<f32>>;
+@group(0) @binding(13) var<storage, read_write> partials: array<vec4<f32>>;
 
 // Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
 // px) have no inside, their barycentrics being too ill-conditioned for f32. The CPU reference
@@ -99,8 +99,8 @@ fn geometry(p: vec2<f32>, v: array<vec2<f32>, 3>) -> Geom {
 }
 
 fn texel(x: i32, y: i32) -> vec3<f32> {
-    let w = i32(params.tex.x);
-    let h = i32(params.tex.y);
+    let w = i32(params.texture_width);
+    let h = i32(params.texture_height);
     let i = clamp(y, 0, h - 1) * w + clamp(x, 0, w - 1);
     return unpack4x8unorm(texture[u32(i)]).rgb;
 }
@@ -113,7 +113,7 @@ struct Sample {
 
 // Bilinear, clamp-to-edge, texel centres at (i + 0.5) / width; with its uv derivatives.
 fn sample_texture(uv: vec2<f32>) -> Sample {
-    let size = vec2<f32>(f32(params.tex.x), f32(params.tex.y));
+    let size = vec2<f32>(f32(params.texture_width), f32(params.texture_height));
     let xy = uv * size - vec2<f32>(0.5);
     let f0 = floor(xy);
     let f = xy - f0;
@@ -145,27 +145,27 @@ struct Pair {
 fn pair(b: u32, ti: u32, p: vec2<f32>) -> Pair {
     var out: Pair;
     out.ok = false;
-    let bb = boxes[b * params.counts.y + ti];
+    let bb = boxes[b * params.triangles + ti];
     if (p.x < bb.x || p.x > bb.z || p.y < bb.y || p.y > bb.w) {
         return out;
     }
     let t = tris[ti];
     out.t = t;
-    let base = b * params.counts.x;
+    let base = b * params.vertices;
     let a0 = vals[base + t.x];
     let a1 = vals[base + t.y];
     let a2 = vals[base + t.z];
     out.v = array<vec2<f32>, 3>(a0.xy, a1.xy, a2.xy);
     out.g = geometry(p, out.v);
-    if (!out.g.inside && out.g.d2 > params.soft.y) {
+    if (!out.g.inside && out.g.d2 > params.cutoff_d2) {
         return out;
     }
     out.ok = true;
-    out.x = select(-out.g.d2, out.g.d2, out.g.inside) / params.soft.x;
+    out.x = select(-out.g.d2, out.g.d2, out.g.inside) / params.sigma;
     out.zn = vec3<f32>(a0.z, a1.z, a2.z);
     out.shade = vec3<f32>(a0.w, a1.w, a2.w);
     // l = z + gamma k ln D: the log softmax weight, times gamma.
-    out.l = dot(out.g.w, out.zn) - params.light.w * softplus(-out.x);
+    out.l = dot(out.g.w, out.zn) - params.coverage_gamma * softplus(-out.x);
     return out;
 }
 
@@ -207,8 +207,8 @@ struct Fwd {
 // the gradient pass applies the floor against the final m exactly as the model states.
 fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
     var r: Fwd;
-    let bg_depth = poses[b][0].w;
-    let gamma = params.depth.z;
+    let bg_depth = poses[b].background_depth;
+    let gamma = params.gamma;
     r.m = bg_depth;
     r.log_p = 0.0;
     r.se = 0.0;
@@ -217,7 +217,7 @@ fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
         let q = pair(b, pool[range.x + k], p);
         if (q.ok) {
             r.log_p -= softplus(q.x);
-            if (q.l - r.m >= params.soft.w) {
+            if (q.l - r.m >= params.weight_floor) {
                 let m = max(r.m, q.l);
                 let rescale = exp((r.m - m) / gamma);
                 let e = exp((q.l - m) / gamma);
@@ -245,15 +245,15 @@ struct PixelRef {
 
 fn locate(wg: vec3<u32>, lid: vec3<u32>) -> PixelRef {
     var r: PixelRef;
-    let tiles_x = params.size.z;
+    let tiles_x = params.tiles_x;
     let tile = wg.x;
     r.b = wg.y;
     let i = (tile % tiles_x) * TILE + lid.x;
     let j = (tile / tiles_x) * TILE + lid.y;
-    r.inside = i < params.size.x && j < params.size.y;
-    r.pix = j * params.size.x + i;
+    r.inside = i < params.width && j < params.height;
+    r.pix = j * params.width + i;
     r.p = vec2<f32>(f32(i), f32(j)) + vec2<f32>(0.5);
-    r.range = ranges[r.b * tiles_x * params.size.w + tile];
+    r.range = ranges[r.b * tiles_x * params.tiles_y + tile];
     return r;
 }
 
@@ -264,7 +264,7 @@ fn render(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
         return;
     }
     let r = forward(px.b, px.p, px.range, px.pix);
-    image[px.b * params.size.x * params.size.y + px.pix] = vec4<f32>(r.c, r.a);
+    image[px.b * params.width * params.height + px.pix] = vec4<f32>(r.c, r.a);
 }
 
 var<workgroup> red: array<vec4<f32>, 2u * TILE_PIXELS>;
@@ -284,17 +284,16 @@ fn loss_grad(
     if (px.inside) {
         let r = forward(px.b, px.p, px.range, px.pix);
         let o = unpack4x8unorm(observed[px.pix]).rgb;
-        let scale = params.light.z;
-        let diff = r.c - o;
-        loss = scale * (abs(diff.x) + abs(diff.y) + abs(diff.z));
-        let gc = scale * sign(diff);
+        let pl = pixel_loss(r.c, o);
+        loss = pl.value;
+        let gc = pl.grad;
         let a_bar = dot(gc, r.f - r.bg);
         let f_bar = r.a * gc;
         let z = r.se + r.eb;
         let pp = exp(r.log_p);
-        let gamma = params.depth.z;
-        let base = px.b * params.counts.x;
-        let inv_range = 1.0 / (params.depth.y - params.depth.x);
+        let gamma = params.gamma;
+        let base = px.b * params.vertices;
+        let inv_range = 1.0 / (params.far - params.near);
         for (var k = 0u; k < px.range.y; k++) {
             let q = pair(px.b, pool[px.range.x + k], px.p);
             if (!q.ok) {
@@ -303,7 +302,7 @@ fn loss_grad(
             let d = sigmoid(q.x);
             // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
             var x_bar = a_bar * pp * d;
-            let blended = q.l - r.m >= params.soft.w;
+            let blended = q.l - r.m >= params.weight_floor;
             // Deep inside the silhouette P underflows to 0: a pair outside the blend then
             // contributes exactly nothing, so skip its adjoint (most pairs of a dense mesh).
             if (!blended && x_bar == 0.0) {
@@ -319,7 +318,7 @@ fn loss_grad(
                 let c_bar = f_bar * (e / z);
                 let l_bar = e_bar * e / gamma;
                 // l = z + gamma k ln sigmoid(x): dl/dz = 1, dl/dx = gamma k (1 - D).
-                x_bar += params.light.w * l_bar * (1.0 - d);
+                x_bar += params.coverage_gamma * l_bar * (1.0 - d);
                 let unclamped = col.t.c * col.s < vec3<f32>(1.0);
                 let t_bar = select(vec3<f32>(0.0), c_bar * col.s, unclamped);
                 let sh_bar = dot(select(vec3<f32>(0.0), c_bar, unclamped), col.t.c);
@@ -334,7 +333,7 @@ fn loss_grad(
                 zn_bar = l_bar * q.g.w;
                 s_bar = sh_bar * q.g.w;
             }
-            let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.soft.x;
+            let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.sigma;
             // Adjoints of the three screen-space vertices.
             let idx = array<u32, 3>(q.t.x, q.t.y, q.t.z);
             let v = q.v;
@@ -371,10 +370,10 @@ fn loss_grad(
                 let rec = recs[base + idx[c]];
                 let iz = rec.q_iz.w;
                 let ub = vb[c];
-                let uv = v[c] - params.intr.zw;
+                let uv = v[c] - params.principal;
                 let g = vec3<f32>(
-                    params.intr.x * iz * ub.x,
-                    params.intr.y * iz * ub.y,
+                    params.focal.x * iz * ub.x,
+                    params.focal.y * iz * ub.y,
                     -iz * dot(ub, uv) - zn_bar[c] * inv_range,
                 );
                 g0 += g;
@@ -405,7 +404,7 @@ fn loss_grad(
             s0 += rows[k];
             s1 += rows[k + TILE];
         }
-        let out = (wg.y * params.size.z * params.size.w + wg.x) * 2u;
+        let out = (wg.y * params.tiles_x * params.tiles_y + wg.x) * 2u;
         partials[out] = s0;
         partials[out + 1u] = s1;
     }

@@ -3,34 +3,34 @@
 
 @group(0) @binding(1) var<storage, read> tris: array<vec4<u32>>;
 @group(0) @binding(2) var<storage, read> recs: array<VertexRec>;
-@group(0) @binding(5) var<storage, read> vals: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> boxes: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> vals: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> boxes: array<vec4<f32>>;
 // Per pose: min tile x, min tile y, max tile x, max tile y.
-@group(0) @binding(4) var<storage, read_write> bounds: array<atomic<i32>>;
+@group(0) @binding(5) var<storage, read_write> bounds: array<atomic<i32>>;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ti = gid.x;
     let b = gid.y;
-    let nt = params.counts.y;
+    let nt = params.triangles;
     if (ti >= nt) {
         return;
     }
-    let nv = params.counts.x;
+    let nv = params.vertices;
     let t = tris[ti];
     let i = b * nv + vec3<u32>(t.x, t.y, t.z);
-    let near = params.depth.x;
+    let near = params.near;
     // An empty box (min > max) for triangles that cannot be drawn.
     var bb = vec4<f32>(1e30, 1e30, -1e30, -1e30);
     if (recs[i.x].m_z.w > near && recs[i.y].m_z.w > near && recs[i.z].m_z.w > near) {
-        let cut = params.soft.z;
+        let cut = params.cutoff_d;
         let s0 = vals[i.x].xy;
         let s1 = vals[i.y].xy;
         let s2 = vals[i.z].xy;
         let lo = min(min(s0, s1), s2) - vec2<f32>(cut);
         let hi = max(max(s0, s1), s2) + vec2<f32>(cut);
         // Pixels whose centres fall in the box.
-        let wh = vec2<f32>(f32(params.size.x), f32(params.size.y));
+        let wh = vec2<f32>(f32(params.width), f32(params.height));
         let p0 = max(ceil(lo - vec2<f32>(0.5)), vec2<f32>(0.0));
         let p1 = min(floor(hi - vec2<f32>(0.5)), wh - vec2<f32>(1.0));
         if (all(p0 <= p1)) {

@@ -11,6 +11,7 @@ use softpose_core::{Camera, Error, Pose, Result, RgbaImage};
 use wgpu::util::DeviceExt;
 
 use crate::gpu::Gpu;
+use crate::layout::shader_struct;
 use crate::shaders;
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
@@ -24,14 +25,15 @@ struct Vertex {
     uv: [f32; 2],
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct DrawUniform {
-    clip_from_object: [[f32; 4]; 4],
-    world_from_object: [[f32; 4]; 4],
-    light_dir: [f32; 4],
-    light: [f32; 4],
-    base_color: [f32; 4],
+shader_struct! {
+    /// `Draw` of `shaders/raster.wgsl`.
+    struct DrawUniform as "Draw" {
+        clip_from_object: [[f32; 4]; 4],
+        world_from_object: [[f32; 4]; 4],
+        light_dir: [f32; 4],
+        light: [f32; 4],
+        base_color: [f32; 4],
+    }
 }
 
 struct GpuMesh {
@@ -474,4 +476,12 @@ fn upload_mesh(
         bind_group,
         base_color: mesh.base_color,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_draw_uniform_matches_the_wgsl() {
+        crate::layout::check::same_struct::<super::DrawUniform>("raster", crate::shaders::RASTER);
+    }
 }

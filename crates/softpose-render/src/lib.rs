@@ -8,6 +8,7 @@
 
 mod gpu;
 pub mod hard;
+mod layout;
 pub mod shaders;
 pub mod soft;
 mod texture;

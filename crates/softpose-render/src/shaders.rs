@@ -1,11 +1,12 @@
 //! The WGSL sources, one file per pipeline, kept in the workspace's `shaders/` folder. The soft
-//! renderer's files share `soft_common.wgsl`, prepended here (WGSL has no includes).
+//! renderer's files share `soft_common.wgsl`, prepended here (WGSL has no includes); its raster
+//! pass also gets the pixel loss, `soft_loss.wgsl`.
 
 macro_rules! soft {
-    ($file:literal) => {
+    ($($file:literal),+) => {
         concat!(
             include_str!("../../../shaders/soft_common.wgsl"),
-            include_str!(concat!("../../../shaders/", $file))
+            $(include_str!(concat!("../../../shaders/", $file))),+
         )
     };
 }
@@ -14,7 +15,7 @@ pub const RASTER: &str = include_str!("../../../shaders/raster.wgsl");
 pub const SOFT_VERTICES: &str = soft!("soft_vertices.wgsl");
 pub const SOFT_TRIANGLES: &str = soft!("soft_triangles.wgsl");
 pub const SOFT_BINS: &str = soft!("soft_bins.wgsl");
-pub const SOFT_RASTER: &str = soft!("soft_raster.wgsl");
+pub const SOFT_RASTER: &str = soft!("soft_loss.wgsl", "soft_raster.wgsl");
 
 /// Every pipeline's full source with the files it is made of, for validation tests.
 pub const ALL: &[(&str, &[&str], &str)] = &[
@@ -36,7 +37,7 @@ pub const ALL: &[(&str, &[&str], &str)] = &[
     ),
     (
         "soft_raster",
-        &["soft_common.wgsl", "soft_raster.wgsl"],
+        &["soft_common.wgsl", "soft_loss.wgsl", "soft_raster.wgsl"],
         SOFT_RASTER,
     ),
 ];

@@ -3,39 +3,198 @@
 
 use std::sync::Arc;
 
-use bytemuck::{Pod, Zeroable};
 use softpose_assets::Mesh;
 use softpose_core::config::SceneConfig;
 use softpose_core::{Error, Pose, Result, RgbaImage};
 use wgpu::util::DeviceExt;
 
 use super::model::{SoftModel, WEIGHT_CUTOFF};
-use super::{LossGrad, SoftImage};
+use super::{LossGrad, SoftImage, loss};
 use crate::gpu::Gpu;
 use crate::hard::read_buffers;
+use crate::layout::{Module, Pass, shader_struct};
 use crate::shaders;
 
-/// Screen tile size in pixels; `shaders/soft_common.wgsl` declares the same.
+/// Screen tile size in pixels; `shaders/soft_common.wgsl` declares the same (a test checks).
 pub const TILE: u32 = 8;
 /// Largest batch of poses per submission.
 pub const MAX_BATCH: usize = 64;
-const VERTEX_REC_BYTES: u64 = 2 * 16;
 
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct Params {
-    cam_r: [[f32; 4]; 3],
-    intr: [f32; 4],
-    light_dir: [f32; 4],
-    depth: [f32; 4],
-    soft: [f32; 4],
-    light: [f32; 4],
-    size: [u32; 4],
-    counts: [u32; 4],
-    tex: [u32; 4],
+shader_struct! {
+    /// `Params` of `shaders/soft_common.wgsl`: the camera, lights and model constants.
+    pub(crate) struct Params as "Params" {
+        camera_row0: [f32; 4],
+        camera_row1: [f32; 4],
+        camera_row2: [f32; 4],
+        focal: [f32; 2],
+        principal: [f32; 2],
+        light_dir: [f32; 3],
+        ambient: f32,
+        directional: f32,
+        near: f32,
+        far: f32,
+        gamma: f32,
+        sigma: f32,
+        cutoff_d2: f32,
+        cutoff_d: f32,
+        weight_floor: f32,
+        coverage_gamma: f32,
+        loss_scale: f32,
+        width: u32,
+        height: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        vertices: u32,
+        triangles: u32,
+        poses: u32,
+        pool_capacity: u32,
+        texture_width: u32,
+        texture_height: u32,
+    }
 }
 
-/// Buffers that grow with the batch size and the binning pool.
+shader_struct! {
+    /// One pose of the batch (`PoseRec`).
+    pub(crate) struct PoseRec as "PoseRec" {
+        /// Column-major, as WGSL's `mat4x4` reads it.
+        world_from_object: [[f32; 4]; 4],
+        background_depth: f32,
+        _pad: [f32; 3],
+    }
+}
+
+shader_struct! {
+    /// Per pose and vertex, written by the vertex pass (`VertexRec`).
+    pub(crate) struct VertexRec as "VertexRec" {
+        q_iz: [f32; 4],
+        m_z: [f32; 4],
+    }
+}
+
+shader_struct! {
+    /// One vertex of the object's mesh (`MeshVertex` of `shaders/soft_vertices.wgsl`).
+    pub(crate) struct MeshVertex as "MeshVertex" {
+        position: [f32; 4],
+        normal: [f32; 4],
+    }
+}
+
+const VERTICES: Module = Module {
+    file: "soft_vertices.wgsl",
+    source: shaders::SOFT_VERTICES,
+    bindings: &["params", "poses", "mesh", "recs", "vals"],
+};
+const TRIANGLES: Module = Module {
+    file: "soft_triangles.wgsl",
+    source: shaders::SOFT_TRIANGLES,
+    bindings: &["params", "tris", "recs", "vals", "boxes", "bounds"],
+};
+const BINS: Module = Module {
+    file: "soft_bins.wgsl",
+    source: shaders::SOFT_BINS,
+    bindings: &["params", "boxes", "bounds", "ranges", "pool", "head"],
+};
+const RASTER: Module = Module {
+    file: "soft_raster.wgsl",
+    source: shaders::SOFT_RASTER,
+    bindings: &[
+        "params",
+        "tris",
+        "poses",
+        "uvs",
+        "recs",
+        "vals",
+        "boxes",
+        "ranges",
+        "pool",
+        "texture",
+        "background",
+        "observed",
+        "image",
+        "partials",
+    ],
+};
+/// The raster pass's buffers, but for `recs`, `observed` and `partials`, which only the
+/// gradient uses.
+const RENDER_USES: &[&str] = &[
+    "params",
+    "tris",
+    "poses",
+    "uvs",
+    "vals",
+    "boxes",
+    "ranges",
+    "pool",
+    "texture",
+    "background",
+    "image",
+];
+const LOSS_USES: &[&str] = &[
+    "params",
+    "tris",
+    "poses",
+    "uvs",
+    "recs",
+    "vals",
+    "boxes",
+    "ranges",
+    "pool",
+    "texture",
+    "background",
+    "observed",
+    "partials",
+];
+
+/// The four passes of a render and of a loss-and-gradient evaluation, in dispatch order;
+/// the last pass is `RENDER` or `LOSS_GRAD`.
+const PASSES: [Pass; 5] = [
+    Pass {
+        module: &VERTICES,
+        entry: "main",
+        uses: VERTICES.bindings,
+    },
+    Pass {
+        module: &TRIANGLES,
+        entry: "main",
+        uses: TRIANGLES.bindings,
+    },
+    Pass {
+        module: &BINS,
+        entry: "main",
+        uses: BINS.bindings,
+    },
+    Pass {
+        module: &RASTER,
+        entry: "render",
+        uses: RENDER_USES,
+    },
+    Pass {
+        module: &RASTER,
+        entry: "loss_grad",
+        uses: LOSS_USES,
+    },
+];
+const RENDER: usize = 3;
+const LOSS_GRAD: usize = 4;
+
+/// Every buffer that grows with the batch size and the binning pool.
+struct ScratchBuffers {
+    poses: wgpu::Buffer,
+    recs: wgpu::Buffer,
+    vals: wgpu::Buffer,
+    boxes: wgpu::Buffer,
+    bounds: wgpu::Buffer,
+    ranges: wgpu::Buffer,
+    pool: wgpu::Buffer,
+    head: wgpu::Buffer,
+    image: wgpu::Buffer,
+    partials: wgpu::Buffer,
+    read_image: wgpu::Buffer,
+    read_partials: wgpu::Buffer,
+    read_head: wgpu::Buffer,
+}
+
+/// The buffers the host writes or reads per batch, and the bind groups over all of them.
 struct Scratch {
     batch: usize,
     pool: u64,
@@ -102,13 +261,11 @@ impl SoftRenderer {
                 }),
             )
         };
-        let pipelines = [
-            pipeline("soft_vertices.wgsl", shaders::SOFT_VERTICES, "main")?,
-            pipeline("soft_triangles.wgsl", shaders::SOFT_TRIANGLES, "main")?,
-            pipeline("soft_bins.wgsl", shaders::SOFT_BINS, "main")?,
-            pipeline("soft_raster.wgsl", shaders::SOFT_RASTER, "render")?,
-            pipeline("soft_raster.wgsl", shaders::SOFT_RASTER, "loss_grad")?,
-        ];
+        let pipelines = PASSES
+            .each_ref()
+            .map(|p| pipeline(p.module.file, p.module.source, p.entry));
+        let [a, b, c, d, e] = pipelines;
+        let pipelines = [a?, b?, c?, d?, e?];
         let storage = |label: &str, contents: &[u8]| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -116,11 +273,14 @@ impl SoftRenderer {
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             })
         };
-        let mesh_data: Vec<[f32; 8]> = model
+        let mesh_data: Vec<MeshVertex> = model
             .positions
             .iter()
             .zip(&model.normals)
-            .map(|(p, n)| [p[0], p[1], p[2], 1.0, n[0], n[1], n[2], 0.0])
+            .map(|(p, n)| MeshVertex {
+                position: [p[0], p[1], p[2], 1.0],
+                normal: [n[0], n[1], n[2], 0.0],
+            })
             .collect();
         let tri_data: Vec<[u32; 4]> = model
             .triangles
@@ -278,49 +438,42 @@ impl SoftRenderer {
         let rc = m.camera_rotation();
         let tc = m.camera.camera_from_world().translation.vector;
         let k = &m.camera.intrinsics;
-        let cut2 = m.cutoff_d2;
+        let row = |i: usize| {
+            [
+                rc[(i, 0)] as f32,
+                rc[(i, 1)] as f32,
+                rc[(i, 2)] as f32,
+                tc[i] as f32,
+            ]
+        };
         let p = Params {
-            cam_r: std::array::from_fn(|i| {
-                [
-                    rc[(i, 0)] as f32,
-                    rc[(i, 1)] as f32,
-                    rc[(i, 2)] as f32,
-                    tc[i] as f32,
-                ]
-            }),
-            intr: [k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32],
-            light_dir: [
-                m.light_dir[0] as f32,
-                m.light_dir[1] as f32,
-                m.light_dir[2] as f32,
-                0.0,
-            ],
-            depth: [
-                m.near as f32,
-                m.far as f32,
-                m.gamma as f32,
-                m.background_depth as f32,
-            ],
-            soft: [
-                m.sigma as f32,
-                cut2 as f32,
-                cut2.sqrt() as f32,
-                (m.gamma * WEIGHT_CUTOFF.ln()) as f32,
-            ],
-            light: [
-                m.ambient as f32,
-                m.directional as f32,
-                (255.0 / (3.0 * m.width as f64 * m.height as f64)) as f32,
-                (m.gamma * m.coverage_exponent) as f32,
-            ],
-            size: [m.width, m.height, self.tiles.0, self.tiles.1],
-            counts: [
-                m.positions.len() as u32,
-                m.triangles.len() as u32,
-                batch as u32,
-                pool.min(u32::MAX as u64) as u32,
-            ],
-            tex: [m.texture.width, m.texture.height, 0, 0],
+            camera_row0: row(0),
+            camera_row1: row(1),
+            camera_row2: row(2),
+            focal: [k.fx as f32, k.fy as f32],
+            principal: [k.cx as f32, k.cy as f32],
+            light_dir: m.light_dir.map(|c| c as f32),
+            ambient: m.ambient as f32,
+            directional: m.directional as f32,
+            near: m.near as f32,
+            far: m.far as f32,
+            gamma: m.gamma as f32,
+            sigma: m.sigma as f32,
+            cutoff_d2: m.cutoff_d2 as f32,
+            cutoff_d: m.cutoff_d2.sqrt() as f32,
+            weight_floor: (m.gamma * WEIGHT_CUTOFF.ln()) as f32,
+            coverage_gamma: (m.gamma * m.coverage_exponent) as f32,
+            loss_scale: loss::scale(m.width, m.height) as f32,
+            width: m.width,
+            height: m.height,
+            tiles_x: self.tiles.0,
+            tiles_y: self.tiles.1,
+            vertices: m.positions.len() as u32,
+            triangles: m.triangles.len() as u32,
+            poses: batch as u32,
+            pool_capacity: pool.min(u32::MAX as u64) as u32,
+            texture_width: m.texture.width,
+            texture_height: m.texture.height,
         };
         self.gpu
             .queue
@@ -339,12 +492,31 @@ impl SoftRenderer {
             Some(s) => (batch.max(s.batch), pool.max(s.pool)),
             None => (batch, pool),
         };
+        let buffers = self.scratch_buffers(batch as u64, pool)?;
+        let groups = PASSES.each_ref().map(|pass| self.bind(pass, &buffers));
+        self.scratch = Some(Scratch {
+            batch,
+            pool,
+            poses: buffers.poses,
+            bounds: buffers.bounds,
+            head: buffers.head,
+            image: buffers.image,
+            partials: buffers.partials,
+            read_image: buffers.read_image,
+            read_partials: buffers.read_partials,
+            read_head: buffers.read_head,
+            groups,
+        });
+        Ok(())
+    }
+
+    /// The buffers that grow with the batch (`b` poses) and the binning pool.
+    fn scratch_buffers(&self, b: u64, pool: u64) -> Result<ScratchBuffers> {
         let max_binding = self.gpu.device.limits().max_storage_buffer_binding_size;
         let m = &self.model;
         let (nv, nt) = (m.positions.len() as u64, m.triangles.len() as u64);
         let ntiles = (self.tiles.0 * self.tiles.1) as u64;
         let pixels = (m.width * m.height) as u64;
-        let b = batch as u64;
         let device = &self.gpu.device;
         let mut too_big = None;
         let mut buf = |label: &str, size: u64, usage: wgpu::BufferUsages| {
@@ -362,94 +534,80 @@ impl SoftRenderer {
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
         let rd = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
-        let poses = buf("soft poses", b * 64, st);
-        let recs = buf("soft vertex records", b * nv * VERTEX_REC_BYTES, st);
-        let vals = buf("soft vertex values", b * nv * 16, st);
-        let boxes = buf("soft boxes", b * nt * 16, st);
-        let bounds = buf("soft bounds", b * 16, st);
-        let ranges = buf("soft ranges", b * ntiles * 8, st);
-        let pool_buf = buf("soft pool", pool * 4, st);
-        let head = buf("soft head", 16, st);
-        let image = buf("soft image", b * pixels * 16, st);
-        let partials = buf("soft partials", b * ntiles * 32, st);
-        let read_image = buf("soft image readback", b * pixels * 16, rd);
-        let read_partials = buf("soft partials readback", b * ntiles * 32, rd);
-        let read_head = buf("soft head readback", 16, rd);
+        let size = |n: u64, t: usize| n * t as u64;
+        let out = ScratchBuffers {
+            poses: buf("soft poses", size(b, size_of::<PoseRec>()), st),
+            recs: buf(
+                "soft vertex records",
+                size(b * nv, size_of::<VertexRec>()),
+                st,
+            ),
+            vals: buf("soft vertex values", b * nv * 16, st),
+            boxes: buf("soft boxes", b * nt * 16, st),
+            bounds: buf("soft bounds", b * 16, st),
+            ranges: buf("soft ranges", b * ntiles * 8, st),
+            pool: buf("soft pool", pool * 4, st),
+            head: buf("soft head", 16, st),
+            image: buf("soft image", b * pixels * 16, st),
+            partials: buf("soft partials", b * ntiles * 32, st),
+            read_image: buf("soft image readback", b * pixels * 16, rd),
+            read_partials: buf("soft partials readback", b * ntiles * 32, rd),
+            read_head: buf("soft head readback", 16, rd),
+        };
         if let Some((label, size)) = too_big {
             return Err(Error::Gpu(format!(
                 "{label} needs {size} bytes, above this adapter's storage-buffer limit of \
                  {max_binding}; use smaller batches or a smaller soft image"
             )));
         }
-        let bind = |i: usize, entries: &[(u32, &wgpu::Buffer)]| {
-            let mut e = vec![wgpu::BindGroupEntry {
-                binding: 0,
-                resource: self.params.as_entire_binding(),
-            }];
-            e.extend(entries.iter().map(|(b, buf)| wgpu::BindGroupEntry {
-                binding: *b,
-                resource: buf.as_entire_binding(),
-            }));
-            device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: None,
-                layout: &self.pipelines[i].get_bind_group_layout(0),
-                entries: &e,
+        Ok(out)
+    }
+
+    /// The buffer a shader calls `name`.
+    fn buffer<'a>(&'a self, s: &'a ScratchBuffers, name: &str) -> &'a wgpu::Buffer {
+        match name {
+            "params" => &self.params,
+            "mesh" => &self.mesh,
+            "tris" => &self.tris,
+            "uvs" => &self.uvs,
+            "texture" => &self.texture,
+            "background" => &self.background,
+            "observed" => &self.observed,
+            "poses" => &s.poses,
+            "recs" => &s.recs,
+            "vals" => &s.vals,
+            "boxes" => &s.boxes,
+            "bounds" => &s.bounds,
+            "ranges" => &s.ranges,
+            "pool" => &s.pool,
+            "head" => &s.head,
+            "image" => &s.image,
+            "partials" => &s.partials,
+            other => unreachable!("no soft buffer is called {other}"),
+        }
+    }
+
+    /// The bind group of `pass`: each buffer it uses at the binding its WGSL declares.
+    fn bind(&self, pass: &Pass, s: &ScratchBuffers) -> wgpu::BindGroup {
+        let index = PASSES
+            .iter()
+            .position(|p| std::ptr::eq(p, pass))
+            .expect("one of PASSES");
+        let entries: Vec<wgpu::BindGroupEntry> = pass
+            .uses
+            .iter()
+            .map(|name| wgpu::BindGroupEntry {
+                binding: pass.module.binding(name),
+                resource: self.buffer(s, name).as_entire_binding(),
             })
-        };
-        let raster_common = [
-            (1, &self.tris),
-            (2, &self.uvs),
-            (13, &vals),
-            (4, &boxes),
-            (5, &ranges),
-            (6, &pool_buf),
-            (7, &self.texture),
-            (8, &self.background),
-            (12, &poses),
-        ];
-        let mut render_entries = raster_common.to_vec();
-        render_entries.push((10, &image));
-        let mut loss_entries = raster_common.to_vec();
-        loss_entries.extend([(3, &recs), (9, &self.observed), (11, &partials)]);
-        let groups = [
-            bind(0, &[(1, &poses), (2, &self.mesh), (3, &recs), (4, &vals)]),
-            bind(
-                1,
-                &[
-                    (1, &self.tris),
-                    (2, &recs),
-                    (3, &boxes),
-                    (4, &bounds),
-                    (5, &vals),
-                ],
-            ),
-            bind(
-                2,
-                &[
-                    (1, &boxes),
-                    (2, &bounds),
-                    (3, &ranges),
-                    (4, &pool_buf),
-                    (5, &head),
-                ],
-            ),
-            bind(3, &render_entries),
-            bind(4, &loss_entries),
-        ];
-        self.scratch = Some(Scratch {
-            batch,
-            pool,
-            poses,
-            bounds,
-            head,
-            image,
-            partials,
-            read_image,
-            read_partials,
-            read_head,
-            groups,
-        });
-        Ok(())
+            .collect();
+        self.gpu
+            .device
+            .create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(pass.entry),
+                layout: &self.pipelines[index].get_bind_group_layout(0),
+                entries: &entries,
+            })
     }
 
     /// Runs one batch; returns the image or partials bytes. Retries with a larger binning pool
@@ -457,16 +615,21 @@ impl SoftRenderer {
     fn run(&mut self, poses: &[Pose], grad: bool) -> Result<Vec<u8>> {
         let md = &self.model;
         let cam = md.camera.camera_from_world();
-        let mats: Vec<[f32; 16]> = poses
+        let recs: Vec<PoseRec> = poses
             .iter()
             .map(|p| {
                 p.check_finite()?;
                 let m = p.0.to_homogeneous();
-                let mut a: [f32; 16] = std::array::from_fn(|i| m[(i % 4, i / 4)] as f32);
                 // The background's depth relative to the object's centre, in f64.
                 let zc = (cam * nalgebra::Point3::from(p.translation())).z;
-                a[3] = (md.background_depth - (md.far - zc) / (md.far - md.near)) as f32;
-                Ok(a)
+                Ok(PoseRec {
+                    world_from_object: std::array::from_fn(|c| {
+                        std::array::from_fn(|r| m[(r, c)] as f32)
+                    }),
+                    background_depth: (md.background_depth - (md.far - zc) / (md.far - md.near))
+                        as f32,
+                    _pad: [0.0; 3],
+                })
             })
             .collect::<Result<_>>()?;
         let b = poses.len();
@@ -477,7 +640,7 @@ impl SoftRenderer {
             let s = self.scratch.as_ref().expect("ensured");
             self.write_params(b, s.pool);
             let q = &self.gpu.queue;
-            q.write_buffer(&s.poses, 0, bytemuck::cast_slice(&mats));
+            q.write_buffer(&s.poses, 0, bytemuck::cast_slice(&recs));
             let init: Vec<i32> = (0..b).flat_map(|_| [i32::MAX, i32::MAX, -1, -1]).collect();
             q.write_buffer(&s.bounds, 0, bytemuck::cast_slice(&init));
             q.write_buffer(&s.head, 0, bytemuck::cast_slice(&[0u32; 4]));
@@ -487,7 +650,7 @@ impl SoftRenderer {
                 (0, m.positions.len().div_ceil(64) as u32),
                 (1, m.triangles.len().div_ceil(64) as u32),
                 (2, ntiles.div_ceil(64)),
-                (if grad { 4 } else { 3 }, ntiles),
+                (if grad { LOSS_GRAD } else { RENDER }, ntiles),
             ];
             let mut enc = self.gpu.device.create_command_encoder(&Default::default());
             {
@@ -525,10 +688,41 @@ impl SoftRenderer {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::layout::check;
+
     #[test]
-    fn tile_size_agrees_with_the_shaders() {
-        assert!(
-            crate::shaders::SOFT_RASTER.contains(&format!("const TILE: u32 = {}u;", super::TILE))
+    fn host_structs_match_the_wgsl() {
+        for (file, src) in [
+            ("soft_vertices", shaders::SOFT_VERTICES),
+            ("soft_triangles", shaders::SOFT_TRIANGLES),
+            ("soft_bins", shaders::SOFT_BINS),
+            ("soft_raster", shaders::SOFT_RASTER),
+        ] {
+            check::same_struct::<Params>(file, src);
+        }
+        check::same_struct::<PoseRec>("soft_raster", shaders::SOFT_RASTER);
+        check::same_struct::<VertexRec>("soft_raster", shaders::SOFT_RASTER);
+        check::same_struct::<MeshVertex>("soft_vertices", shaders::SOFT_VERTICES);
+    }
+
+    #[test]
+    fn buffers_are_bound_by_their_wgsl_names() {
+        check::same_bindings(&PASSES);
+    }
+
+    #[test]
+    fn shared_constants_agree() {
+        let src = shaders::SOFT_RASTER;
+        assert_eq!(check::constant("soft_raster", src, "TILE"), TILE as f64);
+        use crate::soft::reference::{MIN_ALTITUDE, MIN_EDGE2};
+        assert_eq!(
+            check::constant("soft_raster", src, "MIN_EDGE2") as f32,
+            MIN_EDGE2 as f32
+        );
+        assert_eq!(
+            check::constant("soft_raster", src, "MIN_ALTITUDE") as f32,
+            MIN_ALTITUDE as f32
         );
     }
 }

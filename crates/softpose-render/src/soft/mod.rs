@@ -20,6 +20,7 @@
 
 mod dual;
 mod gpu;
+pub mod loss;
 mod model;
 pub mod reference;
 
@@ -57,13 +58,13 @@ impl SoftImage {
     /// The write-up's meanL1 against an 8-bit image of the same size, on the 0-255 scale: the
     /// forward-only loss ([`crate::SoftRenderer::loss`]) and the start search's rankings.
     pub fn mean_l1(&self, observed: &RgbaImage) -> f64 {
-        let mut sum = 0.0f64;
-        for (c, o) in self.data.chunks_exact(4).zip(observed.data.chunks_exact(4)) {
-            for k in 0..3 {
-                sum += (c[k] as f64 - o[k] as f64 / 255.0).abs();
-            }
-        }
-        sum * 255.0 / (3.0 * self.width as f64 * self.height as f64)
+        let sum: f64 = self
+            .data
+            .chunks_exact(4)
+            .zip(observed.data.chunks_exact(4))
+            .map(|(c, o)| loss::pixel_l1(c, o))
+            .sum();
+        sum * loss::scale(self.width, self.height)
     }
 
     /// The largest absolute difference over all channels.

@@ -273,7 +273,7 @@ fn loss_generic<R: Real>(m: &SoftModel, pose: &Pose, observed: &RgbaImage, theta
             }
         }
     }
-    sum * R::cst(255.0 / (3.0 * m.width as f64 * m.height as f64))
+    sum * R::cst(super::loss::scale(m.width, m.height))
 }
 
 /// meanL1 (0-255 scale) against `observed` (at the soft size), in f64.
@@ -295,7 +295,7 @@ pub fn loss_grad(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> LossGrad {
 pub fn pixel_loss_grads(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> Vec<LossGrad> {
     let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
     let verts = vertices(m, pose, theta);
-    let scale = 255.0 / (3.0 * m.width as f64 * m.height as f64);
+    let scale = super::loss::scale(m.width, m.height);
     let mut out = Vec::with_capacity((m.width * m.height) as usize);
     for j in 0..m.height {
         for i in 0..m.width {

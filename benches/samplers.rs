@@ -7,9 +7,10 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use softpose_assets::default_can;
 use softpose_core::{SceneConfig, rng};
+use softpose_eval::{Coordinates, PoseTarget};
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
-use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run_chains};
+use softpose_sampler::{Hmc, Kernel, Mala, Mh, run_chains};
 
 fn kernel(name: &str) -> Box<dyn Kernel> {
     let scale = vec![0.003, 0.003, 0.1];
@@ -55,7 +56,7 @@ fn samplers(c: &mut Criterion) {
                         .iter_mut()
                         .map(|k| k.as_mut() as &mut dyn Kernel)
                         .collect();
-                    run_chains(&mut ks, &mut target, &starts, 0, 1, &mut rngs)
+                    run_chains(&mut ks, &mut target, &starts, 0, 1, &mut rngs).unwrap()
                 })
             });
         }

@@ -152,12 +152,12 @@ pub enum CoordinateKind {
     Full,
 }
 
-impl From<CoordinateKind> for softpose_sampler::Coordinates {
+impl From<CoordinateKind> for softpose_eval::Coordinates {
     fn from(c: CoordinateKind) -> Self {
         match c {
-            CoordinateKind::Lying => softpose_sampler::Coordinates::Lying,
-            CoordinateKind::Planar => softpose_sampler::Coordinates::Planar,
-            CoordinateKind::Full => softpose_sampler::Coordinates::Full,
+            CoordinateKind::Lying => softpose_eval::Coordinates::Lying,
+            CoordinateKind::Planar => softpose_eval::Coordinates::Planar,
+            CoordinateKind::Full => softpose_eval::Coordinates::Full,
         }
     }
 }

@@ -84,6 +84,10 @@ pub struct SearchSettings {
     /// (default 2; 1 scores everything at full size) and with the soft mesh's triangles divided
     /// by it; only the best `rescore` are then scored at full size. See [`coarse_renderer`].
     pub coarse: u32,
+    /// Every candidate lies on its side (default false): set it when the chains move lying
+    /// coordinates, which cannot represent an upright can. An upright base (a network estimate
+    /// standing the can on an end) then proposes nothing and leaves a note.
+    pub lying_only: bool,
 }
 
 impl Default for SearchSettings {
@@ -96,18 +100,24 @@ impl Default for SearchSettings {
             rescore_fitted: 4,
             fit_light: true,
             coarse: 2,
+            lying_only: false,
         }
     }
 }
 
-/// Candidates around `base` at both ends of its axis and `rolls` turns about it. A base whose
-/// axis is within 0.5 rad of vertical is treated as upright (ends are top up and top down,
-/// turns are about the vertical); otherwise it is laid flat at its yaw.
+/// Whether `pose` stands the can on an end: its axis within 0.5 rad of vertical.
+pub fn is_upright(pose: &Pose) -> bool {
+    pose.axis().z.abs() > 0.5f64.cos()
+}
+
+/// Candidates around `base` at both ends of its axis and `rolls` turns about it. An upright base
+/// ([`is_upright`]) gives upright candidates (ends are top up and top down, turns are about the
+/// vertical); otherwise it is laid flat at its yaw.
 pub fn around(base: &Pose, source: Source, rolls: usize, config: &SceneConfig) -> Vec<Candidate> {
     let t = base.translation();
     let drop = config.spawn.drop_height;
     let mut out = Vec::with_capacity(2 * rolls);
-    let upright = base.axis().z.abs() > 0.5f64.cos();
+    let upright = is_upright(base);
     for flipped in [false, true] {
         for k in 0..rolls {
             let roll = std::f64::consts::TAU * k as f64 / rolls as f64;
@@ -178,6 +188,11 @@ pub fn propose(
     }
     if let Some(est) = estimator {
         match est.estimate_one(observed) {
+            Ok(pose) if s.lying_only && is_upright(&pose) => p.notes.push(
+                "network: its estimate stands the can upright, which lying coordinates cannot \
+                 represent; its candidates are left out"
+                    .into(),
+            ),
             Ok(pose) => p
                 .candidates
                 .extend(around(&pose, Source::Network, s.rolls, config)),

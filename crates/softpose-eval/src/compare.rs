@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
+use crate::target::Coordinates;
 use serde::Serialize;
 use softpose_core::metrics::PoseErrors;
-use softpose_sampler::Coordinates;
 use softpose_sampler::diagnostics::bulk_ess;
 
 use crate::plot::{Band, Panel, save_panels};

@@ -1,12 +1,12 @@
 //! The write-up's experiment: per trial a fresh seeded scene, the network's start, refinement,
 //! and the errors before and after.
 
+use crate::target::Coordinates;
 use serde::{Deserialize, Serialize};
 use softpose_core::Camera;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Pose, RgbaImage};
-use softpose_sampler::Coordinates;
 
 use crate::refine::{RefineSettings, SamplerKind};
 use crate::workbench::{InitMode, Trial, Workbench, vstack};

@@ -10,9 +10,11 @@ pub mod plot;
 pub mod refine;
 pub mod start;
 pub mod stats;
+pub mod target;
 pub mod workbench;
 
 pub use refine::{RefineSettings, Refined, SamplerKind};
+pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 pub use workbench::{InitMode, Workbench};
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -23,6 +25,8 @@ pub enum Error {
     Core(#[from] softpose_core::Error),
     #[error(transparent)]
     Net(#[from] softpose_net::Error),
+    #[error(transparent)]
+    Sampler(#[from] softpose_sampler::Error),
     #[error("{0}")]
     Other(String),
 }

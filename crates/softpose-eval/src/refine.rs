@@ -2,9 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 use softpose_core::{Pose, rng};
-use softpose_sampler::{
-    Chain, Coordinates, Hmc, Kernel, Mala, Mh, ModeJump, PoseTarget, TargetStats, run_chains_until,
-};
+use softpose_sampler::{Chain, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until};
+
+use crate::target::{Coordinates, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
 
@@ -270,7 +270,8 @@ pub fn refine(
         s.steps,
         &mut rngs,
         stop,
-    );
+    )
+    .map_err(Error::Sampler)?;
     let seconds = t0.elapsed().as_secs_f64();
     if let Some(e) = &target.last_error {
         return Err(Error::Other(format!(

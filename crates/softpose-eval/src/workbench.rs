@@ -3,13 +3,14 @@
 
 use std::sync::Arc;
 
+use crate::target::{Likelihood, PoseTarget};
 use softpose_assets::Mesh;
 use softpose_core::{Pose, RgbaImage, SceneConfig};
 use softpose_net::PoseEstimator;
 use softpose_physics::Physics;
 use softpose_physics::scene::Scene;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
-use softpose_sampler::{Chain, Likelihood, PoseTarget};
+use softpose_sampler::Chain;
 
 use crate::refine::{RefineSettings, Refined, refine};
 use crate::{Error, Result};
@@ -198,7 +199,12 @@ impl Workbench {
             .as_mut()
             .ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
         let camera = self.physics.config().camera()?;
-        let settings = crate::candidates::SearchSettings::default();
+        // Scenes of lying cans are searched among lying candidates only.
+        let settings = crate::candidates::SearchSettings {
+            lying_only: self.physics.config().spawn.orientation
+                == softpose_core::config::SpawnOrientation::Lying,
+            ..Default::default()
+        };
         let (matched, _) = crate::appearance::match_background(observed, &self.background)?;
         let proposals = crate::candidates::propose(
             &matched,

@@ -3,8 +3,8 @@
 use serde::Serialize;
 use softpose_core::rng::Rng;
 
-use crate::Density;
 use crate::kernels::{Kernel, Pending, State, Step};
+use crate::{Density, Error};
 
 /// One sampling iteration as recorded.
 #[derive(Clone, Debug, Serialize)]
@@ -64,17 +64,17 @@ pub fn run(
     warmup: usize,
     steps: usize,
     rng: &mut Rng,
-) -> Chain {
+) -> Result<Chain, Error> {
     let mut kernels: [&mut dyn Kernel; 1] = [kernel];
-    run_chains(
+    Ok(run_chains(
         &mut kernels,
         d,
         &[x0],
         warmup,
         steps,
         std::slice::from_mut(rng),
-    )
-    .remove(0)
+    )?
+    .remove(0))
 }
 
 fn record(st: &Step) -> Record {
@@ -100,7 +100,7 @@ pub fn run_chains(
     warmup: usize,
     steps: usize,
     rngs: &mut [Rng],
-) -> Vec<Chain> {
+) -> Result<Vec<Chain>, Error> {
     run_chains_until(kernels, d, x0, warmup, steps, rngs, &mut |_| false)
 }
 
@@ -114,13 +114,27 @@ pub fn run_chains_until(
     steps: usize,
     rngs: &mut [Rng],
     stop: &mut dyn FnMut(&[Chain]) -> bool,
-) -> Vec<Chain> {
+) -> Result<Vec<Chain>, Error> {
     let t0 = std::time::Instant::now();
     let k = kernels.len();
-    assert!(
-        x0.len() == k && rngs.len() == k,
-        "one start and one generator per chain"
-    );
+    if x0.len() != k || rngs.len() != k {
+        return Err(Error::Mismatch {
+            kernels: k,
+            starts: x0.len(),
+            generators: rngs.len(),
+        });
+    }
+    if let Some(x) = x0.iter().find(|x| x.len() != d.dim()) {
+        return Err(Error::Dimension {
+            density: d.dim(),
+            start: x.len(),
+        });
+    }
+    if let Some(kn) = kernels.iter().find(|kn| kn.needs_grad())
+        && !d.has_gradient()
+    {
+        return Err(Error::NoGradient { kernel: kn.name() });
+    }
     let with_grad = kernels.iter().any(|kn| kn.needs_grad());
     let first = d.evaluate_batch(x0, with_grad);
     let mut states: Vec<State> = x0
@@ -197,5 +211,85 @@ pub fn run_chains_until(
         ch.step_size = kn.step_size();
         ch.seconds = seconds;
     }
-    chains
+    Ok(chains)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Mala, Mh};
+
+    /// A standard normal scored without a gradient, like the raster likelihood.
+    struct NoGrad;
+    impl Density for NoGrad {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn has_gradient(&self) -> bool {
+            false
+        }
+        fn log_density(&mut self, x: &[f64]) -> f64 {
+            -0.5 * x[0] * x[0]
+        }
+        fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+            (self.log_density(x), vec![0.0])
+        }
+    }
+
+    #[test]
+    fn gradient_kernels_refuse_a_density_without_a_gradient() {
+        let mut r = softpose_core::rng::seeded(1, 0);
+        let err = run(
+            &mut Mala::new(vec![1.0], 0.5),
+            &mut NoGrad,
+            vec![0.0],
+            1,
+            1,
+            &mut r,
+        )
+        .unwrap_err();
+        assert!(matches!(err, Error::NoGradient { kernel: "mala" }), "{err}");
+        assert!(
+            run(
+                &mut Mh::isotropic(vec![0.5]),
+                &mut NoGrad,
+                vec![0.0],
+                1,
+                5,
+                &mut r
+            )
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn starts_of_the_wrong_size_or_number_are_errors() {
+        let mut r = softpose_core::rng::seeded(1, 0);
+        let err = run(
+            &mut Mh::isotropic(vec![0.5]),
+            &mut NoGrad,
+            vec![0.0, 1.0],
+            1,
+            1,
+            &mut r,
+        );
+        assert!(matches!(
+            err,
+            Err(Error::Dimension {
+                density: 1,
+                start: 2
+            })
+        ));
+        let mut k = Mh::isotropic(vec![0.5]);
+        let mut ks: [&mut dyn Kernel; 1] = [&mut k];
+        let err = run_chains(
+            &mut ks,
+            &mut NoGrad,
+            &[vec![0.0], vec![0.0]],
+            1,
+            1,
+            &mut [r],
+        );
+        assert!(matches!(err, Err(Error::Mismatch { starts: 2, .. })));
+    }
 }

@@ -1,4 +1,5 @@
-//! MCMC kernels over a generic log density: random-walk Metropolis-Hastings (the write-up's),
+//! MCMC kernels over a generic log density (no renderer, no physics: the pose target that
+//! scores renders lives in `softpose-eval`): random-walk Metropolis-Hastings (the write-up's),
 //! MALA and HMC with step sizes adapted by dual averaging, plus the diagnostics Stan and ArviZ
 //! users expect (acceptance, divergences, bulk ESS, split R-hat).
 //!
@@ -11,15 +12,39 @@ pub mod adapt;
 pub mod chain;
 pub mod diagnostics;
 pub mod kernels;
-pub mod target;
 
 pub use chain::{Chain, Record, run, run_chains, run_chains_until};
 pub use kernels::{Hmc, Kernel, Mala, Mh, ModeJump, State, Step};
-pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
+
+/// Why a run cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A kernel that follows the gradient was given a density without one.
+    #[error(
+        "the {kernel} kernel follows the gradient, but this density has none \
+         (use random-walk Metropolis-Hastings, or a density with a gradient)"
+    )]
+    NoGradient { kernel: &'static str },
+    #[error(
+        "{kernels} kernel(s), {starts} start(s) and {generators} generator(s): give one of each per chain"
+    )]
+    Mismatch {
+        kernels: usize,
+        starts: usize,
+        generators: usize,
+    },
+    #[error("a start has {start} coordinates but the density has {density}")]
+    Dimension { density: usize, start: usize },
+}
 
 /// A log density (up to a constant) and a gradient-like field. `-inf` marks impossible states.
 pub trait Density {
     fn dim(&self) -> usize;
+    /// Whether `log_density_and_grad` returns a real field (default true); kernels that follow
+    /// it refuse a density without one.
+    fn has_gradient(&self) -> bool {
+        true
+    }
     fn log_density(&mut self, x: &[f64]) -> f64;
     /// `log p(x)` and the field `g(x)` used as its gradient.
     fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>);

@@ -85,6 +85,7 @@ fn check(
                 steps,
                 &mut r,
             )
+            .unwrap()
         })
         .collect();
     for i in 0..2 {
@@ -199,11 +200,11 @@ fn step_sizes_adapt_towards_their_targets() {
     let mut d = Gaussian { wrong_grad: false };
     let mut r = rng::seeded(1, 0);
     let mut mala = Mala::new(vec![1.0, 2.0], 5.0);
-    let c = run(&mut mala, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r);
+    let c = run(&mut mala, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r).unwrap();
     let a = c.acceptance_rate();
     assert!((a - Mala::TARGET_ACCEPT).abs() < 0.1, "mala acceptance {a}");
     let mut hmc = Hmc::new(vec![1.0, 2.0], 5.0, 5);
-    let c = run(&mut hmc, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r);
+    let c = run(&mut hmc, &mut d, vec![0.0, 0.0], 2000, 4000, &mut r).unwrap();
     let a = c.acceptance_rate();
     assert!((a - Hmc::TARGET_ACCEPT).abs() < 0.1, "hmc acceptance {a}");
     assert_eq!(c.divergences(), 0);
@@ -216,6 +217,7 @@ fn same_seed_same_chain() {
         let mut r = rng::seeded(5, 1);
         let mut k = Hmc::new(vec![1.0, 1.0], 0.3, 6);
         run(&mut k, d, vec![0.0, 0.0], 50, 100, &mut r)
+            .unwrap()
             .draws
             .iter()
             .map(|r| r.x.clone())
@@ -240,6 +242,7 @@ fn chains_run_together_equal_chains_run_alone() {
                     30,
                     &mut r,
                 )
+                .unwrap()
                 .draws
                 .iter()
                 .map(|r| r.x.clone())
@@ -252,7 +255,7 @@ fn chains_run_together_equal_chains_run_alone() {
             .map(|b| b.as_mut() as &mut dyn Kernel)
             .collect();
         let mut rngs: Vec<_> = (0..3).map(|c| rng::seeded(9, c)).collect();
-        let together = run_chains(&mut ks, &mut Banana, &starts, 20, 30, &mut rngs);
+        let together = run_chains(&mut ks, &mut Banana, &starts, 20, 30, &mut rngs).unwrap();
         for c in 0..3 {
             let xs: Vec<Vec<f64>> = together[c].draws.iter().map(|r| r.x.clone()).collect();
             assert_eq!(xs, alone[c], "{name} chain {c}");

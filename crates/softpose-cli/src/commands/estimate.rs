@@ -175,6 +175,7 @@ pub fn with_random_yaw(estimate: &Pose, rng: &mut impl rand::Rng) -> anyhow::Res
 /// An observation in which the silhouette finds no object is an error, not an answer.
 pub fn candidates_for(
     init: &str,
+    settings: &SearchSettings,
     obs: &ObservationArgs,
     ctx: &Context,
     observed: &RgbaImage,
@@ -202,7 +203,7 @@ pub fn candidates_for(
                 &camera,
                 &ctx.config,
                 estimator.as_ref(),
-                &SearchSettings::default(),
+                settings,
             );
             if p.silhouette.is_none() {
                 anyhow::bail!("{}", p.notes.join("; "));
@@ -305,9 +306,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 StartMethod::Auto => "auto",
                 _ => "silhouette",
             };
-            let cands = candidates_for(init, &args.obs, &ctx, &observed, &background)?;
-            let mut soft = ctx.soft_renderer(&background)?;
             let settings = SearchSettings::default();
+            let cands = candidates_for(init, &settings, &args.obs, &ctx, &observed, &background)?;
+            let mut soft = ctx.soft_renderer(&background)?;
             let mut coarse = coarse_renderer(&soft, &settings)?;
             let found = search(
                 &mut soft,

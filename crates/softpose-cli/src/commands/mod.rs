@@ -70,7 +70,7 @@ pub struct TrialArgs {
 }
 
 impl TrialArgs {
-    pub fn coordinates(&self) -> softpose_sampler::Coordinates {
+    pub fn coordinates(&self) -> softpose_eval::Coordinates {
         self.coordinates.into()
     }
 

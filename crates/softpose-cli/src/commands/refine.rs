@@ -6,8 +6,8 @@ use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
 use softpose_eval::candidates::{SearchSettings, coarse_renderer, search};
 use softpose_eval::detection::Detection;
+use softpose_eval::{Coordinates, Likelihood, PoseTarget};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
-use softpose_sampler::{Coordinates, Likelihood, PoseTarget};
 
 use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
 
@@ -154,14 +154,21 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
     let background = a.obs.background(&ctx)?;
-    let candidates =
-        super::estimate::candidates_for(&a.init, &a.obs, &ctx, &observed, &background)?;
-    let _out = super::prepare_output(&a.out, a.force)?;
-    let mut soft = ctx.soft_renderer(&background)?;
     let settings_search = SearchSettings {
         coarse: a.search_coarse.max(1),
+        lying_only: a.coordinates != CoordinateKind::Full,
         ..SearchSettings::default()
     };
+    let candidates = super::estimate::candidates_for(
+        &a.init,
+        &settings_search,
+        &a.obs,
+        &ctx,
+        &observed,
+        &background,
+    )?;
+    let _out = super::prepare_output(&a.out, a.force)?;
+    let mut soft = ctx.soft_renderer(&background)?;
     let mut coarse = coarse_renderer(&soft, &settings_search)?;
     let found = search(
         &mut soft,

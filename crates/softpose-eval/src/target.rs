@@ -12,7 +12,7 @@ use softpose_core::{Error, Pose, Result};
 use softpose_physics::Physics;
 use softpose_render::{HardRenderer, LossGrad, SoftRenderer};
 
-use crate::Density;
+use softpose_sampler::Density;
 
 /// Which pose coordinates the chain moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -297,6 +297,9 @@ fn key(u: &[f64]) -> Vec<u64> {
 }
 
 impl Density for PoseTarget {
+    fn has_gradient(&self) -> bool {
+        self.renderer.has_gradient()
+    }
     fn dim(&self) -> usize {
         match self.coords {
             Coordinates::Lying => 4,

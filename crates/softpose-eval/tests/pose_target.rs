@@ -8,9 +8,10 @@ use std::sync::Arc;
 use softpose_assets::default_can;
 use softpose_core::pose::angle_distance;
 use softpose_core::{SceneConfig, rng};
+use softpose_eval::{Coordinates, PoseTarget};
 use softpose_physics::Physics;
 use softpose_render::{Gpu, HardRenderer, SoftRenderer};
-use softpose_sampler::{Coordinates, Hmc, Kernel, Mala, Mh, PoseTarget, run, run_chains};
+use softpose_sampler::{Hmc, Kernel, Mala, Mh, run, run_chains};
 
 #[test]
 fn samplers_improve_yaw_from_a_nearby_start() {
@@ -46,7 +47,7 @@ fn samplers_improve_yaw_from_a_nearby_start() {
                 _ => Box::new(Hmc::new(vec![0.003, 0.003, 0.1], 0.3, 4)),
             };
             let mut r = rng::seeded(5, i);
-            let chain = run(k.as_mut(), &mut target, u0.clone(), 20, 30, &mut r);
+            let chain = run(k.as_mut(), &mut target, u0.clone(), 20, 30, &mut r).unwrap();
             let best = chain.best().unwrap();
             let start = angle_distance(u0[2], truth.yaw());
             let end = angle_distance(target.settled(&best.x).unwrap().yaw(), truth.yaw());
@@ -94,20 +95,23 @@ fn batched_chains_equal_chains_run_alone_and_share_renders() {
     for c in 0..3 {
         let mut k = make();
         let mut r = rng::seeded(8, c);
-        alone.push(run(
-            &mut k,
-            &mut alone_target,
-            starts[c as usize].clone(),
-            2,
-            3,
-            &mut r,
-        ));
+        alone.push(
+            run(
+                &mut k,
+                &mut alone_target,
+                starts[c as usize].clone(),
+                2,
+                3,
+                &mut r,
+            )
+            .unwrap(),
+        );
     }
     let mut ks = [make(), make(), make()];
     let mut refs: Vec<&mut dyn Kernel> = ks.iter_mut().map(|k| k as &mut dyn Kernel).collect();
     let mut rngs: Vec<_> = (0..3).map(|c| rng::seeded(8, c)).collect();
     let mut together_target = target(());
-    let together = run_chains(&mut refs, &mut together_target, &starts, 2, 3, &mut rngs);
+    let together = run_chains(&mut refs, &mut together_target, &starts, 2, 3, &mut rngs).unwrap();
     for c in 0..3 {
         let a: Vec<_> = alone[c]
             .draws

@@ -127,39 +127,9 @@ pub enum Command {
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SamplerKind {
-    /// Random-walk Metropolis-Hastings, the write-up's proposal.
-    Mh,
-    /// Metropolis-adjusted Langevin.
-    Mala,
-    /// Hamiltonian Monte Carlo.
-    Hmc,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RenderKind {
     Soft,
     Hard,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CoordinateKind {
-    /// x, y, yaw and roll of a can on its side.
-    Lying,
-    /// x, y and yaw at roll 0, dropped and settled: the write-up's (for `--roll fixed` scenes).
-    Planar,
-    /// Translation and a rotation tangent: 6-DoF.
-    Full,
-}
-
-impl From<CoordinateKind> for softpose_eval::Coordinates {
-    fn from(c: CoordinateKind) -> Self {
-        match c {
-            CoordinateKind::Lying => softpose_eval::Coordinates::Lying,
-            CoordinateKind::Planar => softpose_eval::Coordinates::Planar,
-            CoordinateKind::Full => softpose_eval::Coordinates::Full,
-        }
-    }
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {

@@ -73,8 +73,8 @@ pub fn jpeg_round_trip(img: &RgbaImage, quality: u8) -> Result<RgbaImage> {
     let mut bytes = vec![];
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100))
         .encode(&rgb, img.width, img.height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| Error::Other(format!("JPEG encoding failed: {e}")))?;
-    RgbaImage::decode(&bytes).map_err(Error::Other)
+        .map_err(|e| Error::Encode(format!("JPEG encoding failed: {e}")))?;
+    RgbaImage::decode(&bytes).map_err(Error::Encode)
 }
 
 #[cfg(test)]

@@ -288,7 +288,7 @@ fn take_lock(dir: &Path) -> Result<PathBuf> {
                     .and_then(|t| t.trim().parse::<u32>().ok());
                 match holder {
                     Some(pid) if pid_alive(pid) => {
-                        return Err(Error::Other(format!(
+                        return Err(Error::Output(format!(
                             "another softpose run (process {pid}) is writing to {}; wait for it \
                              to end or choose another folder (if no such run exists, delete {})",
                             dir.display(),
@@ -303,7 +303,7 @@ fn take_lock(dir: &Path) -> Result<PathBuf> {
             Err(e) => return Err(write_err(&lock)(e)),
         }
     }
-    Err(Error::Other(format!(
+    Err(Error::Output(format!(
         "cannot take the lock {}; delete it if no softpose run writes there",
         lock.display()
     )))
@@ -317,7 +317,7 @@ pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<OutputDir> {
     if let Ok(m) = std::fs::metadata(dir)
         && !m.is_dir()
     {
-        return Err(Error::Other(format!(
+        return Err(Error::Output(format!(
             "output {} exists and is not a folder; choose a folder path",
             dir.display()
         )));
@@ -344,7 +344,7 @@ pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<OutputDir> {
     let entries = read(dir)?;
     if !entries.is_empty() {
         if !overwrite {
-            return Err(Error::Other(format!(
+            return Err(Error::Output(format!(
                 "output folder {} is not empty; choose a new folder or overwrite it (the \
                  command line's --force)",
                 dir.display()
@@ -352,7 +352,7 @@ pub fn prepare_output_dir(dir: &Path, overwrite: bool) -> Result<OutputDir> {
         }
         let marked = dir.join(MARKER_FILE).exists();
         if !marked && let Some(e) = entries.iter().find(|e| !written_by_softpose(e)) {
-            return Err(Error::Other(format!(
+            return Err(Error::Output(format!(
                 "overwriting would delete {}, which softpose did not write; move it away or \
                  choose another folder",
                 e.path().display()
@@ -465,7 +465,7 @@ impl DatasetWriter {
     /// and its scene made again.
     pub fn resume(dir: &Path, meta: &Meta, camera: &Camera) -> Result<(Self, Vec<u64>)> {
         if !dir.join(META_FILE).exists() {
-            return Err(Error::Other(format!(
+            return Err(Error::Dataset(format!(
                 "{} holds no {META_FILE}: nothing to resume; run without --resume",
                 dir.display()
             )));
@@ -482,7 +482,7 @@ impl DatasetWriter {
             v
         };
         if same(&old) != same(meta) {
-            return Err(Error::Other(format!(
+            return Err(Error::Dataset(format!(
                 "{} was started with other settings (seed {}, count {}, shard {:?}, or another \
                  configuration); resume with the same settings, or overwrite it to start over",
                 dir.display(),
@@ -628,7 +628,7 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
         source,
     })?;
     serde_json::from_str(&text)
-        .map_err(|e| Error::Other(format!("{}: malformed JSON ({e})", path.display())))
+        .map_err(|e| Error::Dataset(format!("{}: malformed JSON ({e})", path.display())))
 }
 
 /// Reads `labels.jsonl` of a dataset folder.
@@ -643,7 +643,7 @@ pub fn read_labels(dir: &Path) -> Result<Vec<Label>> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             serde_json::from_str(l).map_err(|e| {
-                Error::Other(format!(
+                Error::Dataset(format!(
                     "{} line {}: malformed label ({e})",
                     path.display(),
                     i + 1
@@ -656,7 +656,7 @@ pub fn read_labels(dir: &Path) -> Result<Vec<Label>> {
 pub fn read_meta(dir: &Path) -> Result<Meta> {
     let m: Meta = read_json(&dir.join(META_FILE))?;
     if m.format != FORMAT || m.version != VERSION {
-        return Err(Error::Other(format!(
+        return Err(Error::Dataset(format!(
             "{}: format {:?} version {} is not {FORMAT:?} version {VERSION}",
             dir.display(),
             m.format,

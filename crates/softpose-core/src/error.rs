@@ -46,8 +46,27 @@ pub enum Error {
     #[error("GPU: {0}")]
     Gpu(String),
 
+    /// An output folder that cannot be written to as asked (not empty, locked, not a folder).
     #[error("{0}")]
-    Other(String),
+    Output(String),
+    /// A dataset folder that is malformed or was written with other settings.
+    #[error("{0}")]
+    Dataset(String),
+    /// PNG or JPEG encoding failed.
+    #[error("{0}")]
+    Encode(String),
+    /// Pixels that do not fit the stated size.
+    #[error("{0}")]
+    ImageBuffer(String),
+    /// A mesh a renderer cannot draw (degenerate, empty).
+    #[error("{0}")]
+    InvalidMesh(String),
+    /// A path that is not a regular file, or one too large to read.
+    #[error("{0}")]
+    Unreadable(String),
+    /// A call the library cannot serve in its state (an unset observation).
+    #[error("{0}")]
+    Usage(String),
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -12,7 +12,7 @@ pub const MAX_TEXT_BYTES: u64 = 16 << 20;
 pub const MAX_IMAGE_BYTES: u64 = 512 << 20;
 
 fn refuse(path: &Path, msg: String) -> Error {
-    Error::Other(format!("cannot read {}: {msg}", path.display()))
+    Error::Unreadable(format!("cannot read {}: {msg}", path.display()))
 }
 
 /// The bytes of the regular file `path`, at most `max` of them.

@@ -16,7 +16,7 @@ impl RgbaImage {
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self> {
         let expected = width as usize * height as usize * 4;
         if data.len() != expected {
-            return Err(Error::Other(format!(
+            return Err(Error::ImageBuffer(format!(
                 "RGBA buffer of {} bytes does not match {width}x{height} (expected {expected})",
                 data.len()
             )));
@@ -116,11 +116,11 @@ impl RgbaImage {
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let buf = image::RgbaImage::from_raw(self.width, self.height, self.data.clone())
             .ok_or_else(|| {
-                Error::Other("image buffer size does not match its dimensions".into())
+                Error::ImageBuffer("image buffer size does not match its dimensions".into())
             })?;
         let mut bytes = std::io::Cursor::new(Vec::new());
         buf.write_to(&mut bytes, image::ImageFormat::Png)
-            .map_err(|e| Error::Other(format!("PNG encoding failed: {e}")))?;
+            .map_err(|e| Error::Encode(format!("PNG encoding failed: {e}")))?;
         crate::dataset::write_atomic(path, bytes.get_ref())
     }
 
@@ -134,7 +134,7 @@ impl RgbaImage {
             || !self.width.is_multiple_of(width)
             || !self.height.is_multiple_of(height)
         {
-            return Err(Error::Other(format!(
+            return Err(Error::ImageBuffer(format!(
                 "cannot box-filter a {}x{} image to {width}x{height}: the sizes must divide evenly",
                 self.width, self.height
             )));

@@ -62,7 +62,7 @@ fn object_weight(o: &[u8], b: &[u8]) -> f64 {
 pub fn fit(render: &SoftImage, background: &RgbaImage, observed: &RgbaImage) -> Result<Appearance> {
     let n = (render.width * render.height) as usize;
     if background.data.len() != 4 * n || observed.data.len() != 4 * n {
-        return Err(Error::Other(format!(
+        return Err(Error::SizeMismatch(format!(
             "appearance fit: render {}x{}, background {}x{} and observation {}x{} differ in size",
             render.width,
             render.height,
@@ -153,7 +153,7 @@ pub fn match_background(
     background: &RgbaImage,
 ) -> Result<(RgbaImage, Appearance)> {
     if observed.data.len() != background.data.len() {
-        return Err(Error::Other(format!(
+        return Err(Error::SizeMismatch(format!(
             "the background is {}x{} but the observation {}x{}",
             background.width, background.height, observed.width, observed.height
         )));
@@ -188,7 +188,7 @@ pub fn corrected(
     a: &Appearance,
 ) -> Result<RgbaImage> {
     if observed.data.len() != background.data.len() {
-        return Err(Error::Other(format!(
+        return Err(Error::SizeMismatch(format!(
             "appearance: observation {}x{} and background {}x{} differ in size",
             observed.width, observed.height, background.width, background.height
         )));

@@ -274,7 +274,7 @@ pub fn distinct_best(cands: &[Candidate], k: usize, s: &SearchSettings) -> Resul
         }
     }
     if out.is_empty() {
-        return Err(Error::Other(
+        return Err(Error::NoStart(
             "no candidate start stayed in the bin after settling".into(),
         ));
     }
@@ -435,7 +435,7 @@ pub fn search(
 ) -> Result<Found> {
     let t0 = std::time::Instant::now();
     if candidates.is_empty() {
-        return Err(Error::Other("no candidate start".into()));
+        return Err(Error::NoStart("no candidate start".into()));
     }
     let mut timings = SearchTimings::default();
     let mut lap = std::time::Instant::now();
@@ -470,7 +470,7 @@ pub fn search(
             .settle(&candidates[0].pose)
             .err()
             .map_or_else(String::new, |e| format!(" (the best: {e})"));
-        return Err(Error::Other(format!(
+        return Err(Error::NoStart(format!(
             "no candidate start stays in the bin when settled{why}"
         )));
     };

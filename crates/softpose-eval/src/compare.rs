@@ -41,7 +41,7 @@ impl Budget {
             } else {
                 Budget::Renders(v)
             }),
-            _ => Err(Error::Other(format!(
+            _ => Err(Error::Settings(format!(
                 "a budget must be a positive number of renders (500) or seconds (20s), got {s:?}"
             ))),
         }
@@ -54,17 +54,10 @@ pub struct CompareConfig {
     pub trials: usize,
     pub budget: Budget,
     pub seed: u64,
-    pub warmup: usize,
-    pub tau: f64,
-    pub leapfrog: usize,
-    /// Probability of a half-turn yaw jump per iteration.
-    pub jump: f64,
-    /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
-    pub chains: usize,
     pub init: InitMode,
-    pub coordinates: Coordinates,
-    /// Hard cap on iterations per run.
-    pub max_steps: usize,
+    /// How every run refines; its `sampler` is replaced by each of `samplers` in turn and its
+    /// `steps` is the hard cap on iterations per run (the budget usually ends a run first).
+    pub refine: RefineSettings,
 }
 
 /// Measured cost of the likelihood at batch 1.
@@ -121,7 +114,7 @@ pub fn run(
     mut on_run: impl FnMut(&RunSummary),
 ) -> Result<CompareResult> {
     if cfg.trials == 0 || cfg.samplers.is_empty() {
-        return Err(Error::Other(
+        return Err(Error::Settings(
             "compare needs at least one trial and one sampler".into(),
         ));
     }
@@ -142,17 +135,11 @@ pub fn run(
             starts,
             chain_observation,
             ..
-        } = bench.trial(cfg.seed, trial, cfg.init, cfg.chains)?;
+        } = bench.trial(cfg.seed, trial, cfg.init, cfg.refine.chains)?;
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
-                warmup: cfg.warmup,
-                steps: cfg.max_steps,
-                chains: cfg.chains,
-                tau: cfg.tau,
-                leapfrog: cfg.leapfrog,
-                jump: cfg.jump,
-                coordinates: cfg.coordinates,
+                ..cfg.refine.clone()
             };
             let budget = cfg.budget;
             let mut stop = |chains: &[softpose_sampler::Chain]| {
@@ -210,7 +197,7 @@ pub fn run(
             }
             // ESS of yaw per chain, summed: the chains start in different basins on purpose, so
             // a pooled (R-hat style) estimate would measure that instead of mixing.
-            let yaw_index = yaw_coordinate(cfg.coordinates);
+            let yaw_index = yaw_coordinate(cfg.refine.coordinates);
             let ess: f64 = r
                 .chains
                 .iter()
@@ -268,7 +255,7 @@ pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
         );
     }
     std::fs::write(path, s)
-        .map_err(|e| Error::Other(format!("cannot write {}: {e}", path.display())))
+        .map_err(|e| Error::Plot(format!("cannot write {}: {e}", path.display())))
 }
 
 /// The coordinate that turns the can about the vertical: yaw in lying and planar coordinates

@@ -55,14 +55,14 @@ impl Detection {
         let n = (render.width * render.height) as usize;
         for (what, img) in [("background", background), ("observation", observed)] {
             if (img.width, img.height) != (render.width, render.height) {
-                return Err(Error::Other(format!(
+                return Err(Error::SizeMismatch(format!(
                     "detection: the {what} is {}x{}, the render {}x{}",
                     img.width, img.height, render.width, render.height
                 )));
             }
         }
         if footprint.len() != n {
-            return Err(Error::Other(format!(
+            return Err(Error::Usage(format!(
                 "detection: {} footprint flags for {n} pixels",
                 footprint.len()
             )));

@@ -1,7 +1,6 @@
 //! The write-up's experiment: per trial a fresh seeded scene, the network's start, refinement,
 //! and the errors before and after.
 
-use crate::target::Coordinates;
 use serde::{Deserialize, Serialize};
 use softpose_core::Camera;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
@@ -22,17 +21,9 @@ pub struct ExperimentConfig {
     pub samplers: Vec<SamplerKind>,
     /// Seeds the scenes (scene i is `generate(seed, i)`), the random start yaws and the chains.
     pub seed: u64,
-    pub steps: usize,
-    pub warmup: usize,
-    pub tau: f64,
-    pub leapfrog: usize,
-    /// Probability of a half-turn yaw jump per iteration.
-    pub jump: f64,
-    /// Chains per refinement, started spread in yaw (see `RefineSettings::chains`).
-    pub chains: usize,
     pub init: InitMode,
-    /// What the chains move: lying (x, y, yaw) or full (translation and rotation tangent).
-    pub coordinates: Coordinates,
+    /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
+    pub refine: RefineSettings,
 }
 
 impl Default for ExperimentConfig {
@@ -41,14 +32,8 @@ impl Default for ExperimentConfig {
             trials: 50,
             samplers: SamplerKind::ALL.to_vec(),
             seed: 0,
-            steps: 100,
-            warmup: 20,
-            tau: crate::refine::DEFAULT_TAU,
-            leapfrog: 4,
-            jump: crate::refine::DEFAULT_JUMP,
-            chains: crate::refine::DEFAULT_CHAINS,
             init: InitMode::NetworkPosition,
-            coordinates: Coordinates::Lying,
+            refine: RefineSettings::default(),
         }
     }
 }
@@ -122,7 +107,7 @@ pub fn run(
             chain_observation,
             search,
             ..
-        } = bench.trial(cfg.seed, trial, cfg.init, cfg.chains)?;
+        } = bench.trial(cfg.seed, trial, cfg.init, cfg.refine.chains)?;
         let start_source = search.as_ref().map(|f| f.starts[0].describe());
         let search_seconds = search.as_ref().map(|f| f.seconds);
         let settled_start = bench
@@ -133,13 +118,7 @@ pub fn run(
         for &sampler in &cfg.samplers {
             let settings = RefineSettings {
                 sampler,
-                warmup: cfg.warmup,
-                steps: cfg.steps,
-                chains: cfg.chains,
-                tau: cfg.tau,
-                leapfrog: cfg.leapfrog,
-                jump: cfg.jump,
-                coordinates: cfg.coordinates,
+                ..cfg.refine.clone()
             };
             let r = bench.refine(
                 &chain_observation,

@@ -27,6 +27,25 @@ pub enum Error {
     Net(#[from] softpose_net::Error),
     #[error(transparent)]
     Sampler(#[from] softpose_sampler::Error),
+    /// Settings out of range (refinement, comparison budget, camera).
     #[error("{0}")]
-    Other(String),
+    Settings(String),
+    /// Images or renders of different sizes given together.
+    #[error("{0}")]
+    SizeMismatch(String),
+    /// The observation shows nothing the search can start from.
+    #[error("{0}")]
+    NoObject(String),
+    /// No start (or no state) stays in the bin.
+    #[error("{0}")]
+    NoStart(String),
+    /// The renderer failed during a run.
+    #[error("{0}")]
+    Render(String),
+    /// A figure could not be drawn or written.
+    #[error("{0}")]
+    Plot(String),
+    /// A call the library cannot serve in its state (no renderer, an unknown name).
+    #[error("{0}")]
+    Usage(String),
 }

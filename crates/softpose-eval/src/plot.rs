@@ -61,7 +61,7 @@ pub fn save_panels(path: &Path, panels: &[Panel], cols: usize, cell: (u32, u32))
 }
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> Error {
-    Error::Other(format!("plotting failed: {e:?}"))
+    Error::Plot(format!("plotting failed: {e:?}"))
 }
 
 fn draw_panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, p: &Panel) -> Result<()> {

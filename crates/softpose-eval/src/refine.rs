@@ -9,6 +9,7 @@ use crate::target::{Coordinates, PoseTarget, TargetStats};
 use crate::{Error, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum SamplerKind {
     /// Random-walk Metropolis-Hastings, the write-up's proposal.
@@ -35,7 +36,7 @@ impl SamplerKind {
             "mh" => Ok(SamplerKind::Mh),
             "mala" => Ok(SamplerKind::Mala),
             "hmc" => Ok(SamplerKind::Hmc),
-            other => Err(Error::Other(format!(
+            other => Err(Error::Usage(format!(
                 "unknown sampler {other:?}: use mh, mala or hmc"
             ))),
         }
@@ -48,7 +49,7 @@ impl SamplerKind {
         }
         let v = s.split(',').map(Self::parse).collect::<Result<Vec<_>>>()?;
         if v.is_empty() {
-            return Err(Error::Other("no sampler given".into()));
+            return Err(Error::Usage("no sampler given".into()));
         }
         Ok(v)
     }
@@ -162,34 +163,51 @@ pub const MAX_CHAINS: usize = 256;
 /// Most leapfrog steps per HMC iteration.
 pub const MAX_LEAPFROG: usize = 1_000;
 
+impl Default for RefineSettings {
+    /// MALA, 20 warm-up + 100 steps, [`DEFAULT_CHAINS`] chains, lying coordinates and their
+    /// [`default_tau`], 4 leapfrog steps (HMC), no yaw jumps.
+    fn default() -> Self {
+        RefineSettings {
+            sampler: SamplerKind::Mala,
+            warmup: 20,
+            steps: 100,
+            chains: DEFAULT_CHAINS,
+            tau: default_tau(Coordinates::Lying),
+            leapfrog: 4,
+            jump: DEFAULT_JUMP,
+            coordinates: Coordinates::Lying,
+        }
+    }
+}
+
 impl RefineSettings {
     pub fn validate(&self) -> Result<()> {
         if self.steps == 0 || self.chains == 0 || self.leapfrog == 0 {
-            return Err(Error::Other(
+            return Err(Error::Settings(
                 "steps, chains and leapfrog must be at least 1".into(),
             ));
         }
         if self.steps.saturating_add(self.warmup) > MAX_ITERATIONS {
-            return Err(Error::Other(format!(
+            return Err(Error::Settings(format!(
                 "warm-up plus steps is {}, more than the {MAX_ITERATIONS} a chain may run",
                 self.steps as u128 + self.warmup as u128
             )));
         }
         if self.chains > MAX_CHAINS || self.leapfrog > MAX_LEAPFROG {
-            return Err(Error::Other(format!(
+            return Err(Error::Settings(format!(
                 "{} chains and {} leapfrog steps: at most {MAX_CHAINS} chains and \
                  {MAX_LEAPFROG} leapfrog steps",
                 self.chains, self.leapfrog
             )));
         }
         if !(0.0..=1.0).contains(&self.jump) {
-            return Err(Error::Other(format!(
+            return Err(Error::Settings(format!(
                 "jump probability must be in [0, 1], got {}",
                 self.jump
             )));
         }
         if !(self.tau.is_finite() && self.tau > 0.0) {
-            return Err(Error::Other(format!(
+            return Err(Error::Settings(format!(
                 "tau must be a positive number, got {}",
                 self.tau
             )));
@@ -234,7 +252,7 @@ pub fn refine(
 ) -> Result<Refined> {
     s.validate()?;
     if !(starts.len() == 1 || starts.len() == s.chains) {
-        return Err(Error::Other(format!(
+        return Err(Error::Settings(format!(
             "{} start poses for {} chains: give one, or one per chain",
             starts.len(),
             s.chains
@@ -274,7 +292,7 @@ pub fn refine(
     .map_err(Error::Sampler)?;
     let seconds = t0.elapsed().as_secs_f64();
     if let Some(e) = &target.last_error {
-        return Err(Error::Other(format!(
+        return Err(Error::Render(format!(
             "the renderer failed on {} proposals: {e}",
             target.stats.render_errors
         )));
@@ -315,11 +333,11 @@ pub fn refine(
         }
     }
     let (best_lp, best_x) = best.ok_or_else(|| {
-        Error::Other("every state of every chain left the bin; start closer to the object".into())
+        Error::NoStart("every state of every chain left the bin; start closer to the object".into())
     })?;
     let answer = target
         .settled(&best_x)
-        .ok_or_else(|| Error::Other("the best state has no settled pose".into()))?;
+        .ok_or_else(|| Error::NoStart("the best state has no settled pose".into()))?;
     Ok(Refined {
         answer,
         answer_mean_l1: -best_lp * tau,

@@ -26,7 +26,7 @@ impl StartMethod {
             "auto" => Ok(StartMethod::Auto),
             "network" => Ok(StartMethod::Network),
             "silhouette" => Ok(StartMethod::Silhouette),
-            o => Err(Error::Other(format!(
+            o => Err(Error::Usage(format!(
                 "unknown start method {o:?}: use auto, network or silhouette"
             ))),
         }
@@ -67,7 +67,7 @@ pub fn silhouette_start(
     let mask = observed
         .diff_mask(background, SILHOUETTE_THRESHOLD)
         .map_err(|e| {
-            Error::Other(format!(
+            Error::SizeMismatch(format!(
                 "the background does not match the observation ({e}); give the empty scene seen by \
              the same camera"
             ))
@@ -75,7 +75,7 @@ pub fn silhouette_start(
     let (w, h) = (observed.width as usize, observed.height as usize);
     let region = largest_region(&mask, w, h);
     if region.len() < MIN_PIXELS {
-        return Err(Error::Other(format!(
+        return Err(Error::NoObject(format!(
             "no object in the observation: only {} pixels differ from the background by more \
              than {SILHOUETTE_THRESHOLD}/255; check that --background is the empty scene from \
              the same camera, or give a start pose",
@@ -94,7 +94,7 @@ pub fn silhouette_start(
             })
             .collect();
         if pts.len() < MIN_PIXELS {
-            return Err(Error::Other(
+            return Err(Error::Settings(
                 "the camera does not look down at the floor: the silhouette's rays do not meet \
                  the bin's plane; give a start pose"
                     .into(),
@@ -250,7 +250,7 @@ pub fn estimate_start(
             };
             match (method, mismatch, estimator) {
                 (StartMethod::Auto, Some(why), _) => by_silhouette(Some(why)),
-                (_, Some(why), _) => Err(Error::Other(format!(
+                (_, Some(why), _) => Err(Error::Usage(format!(
                     "the network cannot estimate this image: {why}; use the silhouette start \
                      or a network trained with this camera"
                 ))),

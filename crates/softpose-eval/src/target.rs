@@ -16,6 +16,7 @@ use softpose_sampler::Density;
 
 /// Which pose coordinates the chain moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Coordinates {
     /// (x, y, yaw, roll) of a can lying on its side: roll turns it about its own axis. The pose

@@ -72,7 +72,7 @@ impl InitMode {
             "network-position" => Ok(InitMode::NetworkPosition),
             "perturbed" => Ok(InitMode::Perturbed),
             "scored" => Ok(InitMode::Scored),
-            o => Err(Error::Other(format!(
+            o => Err(Error::Usage(format!(
                 "unknown start {o:?}: use scored, network, network-position or perturbed"
             ))),
         }
@@ -197,7 +197,7 @@ impl Workbench {
         let soft = self
             .soft
             .as_mut()
-            .ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
+            .ok_or_else(|| Error::Usage("soft renderer lost by an earlier failure".into()))?;
         let camera = self.physics.config().camera()?;
         // Scenes of lying cans are searched among lying candidates only.
         let settings = crate::candidates::SearchSettings {
@@ -263,7 +263,7 @@ impl Workbench {
         let mut soft = self
             .soft
             .take()
-            .ok_or_else(|| Error::Other("soft renderer lost by an earlier failure".into()))?;
+            .ok_or_else(|| Error::Usage("soft renderer lost by an earlier failure".into()))?;
         if let Err(e) = soft.set_observation(observed) {
             self.soft = Some(soft);
             return Err(e.into());
@@ -293,7 +293,7 @@ impl Workbench {
         let soft = self
             .soft
             .as_mut()
-            .ok_or_else(|| Error::Other("no soft renderer".into()))?;
+            .ok_or_else(|| Error::Usage("no soft renderer".into()))?;
         soft.set_observation(observed)?;
         let mut fwd = Vec::new();
         let mut grad = Vec::new();

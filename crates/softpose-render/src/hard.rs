@@ -74,7 +74,7 @@ impl HardRenderer {
         scene.validate()?;
         object
             .validate()
-            .map_err(|msg| Error::Other(format!("mesh {:?}: {msg}", object.name)))?;
+            .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", object.name)))?;
         let device = &gpu.device;
         let module = gpu.shader("raster.wgsl", shaders::RASTER)?;
         let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {

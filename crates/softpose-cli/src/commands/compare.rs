@@ -30,24 +30,19 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    let samplers = SamplerKind::parse_list(&a.samplers)?;
     let cfg = CompareConfig {
-        samplers: SamplerKind::parse_list(&a.samplers)?,
         trials: a.trials,
         budget: Budget::parse(&a.budget).context("--budget")?,
         seed: a.trial.seed,
-        warmup: a.trial.warmup,
-        tau: a.trial.tau(),
-        leapfrog: a.trial.leapfrog,
-        jump: a.trial.jump,
-        chains: a.trial.chains,
         init: a.trial.init()?,
-        coordinates: a.trial.coordinates(),
-        max_steps: 100_000,
+        // The budget ends a run; this only caps it.
+        refine: a.trial.settings(samplers[0], 100_000)?,
+        samplers,
     };
     if cfg.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
     }
-    a.trial.settings(cfg.samplers[0], 1)?;
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
     let _out = super::prepare_output(&a.out, a.force)?;

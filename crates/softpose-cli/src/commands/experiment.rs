@@ -30,20 +30,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
     }
+    let samplers = SamplerKind::parse_list(&a.sampler)?;
     let cfg = ExperimentConfig {
         trials: a.trials,
-        samplers: SamplerKind::parse_list(&a.sampler)?,
+        refine: a.trial.settings(samplers[0], a.steps)?,
+        samplers,
         seed: a.trial.seed,
-        steps: a.steps,
-        warmup: a.trial.warmup,
-        tau: a.trial.tau(),
-        leapfrog: a.trial.leapfrog,
-        jump: a.trial.jump,
-        chains: a.trial.chains,
         init: a.trial.init()?,
-        coordinates: a.trial.coordinates(),
     };
-    a.trial.settings(cfg.samplers[0], a.steps)?;
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;
     let _out = super::prepare_output(&a.out, a.force)?;

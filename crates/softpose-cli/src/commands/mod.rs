@@ -65,13 +65,13 @@ pub struct TrialArgs {
     pub checkpoint: Option<std::path::PathBuf>,
     /// What the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at roll 0: the
     /// write-up's, for --roll fixed) or full (translation and a rotation tangent: 6-DoF, for --poses full).
-    #[arg(long, value_enum, default_value_t = crate::CoordinateKind::Lying)]
-    pub coordinates: crate::CoordinateKind,
+    #[arg(long, value_enum, default_value_t = softpose_eval::Coordinates::Lying)]
+    pub coordinates: softpose_eval::Coordinates,
 }
 
 impl TrialArgs {
     pub fn coordinates(&self) -> softpose_eval::Coordinates {
-        self.coordinates.into()
+        self.coordinates
     }
 
     pub fn tau(&self) -> f64 {

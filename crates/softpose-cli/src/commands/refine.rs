@@ -9,7 +9,9 @@ use softpose_eval::detection::Detection;
 use softpose_eval::{Coordinates, Likelihood, PoseTarget};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
 
-use crate::{Context, CoordinateKind, RenderKind, SamplerKind, SceneArgs};
+use softpose_eval::SamplerKind;
+
+use crate::{Context, RenderKind, SceneArgs};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -43,8 +45,8 @@ pub struct Args {
     pub render: RenderKind,
     /// Pose coordinates the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at the
     /// start's roll: the write-up's) or full (translation and a rotation tangent about the start).
-    #[arg(long, value_enum, default_value_t = CoordinateKind::Lying)]
-    pub coordinates: CoordinateKind,
+    #[arg(long, value_enum, default_value_t = Coordinates::Lying)]
+    pub coordinates: Coordinates,
     /// HMC leapfrog steps per iteration.
     #[arg(long, default_value_t = 4)]
     pub leapfrog: usize,
@@ -119,14 +121,10 @@ fn parse_bop_ids(s: &str) -> anyhow::Result<(u64, u64, u32)> {
 pub fn run(a: &Args) -> anyhow::Result<()> {
     let tau = a
         .tau
-        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates.into()));
-    let coords: Coordinates = a.coordinates.into();
+        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates));
+    let coords = a.coordinates;
     let settings = softpose_eval::RefineSettings {
-        sampler: match a.sampler {
-            SamplerKind::Mh => softpose_eval::SamplerKind::Mh,
-            SamplerKind::Mala => softpose_eval::SamplerKind::Mala,
-            SamplerKind::Hmc => softpose_eval::SamplerKind::Hmc,
-        },
+        sampler: a.sampler,
         warmup: a.warmup,
         steps: a.steps,
         chains: a.chains,
@@ -156,7 +154,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let background = a.obs.background(&ctx)?;
     let settings_search = SearchSettings {
         coarse: a.search_coarse.max(1),
-        lying_only: a.coordinates != CoordinateKind::Full,
+        lying_only: a.coordinates != Coordinates::Full,
         ..SearchSettings::default()
     };
     let candidates = super::estimate::candidates_for(
@@ -183,7 +181,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     super::estimate::print_search(&found);
     let init = found.starts[0].pose;
     let init_method = found.starts[0].source.name();
-    if a.coordinates != CoordinateKind::Full && init.tilt() > 0.3 {
+    if a.coordinates != Coordinates::Full && init.tilt() > 0.3 {
         eprintln!(
             "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
              the can on its side; use --coordinates full for upright or leaning cans",
@@ -285,9 +283,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         }
     };
     let names: &[&str] = match a.coordinates {
-        CoordinateKind::Lying => &["x", "y", "yaw", "roll"],
-        CoordinateKind::Planar => &["x", "y", "yaw"],
-        CoordinateKind::Full => &["x", "y", "z", "wx", "wy", "wz"],
+        Coordinates::Lying => &["x", "y", "yaw", "roll"],
+        Coordinates::Planar => &["x", "y", "yaw"],
+        Coordinates::Full => &["x", "y", "z", "wx", "wy", "wz"],
     };
     let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
     let ess: Vec<f64> = (0..names.len()).map(|i| bulk_ess(&series(i))).collect();

@@ -391,7 +391,7 @@ impl SoftRenderer {
     /// summed on the host (what a sampler that needs no gradient pays).
     pub fn loss(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
         if self.observed_image.is_none() {
-            return Err(Error::Other(
+            return Err(Error::Usage(
                 "no observation set: call set_observation first".into(),
             ));
         }
@@ -403,7 +403,7 @@ impl SoftRenderer {
     /// meanL1 against the observation and its pose gradient, for a batch of poses.
     pub fn loss_grad(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
         if !self.has_observation {
-            return Err(Error::Other(
+            return Err(Error::Usage(
                 "no observation set: call set_observation first".into(),
             ));
         }

@@ -52,7 +52,7 @@ impl SoftModel {
     pub fn new(scene: &SceneConfig, mesh: &Mesh, background: &RgbaImage) -> Result<SoftModel> {
         scene.validate()?;
         mesh.validate()
-            .map_err(|msg| Error::Other(format!("mesh {:?}: {msg}", mesh.name)))?;
+            .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", mesh.name)))?;
         let s = &scene.soft;
         let source_triangles = mesh.triangles.len();
         let (lod, lod_cell) = match s.max_triangles {
@@ -170,7 +170,7 @@ fn fit_to(img: &RgbaImage, w: u32, h: u32, what: &str) -> Result<RgbaImage> {
         return Ok(img.clone());
     }
     img.downsampled(w, h).map_err(|_| {
-        Error::Other(format!(
+        Error::ImageBuffer(format!(
             "{what} is {}x{}; the soft renderer needs {w}x{h} or an integer multiple of it \
              (set soft.width and soft.height to match the camera)",
             img.width, img.height

@@ -4,9 +4,9 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
-use softpose_eval::candidates::{SearchSettings, coarse_renderer, search};
+use softpose_eval::candidates::{Found, SearchSettings, coarse_renderer, search};
 use softpose_eval::detection::Detection;
-use softpose_eval::{Coordinates, Likelihood, PoseTarget};
+use softpose_eval::{Coordinates, Likelihood, PoseTarget, Refined};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
 
 use softpose_eval::SamplerKind;
@@ -118,20 +118,19 @@ fn parse_bop_ids(s: &str) -> anyhow::Result<(u64, u64, u32)> {
     ))
 }
 
-pub fn run(a: &Args) -> anyhow::Result<()> {
-    let tau = a
-        .tau
-        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates));
-    let coords = a.coordinates;
+/// The chains' settings these flags give, validated before anything is read or written.
+fn settings(a: &Args) -> anyhow::Result<softpose_eval::RefineSettings> {
     let settings = softpose_eval::RefineSettings {
         sampler: a.sampler,
         warmup: a.warmup,
         steps: a.steps,
         chains: a.chains,
-        tau,
+        tau: a
+            .tau
+            .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates)),
         leapfrog: a.leapfrog,
         jump: a.jump,
-        coordinates: coords,
+        coordinates: a.coordinates,
     };
     settings
         .validate()
@@ -147,6 +146,137 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "--render hard scores raster images, which have no gradient: use it with --sampler mh"
         );
     }
+    Ok(settings)
+}
+
+/// The polish stage: short chains at the camera's size (up to 320x240) from the answer, which
+/// they replace; with the detection made at that size. None when it does not run.
+fn polish(
+    a: &Args,
+    ctx: &Context,
+    settings: &softpose_eval::RefineSettings,
+    found: &Found,
+    background: &RgbaImage,
+    refined: &mut Refined,
+) -> anyhow::Result<Option<Detection>> {
+    let full = ctx.config.camera()?.intrinsics;
+    // The camera's size divided by the smallest whole number that gives at most 320x240.
+    let fine_size = (1..=64u32)
+        .find(|k| {
+            full.width % k == 0
+                && full.height % k == 0
+                && full.width / k <= 320
+                && full.height / k <= 240
+        })
+        .map(|k| (full.width / k, full.height / k));
+    let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
+    if let Some((fw, fh)) = fine_size
+        && a.polish > 0
+        && a.render == RenderKind::Soft
+        && (fw, fh) != soft_size
+    {
+        let mut cfg = ctx.config.clone();
+        (cfg.soft.width, cfg.soft.height) = (fw, fh);
+        let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
+        let l = found.light;
+        fine.set_lighting(l.ambient, l.directional, l.direction)?;
+        fine.set_observation(&found.corrected)?;
+        let mut fine_target = PoseTarget::new(
+            ctx.physics.clone(),
+            fine,
+            settings.tau,
+            settings.coordinates,
+            refined.answer,
+        )?;
+        let steps = a.polish.min(a.steps);
+        let polish = softpose_eval::RefineSettings {
+            warmup: steps.div_ceil(3),
+            steps,
+            ..settings.clone()
+        };
+        let starts = vec![refined.answer; a.chains];
+        let fine_run = softpose_eval::refine::refine(
+            &mut fine_target,
+            &starts,
+            &polish,
+            a.seed ^ 0x504f,
+            &mut |_| false,
+        )?;
+        say!(
+            "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
+            a.chains,
+            polish.warmup,
+            polish.steps,
+            fine_run.start_mean_l1,
+            fine_run.answer_mean_l1,
+            fine_run.seconds
+        );
+        refined.answer = fine_run.answer;
+        refined.answer_mean_l1 = fine_run.answer_mean_l1;
+        refined.seconds += fine_run.seconds;
+        if let Likelihood::Soft(fine) = fine_target.likelihood_mut() {
+            return Ok(Some(soft_detection(
+                fine,
+                &refined.answer,
+                &found.corrected,
+                a.min_explained,
+            )?));
+        }
+    }
+    Ok(None)
+}
+
+/// The answer, the chains' diagnostics and the target's counters, on stdout.
+fn print_run(a: &Args, refined: &Refined, names: &[&str], ess: &[f64], rhat: &[Option<f64>]) {
+    let (answer, chains, seconds, stats) = (
+        refined.answer,
+        &refined.chains,
+        refined.seconds,
+        refined.stats,
+    );
+    let tau = a
+        .tau
+        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates));
+    say!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
+    say!(
+        "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
+        refined.answer_mean_l1,
+        refined.start_mean_l1,
+        tau
+    );
+    say!(
+        "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
+        a.sampler,
+        a.chains,
+        a.warmup,
+        a.steps
+    );
+    for (c, ch) in chains.iter().enumerate() {
+        say!(
+            "  chain {c}: acceptance {:.2}, divergences {}, step size {}",
+            ch.acceptance_rate(),
+            ch.divergences(),
+            ch.step_size.map_or("-".into(), |s| format!("{s:.3}"))
+        );
+    }
+    for i in 0..names.len() {
+        let r = rhat[i].map_or("-".into(), |r| format!("{r:.3}"));
+        say!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
+    }
+    say!(
+        "  {} settles, {} renders ({} cached), {} left the bin; {:.1} s, {:.1} renders/s",
+        stats.settles,
+        stats.renders,
+        stats.cache_hits,
+        stats.out_of_bin,
+        seconds,
+        stats.renders as f64 / seconds.max(1e-9)
+    );
+}
+
+pub fn run(a: &Args) -> anyhow::Result<()> {
+    let settings = settings(a)?;
+    let (tau, coords) = (settings.tau, settings.coordinates);
     let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let observed = a.obs.observed(&ctx)?;
@@ -209,66 +339,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     // batch; in lying mode they start spread evenly in yaw.
     let mut refined =
         softpose_eval::refine::refine(&mut target, &starts, &settings, a.seed, &mut |_| false)?;
-    let mut detection = None;
-    let full = ctx.config.camera()?.intrinsics;
-    // The camera's size divided by the smallest whole number that gives at most 320x240.
-    let fine_size = (1..=64u32)
-        .find(|k| {
-            full.width % k == 0
-                && full.height % k == 0
-                && full.width / k <= 320
-                && full.height / k <= 240
-        })
-        .map(|k| (full.width / k, full.height / k));
-    let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
-    if let Some((fw, fh)) = fine_size
-        && a.polish > 0
-        && a.render == RenderKind::Soft
-        && (fw, fh) != soft_size
-    {
-        let mut cfg = ctx.config.clone();
-        (cfg.soft.width, cfg.soft.height) = (fw, fh);
-        let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
-        let l = found.light;
-        fine.set_lighting(l.ambient, l.directional, l.direction)?;
-        fine.set_observation(&found.corrected)?;
-        let mut fine_target =
-            PoseTarget::new(ctx.physics.clone(), fine, tau, coords, refined.answer)?;
-        let steps = a.polish.min(a.steps);
-        let polish = softpose_eval::RefineSettings {
-            warmup: steps.div_ceil(3),
-            steps,
-            ..settings.clone()
-        };
-        let starts = vec![refined.answer; a.chains];
-        let fine_run = softpose_eval::refine::refine(
-            &mut fine_target,
-            &starts,
-            &polish,
-            a.seed ^ 0x504f,
-            &mut |_| false,
-        )?;
-        say!(
-            "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
-            a.chains,
-            polish.warmup,
-            polish.steps,
-            fine_run.start_mean_l1,
-            fine_run.answer_mean_l1,
-            fine_run.seconds
-        );
-        refined.answer = fine_run.answer;
-        refined.answer_mean_l1 = fine_run.answer_mean_l1;
-        refined.seconds += fine_run.seconds;
-        if let Likelihood::Soft(fine) = fine_target.likelihood_mut() {
-            detection = Some(soft_detection(
-                fine,
-                &refined.answer,
-                &found.corrected,
-                a.min_explained,
-            )?);
-        }
-    }
+    let detection = polish(a, &ctx, &settings, &found, &background, &mut refined)?;
     let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
     let detection = match (detection, target.likelihood_mut()) {
         (Some(d), _) => d,
@@ -294,42 +365,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .collect();
     let stats = refined.stats;
 
-    say!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
-    say!(
-        "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
-        refined.answer_mean_l1,
-        refined.start_mean_l1,
-        tau
-    );
-    say!(
-        "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
-        a.sampler,
-        a.chains,
-        a.warmup,
-        a.steps
-    );
-    for (c, ch) in chains.iter().enumerate() {
-        say!(
-            "  chain {c}: acceptance {:.2}, divergences {}, step size {}",
-            ch.acceptance_rate(),
-            ch.divergences(),
-            ch.step_size.map_or("-".into(), |s| format!("{s:.3}"))
-        );
-    }
-    for i in 0..names.len() {
-        let r = rhat[i].map_or("-".into(), |r| format!("{r:.3}"));
-        say!("  {:>3}: bulk ESS {:.1}, split R-hat {r}", names[i], ess[i]);
-    }
-    say!(
-        "  {} settles, {} renders ({} cached), {} left the bin; {:.1} s, {:.1} renders/s",
-        stats.settles,
-        stats.renders,
-        stats.cache_hits,
-        stats.out_of_bin,
-        seconds,
-        stats.renders as f64 / seconds.max(1e-9)
-    );
-
+    print_run(a, &refined, &names, &ess, &rhat);
     let report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
         "render": format!("{:?}", a.render).to_lowercase(),

@@ -84,6 +84,11 @@ pub struct SearchSettings {
     /// (default 2; 1 scores everything at full size) and with the soft mesh's triangles divided
     /// by it; only the best `rescore` are then scored at full size. See [`coarse_renderer`].
     pub coarse: u32,
+    /// The light is chosen at the best `light_at` distinct candidates of the first scoring
+    /// (default 3): at the first alone, a wrong roll that scored best under the config's light
+    /// chose a light that kept it best (foreign image oblique/023, whose truth scores 1.81
+    /// under the light it picks and the answer 1.98 under its own).
+    pub light_at: usize,
     /// Every candidate lies on its side (default false): set it when the chains move lying
     /// coordinates, which cannot represent an upright can. An upright base (a network estimate
     /// standing the can on an end) then proposes nothing and leaves a note.
@@ -100,6 +105,7 @@ impl Default for SearchSettings {
             rescore_fitted: 4,
             fit_light: true,
             coarse: 2,
+            light_at: 3,
             lying_only: false,
         }
     }
@@ -465,7 +471,7 @@ pub fn search(
     };
     score(&mut candidates, first)?;
     split(&mut timings.score);
-    let Some(best) = candidates[0].settled else {
+    let Some(_) = candidates[0].settled else {
         let why = physics
             .settle(&candidates[0].pose)
             .err()
@@ -474,11 +480,16 @@ pub fn search(
             "no candidate start stays in the bin when settled{why}"
         )));
     };
-    // The light and appearance that explain the best candidate best.
+    // The light and appearance that explain one of the best few candidates best, all of
+    // them rendered in one batch per light.
     let (obs_soft, bg_soft) = {
         let m = first.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
+    let at: Vec<Pose> = distinct_best(&candidates, s.light_at.max(1), s)?
+        .iter()
+        .filter_map(|c| c.settled)
+        .collect();
     let mut chosen: Option<(f64, Light, Appearance)> = None;
     let hypotheses = if s.fit_light {
         light_hypotheses(physics.config())
@@ -487,11 +498,12 @@ pub fn search(
     };
     for h in hypotheses {
         first.set_lighting(h.ambient, h.directional, h.direction)?;
-        let render = first.render(&[best])?.remove(0);
-        let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
-        let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
-        if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-            chosen = Some((l1, h, a));
+        for render in first.render(&at)? {
+            let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
+            let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
+            if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+                chosen = Some((l1, h.clone(), a));
+            }
         }
     }
     let (_, light, appearance) = chosen.expect("at least one light");

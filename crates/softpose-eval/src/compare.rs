@@ -57,6 +57,7 @@ pub struct CompareConfig {
     pub init: InitMode,
     /// How every run refines; its `sampler` is replaced by each of `samplers` in turn and its
     /// `steps` is the hard cap on iterations per run (the budget usually ends a run first).
+    #[serde(flatten)]
     pub refine: RefineSettings,
 }
 

@@ -23,6 +23,7 @@ pub struct ExperimentConfig {
     pub seed: u64,
     pub init: InitMode,
     /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
+    #[serde(flatten)]
     pub refine: RefineSettings,
 }
 

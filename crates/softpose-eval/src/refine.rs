@@ -139,6 +139,9 @@ pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> B
 /// How to refine.
 #[derive(Clone, Debug, Serialize)]
 pub struct RefineSettings {
+    /// Not serialised: the experiment's and comparison's configs, which embed these settings,
+    /// list their samplers.
+    #[serde(skip)]
     pub sampler: SamplerKind,
     pub warmup: usize,
     pub steps: usize,
@@ -151,7 +154,6 @@ pub struct RefineSettings {
     pub leapfrog: usize,
     /// Probability of a half-turn yaw jump per iteration (lying mode).
     pub jump: f64,
-    #[serde(skip)]
     pub coordinates: Coordinates,
 }
 

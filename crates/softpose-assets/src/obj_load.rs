@@ -11,7 +11,6 @@ fn options() -> tobj::LoadOptions {
         triangulate: true,
         ignore_points: true,
         ignore_lines: true,
-        ..Default::default()
     }
 }
 

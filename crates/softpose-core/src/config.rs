@@ -618,7 +618,8 @@ impl SceneConfig {
             )));
         }
         positive("camera.near", c.near)?;
-        if !(c.far > c.near) {
+        // Written so that a NaN fails too.
+        if c.far.partial_cmp(&c.near) != Some(std::cmp::Ordering::Greater) {
             return Err(Error::Config(format!(
                 "camera.far ({}) must exceed camera.near ({})",
                 c.far, c.near

@@ -502,7 +502,7 @@ pub fn search(
             let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
             let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
             if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                chosen = Some((l1, h.clone(), a));
+                chosen = Some((l1, h, a));
             }
         }
     }

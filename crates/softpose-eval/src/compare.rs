@@ -364,8 +364,9 @@ fn bands(
 pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
     let max_r = rows.iter().map(|r| r.renders).fold(0.0, f64::max);
     let max_s = rows.iter().map(|r| r.seconds).fold(0.0, f64::max);
-    let (rx, sx): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.renders, |r| r.seconds);
-    let (yaw, l1): (fn(&TraceRow) -> f64, fn(&TraceRow) -> f64) = (|r| r.yaw_error, |r| r.best_l1);
+    type Field = fn(&TraceRow) -> f64;
+    let (rx, sx): (Field, Field) = (|r| r.renders, |r| r.seconds);
+    let (yaw, l1): (Field, Field) = (|r| r.yaw_error, |r| r.best_l1);
     let panel = |title: &str, xl: &str, yl: &str, b| Panel {
         title: title.into(),
         x_label: xl.into(),

@@ -52,6 +52,8 @@ struct Eval {
 }
 
 /// What a settled pose is scored with.
+// One per run: the size difference between the renderers does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Likelihood {
     /// The soft renderer (holding the observation): meanL1 and its pose gradient.
     Soft(SoftRenderer),

@@ -82,7 +82,8 @@ impl TrainConfig {
         }
         let lr_ok = |v: f64| v.is_finite() && v > 0.0;
         if !lr_ok(self.lr)
-            || !(self.alpha.is_finite() && self.alpha >= 0.0)
+            || !self.alpha.is_finite()
+            || self.alpha < 0.0
             || self.lr_final.is_some_and(|v| !lr_ok(v))
         {
             return Err(Error::Training(format!(
@@ -174,7 +175,7 @@ pub fn train(
         None => PoseNet::seeded(&device, cfg.seed),
     };
     let mut optim = AdamConfig::new().init();
-    let mut rng = rng::seeded(cfg.seed, 0x7472_6169_6e);
+    let mut rng = rng::seeded(cfg.seed, 0x74_7261_696e);
 
     std::fs::create_dir_all(out)
         .map_err(|e| Error::Training(format!("cannot create {}: {e}", out.display())))?;

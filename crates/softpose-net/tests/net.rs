@@ -49,7 +49,7 @@ fn synthetic(n: usize, seed: u64) -> PoseDataset {
     for _ in 0..n {
         let (x, y) = (rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
         images.push(blob_image(x, y));
-        poses.push(Pose::lying(x, y, 0.034, rng.random_range(0.0..6.28)).unwrap());
+        poses.push(Pose::lying(x, y, 0.034, rng.random_range(0.0..std::f64::consts::TAU)).unwrap());
     }
     PoseDataset {
         dir: "synthetic".into(),

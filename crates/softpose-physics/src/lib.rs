@@ -70,8 +70,10 @@ impl Physics {
             });
         }
         let p = &self.cfg.physics;
-        let mut world = PhysicsWorld::default();
-        world.gravity = Vector::new(0.0, 0.0, -(p.gravity as f32));
+        let mut world = PhysicsWorld {
+            gravity: Vector::new(0.0, 0.0, -(p.gravity as f32)),
+            ..Default::default()
+        };
         world.integration_parameters.dt = p.dt as f32;
         world.integration_parameters.num_solver_iterations = p.solver_iterations;
         self.add_bin(&mut world);

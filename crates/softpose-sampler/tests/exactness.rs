@@ -125,7 +125,9 @@ fn check(
     }
 }
 
-fn kernels() -> Vec<(&'static str, Box<dyn Fn() -> Box<dyn Kernel>>)> {
+type MakeKernel = Box<dyn Fn() -> Box<dyn Kernel>>;
+
+fn kernels() -> Vec<(&'static str, MakeKernel)> {
     vec![
         (
             "mh",

@@ -155,8 +155,20 @@ pub struct Args {
 }
 
 pub fn load_estimator(checkpoint: Option<&PathBuf>) -> anyhow::Result<PoseEstimator> {
-    let path = checkpoint.cloned().unwrap_or_else(default_checkpoint);
-    Ok(PoseEstimator::load(&path)?)
+    let Some(path) = checkpoint else {
+        let path = default_checkpoint();
+        // The shipped network is read from the source tree this binary was built from.
+        if !path.exists() {
+            anyhow::bail!(
+                "the shipped network {} is gone (this binary was built from a source tree that \
+                 has moved or been deleted): pass --checkpoint assets/posenet/posenet.json from \
+                 a softpose checkout",
+                path.display()
+            );
+        }
+        return Ok(PoseEstimator::load(&path)?);
+    };
+    Ok(PoseEstimator::load(path)?)
 }
 
 /// The network's position, lying on its side at a uniform random yaw in [0, 2 pi).

@@ -177,7 +177,7 @@ fn polish(
     {
         let mut cfg = ctx.config.clone();
         (cfg.soft.width, cfg.soft.height) = (fw, fh);
-        let mut fine = ctx.soft_renderer_for(&cfg, &background)?;
+        let mut fine = ctx.soft_renderer_for(&cfg, background)?;
         let l = found.light;
         fine.set_lighting(l.ambient, l.directional, l.direction)?;
         fine.set_observation(&found.corrected)?;
@@ -365,7 +365,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .collect();
     let stats = refined.stats;
 
-    print_run(a, &refined, &names, &ess, &rhat);
+    print_run(a, &refined, names, &ess, &rhat);
     let report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
         "render": format!("{:?}", a.render).to_lowercase(),

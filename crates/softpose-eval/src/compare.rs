@@ -4,13 +4,14 @@
 
 use std::path::Path;
 
-use crate::target::Coordinates;
 use serde::Serialize;
+use softpose_core::Pose;
 use softpose_core::metrics::PoseErrors;
 use softpose_sampler::diagnostics::bulk_ess;
 
 use crate::plot::{Band, Panel, save_panels};
-use crate::refine::{RefineSettings, SamplerKind};
+use crate::refine::{RefineSettings, Refined, SamplerKind};
+use crate::target::Coordinates;
 use crate::workbench::{InitMode, Trial, Workbench};
 use crate::{Error, Result, stats};
 
@@ -164,79 +165,102 @@ pub fn run(
                 cfg.seed ^ CHAIN_SALT ^ trial as u64,
                 &mut stop,
             )?;
-            let start_err = PoseErrors::between(&start, &truth);
-            rows.push(TraceRow {
+            let run = summarise(
                 sampler,
                 trial,
-                step: 0,
-                renders: 0.0,
-                seconds: 0.0,
-                best_l1: r.start_mean_l1,
-                position_error: start_err.position,
-                yaw_error: start_err.yaw,
-            });
-            let (mut conv_r, mut conv_s) = (None, None);
-            let mut last = start_err;
-            for t in &r.trace {
-                let e = PoseErrors::between(&t.best, &truth);
-                let renders = render_equivalents(t.density_evals, t.grad_evals, &cost);
-                if conv_r.is_none() && e.yaw < YAW_TOLERANCE && e.position < POSITION_TOLERANCE {
-                    conv_r = Some(renders);
-                    conv_s = Some(t.seconds);
-                }
-                rows.push(TraceRow {
-                    sampler,
-                    trial,
-                    step: t.iteration,
-                    renders,
-                    seconds: t.seconds,
-                    best_l1: t.best_mean_l1,
-                    position_error: e.position,
-                    yaw_error: e.yaw,
-                });
-                last = e;
-            }
-            // ESS of yaw per chain, summed: the chains start in different basins on purpose, so
-            // a pooled (R-hat style) estimate would measure that instead of mixing.
-            let yaw_index = yaw_coordinate(cfg.refine.coordinates);
-            let ess: f64 = r
-                .chains
-                .iter()
-                .map(|c| {
-                    let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[yaw_index]).collect();
-                    if yaw.len() >= 8 {
-                        bulk_ess(&[yaw])
-                    } else {
-                        f64::NAN
-                    }
-                })
-                .sum();
-            let acceptance = stats::mean(
-                &r.chains
-                    .iter()
-                    .map(|c| c.acceptance_rate())
-                    .collect::<Vec<_>>(),
+                (&start, &truth),
+                &r,
+                &cost,
+                cfg.refine.coordinates,
+                &mut rows,
             );
-            let end = r.trace.last();
-            let run = RunSummary {
-                sampler,
-                trial,
-                start: start_err,
-                last,
-                renders: end.map_or(0.0, |t| {
-                    render_equivalents(t.density_evals, t.grad_evals, &cost)
-                }),
-                seconds: r.seconds,
-                converged_renders: conv_r,
-                converged_seconds: conv_s,
-                acceptance,
-                ess_per_second: ess / r.seconds.max(1e-9),
-            };
             on_run(&run);
             runs.push(run);
         }
     }
     Ok(CompareResult { cost, rows, runs })
+}
+
+/// One run's trace rows (appended to `rows`) and summary: errors of the best state so far
+/// against the truth, when it first met the tolerances, yaw ESS per second.
+fn summarise(
+    sampler: SamplerKind,
+    trial: usize,
+    start_truth: (&Pose, &Pose),
+    r: &Refined,
+    cost: &CostModel,
+    coordinates: Coordinates,
+    rows: &mut Vec<TraceRow>,
+) -> RunSummary {
+    let (start, truth) = start_truth;
+    let start_err = PoseErrors::between(start, truth);
+    rows.push(TraceRow {
+        sampler,
+        trial,
+        step: 0,
+        renders: 0.0,
+        seconds: 0.0,
+        best_l1: r.start_mean_l1,
+        position_error: start_err.position,
+        yaw_error: start_err.yaw,
+    });
+    let (mut conv_r, mut conv_s) = (None, None);
+    let mut last = start_err;
+    for t in &r.trace {
+        let e = PoseErrors::between(&t.best, truth);
+        let renders = render_equivalents(t.density_evals, t.grad_evals, cost);
+        if conv_r.is_none() && e.yaw < YAW_TOLERANCE && e.position < POSITION_TOLERANCE {
+            conv_r = Some(renders);
+            conv_s = Some(t.seconds);
+        }
+        rows.push(TraceRow {
+            sampler,
+            trial,
+            step: t.iteration,
+            renders,
+            seconds: t.seconds,
+            best_l1: t.best_mean_l1,
+            position_error: e.position,
+            yaw_error: e.yaw,
+        });
+        last = e;
+    }
+    // ESS of yaw per chain, summed: the chains start in different basins on purpose, so
+    // a pooled (R-hat style) estimate would measure that instead of mixing.
+    let yaw_index = yaw_coordinate(coordinates);
+    let ess: f64 = r
+        .chains
+        .iter()
+        .map(|c| {
+            let yaw: Vec<f64> = c.draws.iter().map(|d| d.x[yaw_index]).collect();
+            if yaw.len() >= 8 {
+                bulk_ess(&[yaw])
+            } else {
+                f64::NAN
+            }
+        })
+        .sum();
+    let acceptance = stats::mean(
+        &r.chains
+            .iter()
+            .map(|c| c.acceptance_rate())
+            .collect::<Vec<_>>(),
+    );
+    let end = r.trace.last();
+    RunSummary {
+        sampler,
+        trial,
+        start: start_err,
+        last,
+        renders: end.map_or(0.0, |t| {
+            render_equivalents(t.density_evals, t.grad_evals, cost)
+        }),
+        seconds: r.seconds,
+        converged_renders: conv_r,
+        converged_seconds: conv_s,
+        acceptance,
+        ess_per_second: ess / r.seconds.max(1e-9),
+    }
 }
 
 pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {

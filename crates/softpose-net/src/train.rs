@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::Device;
 use rand::seq::SliceRandom;
 use serde::Serialize;
 use softpose_core::{RgbaImage, rng};
@@ -124,6 +125,55 @@ pub struct TrainReport {
 
 pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
 
+/// The checkpoint `--init` names, checked against the training size.
+fn initial_checkpoint(cfg: &TrainConfig, device: &Device) -> Result<Option<Checkpoint>> {
+    let Some(p) = &cfg.init else {
+        return Ok(None);
+    };
+    let ck = Checkpoint::load(p, device)?;
+    let (w, h) = (ck.meta.input.width, ck.meta.input.height);
+    if (w, h) != (cfg.width, cfg.height) {
+        return Err(Error::Training(format!(
+            "{} takes {w}x{h} input, training asked for {}x{}; train at {w}x{h}",
+            p.display(),
+            cfg.width,
+            cfg.height,
+        )));
+    }
+    Ok(Some(ck))
+}
+
+/// The learning rate at `step` (0-based) of `epoch` (1-based): constant, or cosine from `lr` to
+/// `lr_final` over the whole run.
+fn learning_rate(cfg: &TrainConfig, epoch: usize, step: usize, steps: usize) -> f64 {
+    match cfg.lr_final {
+        None => cfg.lr,
+        Some(end) => {
+            let done = ((epoch - 1) * steps + step) as f64 / (cfg.epochs * steps).max(1) as f64;
+            end + 0.5 * (cfg.lr - end) * (1.0 + (std::f64::consts::PI * done).cos())
+        }
+    }
+}
+
+/// One epoch's row of `train_log.csv` (see `LOG_HEADER`), flushed.
+fn log_row(log: &mut std::fs::File, r: &EpochRecord) -> std::io::Result<()> {
+    let m = &r.val.mean;
+    writeln!(
+        log,
+        "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.1},{}",
+        r.epoch,
+        r.train_loss,
+        r.val.loss,
+        m.position,
+        m.rotation,
+        m.yaw,
+        m.yaw_symmetric,
+        r.seconds,
+        r.best
+    )?;
+    log.flush()
+}
+
 /// Trains on `train`, validates on `val` and writes `out/posenet.{json,bpk}` (best epoch) and
 /// `out/train_log.csv`.
 pub fn train(
@@ -141,25 +191,7 @@ pub fn train(
         )));
     }
     let device = crate::training_device();
-    let start_from = match &cfg.init {
-        Some(p) => {
-            let ck = Checkpoint::load(p, &device)?;
-            if (ck.meta.input.width, ck.meta.input.height) != (cfg.width, cfg.height) {
-                return Err(Error::Training(format!(
-                    "{} takes {}x{} input, training asked for {}x{}; train at {}x{}",
-                    p.display(),
-                    ck.meta.input.width,
-                    ck.meta.input.height,
-                    cfg.width,
-                    cfg.height,
-                    ck.meta.input.width,
-                    ck.meta.input.height
-                )));
-            }
-            Some(ck)
-        }
-        None => None,
-    };
+    let start_from = initial_checkpoint(cfg, &device)?;
     let (spec, (position_mean, position_std)) = match &start_from {
         Some(ck) => (
             ck.meta.input.clone(),
@@ -233,15 +265,7 @@ pub fn train(
                 )));
             }
             let grads = GradientsParams::from_grads(loss.backward(), &model);
-            let lr = match cfg.lr_final {
-                None => cfg.lr,
-                Some(end) => {
-                    let done =
-                        ((epoch - 1) * steps + step) as f64 / (cfg.epochs * steps).max(1) as f64;
-                    end + 0.5 * (cfg.lr - end) * (1.0 + (std::f64::consts::PI * done).cos())
-                }
-            };
-            model = optim.step(lr, model, grads);
+            model = optim.step(learning_rate(cfg, epoch, step, steps), model, grads);
             sum += value;
             on_event(TrainEvent::Step {
                 epoch,
@@ -275,22 +299,7 @@ pub fn train(
             seconds: start.elapsed().as_secs_f64(),
             best,
         };
-        let m = &record.val.mean;
-        writeln!(
-            log,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.1},{}",
-            epoch,
-            record.train_loss,
-            record.val.loss,
-            m.position,
-            m.rotation,
-            m.yaw,
-            m.yaw_symmetric,
-            record.seconds,
-            best
-        )
-        .and_then(|_| log.flush())
-        .map_err(|e| Error::Training(e.to_string()))?;
+        log_row(&mut log, &record).map_err(|e| Error::Training(e.to_string()))?;
         on_event(TrainEvent::Epoch(&record));
         records.push(record);
     }

@@ -208,7 +208,7 @@ fn training_on_a_tiny_set_lowers_the_loss() {
     let val = synthetic(20, 4);
     let out = tempfile::tempdir().unwrap();
     let cfg = TrainConfig {
-        epochs: 6,
+        epochs: 10,
         width: W,
         height: H,
         alpha: 0.1,
@@ -235,7 +235,12 @@ fn training_on_a_tiny_set_lowers_the_loss() {
         .iter()
         .map(|r| r.val.loss)
         .fold(f64::INFINITY, f64::min);
-    assert_eq!(ck.meta.training["val"]["loss"].as_f64().unwrap(), best);
+    // serde_json's float parsing may differ from the written value in the last bit.
+    let saved = ck.meta.training["val"]["loss"].as_f64().unwrap();
+    assert!(
+        (saved - best).abs() <= 1e-12 * best.abs(),
+        "{saved} against {best}"
+    );
 }
 
 #[test]

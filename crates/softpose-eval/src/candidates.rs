@@ -264,6 +264,20 @@ pub fn score_fitted(
 /// Up to `k` candidates, best first, no two in the same mode (see [`SearchSettings`]); when
 /// fewer distinct modes exist, the best is repeated to make `k`.
 pub fn distinct_best(cands: &[Candidate], k: usize, s: &SearchSettings) -> Result<Vec<Candidate>> {
+    let mut out = distinct(cands, k, s);
+    if out.is_empty() {
+        return Err(Error::NoStart(
+            "no candidate start stayed in the bin after settling".into(),
+        ));
+    }
+    while out.len() < k {
+        out.push(out[0].clone());
+    }
+    Ok(out)
+}
+
+/// Up to `k` of the best settled candidates, each of another mode (see [`distinct_best`]).
+fn distinct(cands: &[Candidate], k: usize, s: &SearchSettings) -> Vec<Candidate> {
     let mut out: Vec<Candidate> = vec![];
     for c in cands.iter().filter(|c| c.mean_l1.is_finite()) {
         if out.len() == k {
@@ -279,15 +293,7 @@ pub fn distinct_best(cands: &[Candidate], k: usize, s: &SearchSettings) -> Resul
             out.push(c.clone());
         }
     }
-    if out.is_empty() {
-        return Err(Error::NoStart(
-            "no candidate start stayed in the bin after settling".into(),
-        ));
-    }
-    while out.len() < k {
-        out.push(out[0].clone());
-    }
-    Ok(out)
+    out
 }
 
 /// What [`search`] found.
@@ -486,7 +492,7 @@ pub fn search(
         let m = first.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
-    let at: Vec<Pose> = distinct_best(&candidates, s.light_at.max(1), s)?
+    let at: Vec<Pose> = distinct(&candidates, s.light_at.max(1), s)
         .iter()
         .filter_map(|c| c.settled)
         .collect();

@@ -236,6 +236,32 @@ pub fn candidates_for(
     }
 }
 
+/// The soft renderer for `background` and the start search over `candidates` (printed): what
+/// `refine` and `estimate` share.
+pub fn search_starts(
+    ctx: &Context,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+    candidates: Vec<Candidate>,
+    chains: usize,
+    settings: &SearchSettings,
+) -> anyhow::Result<(softpose_render::SoftRenderer, Found)> {
+    let mut soft = ctx.soft_renderer(background)?;
+    let mut coarse = coarse_renderer(&soft, settings)?;
+    let found = search(
+        &mut soft,
+        coarse.as_mut(),
+        &ctx.physics,
+        observed,
+        background,
+        candidates,
+        chains,
+        settings,
+    )?;
+    print_search(&found);
+    Ok((soft, found))
+}
+
 /// Which candidate won the start search, and what it cost.
 pub fn print_search(found: &Found) {
     let best = &found.starts[0];
@@ -320,19 +346,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             };
             let settings = SearchSettings::default();
             let cands = candidates_for(init, &settings, &args.obs, &ctx, &observed, &background)?;
-            let mut soft = ctx.soft_renderer(&background)?;
-            let mut coarse = coarse_renderer(&soft, &settings)?;
-            let found = search(
-                &mut soft,
-                coarse.as_mut(),
-                &ctx.physics,
-                &observed,
-                &background,
-                cands,
-                1,
-                &settings,
-            )?;
-            print_search(&found);
+            let (_, found) = search_starts(&ctx, &observed, &background, cands, 1, &settings)?;
             found.starts[0].settled.unwrap_or(found.starts[0].pose)
         }
     };

@@ -4,7 +4,7 @@ use anyhow::Context as _;
 use serde_json::json;
 use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::{Pose, RgbaImage};
-use softpose_eval::candidates::{Found, SearchSettings, coarse_renderer, search};
+use softpose_eval::candidates::{Found, SearchSettings};
 use softpose_eval::detection::Detection;
 use softpose_eval::{Coordinates, Likelihood, PoseTarget, Refined};
 use softpose_sampler::diagnostics::{bulk_ess, split_rhat};
@@ -227,16 +227,20 @@ fn polish(
 }
 
 /// The answer, the chains' diagnostics and the target's counters, on stdout.
-fn print_run(a: &Args, refined: &Refined, names: &[&str], ess: &[f64], rhat: &[Option<f64>]) {
+fn print_run(
+    a: &Args,
+    tau: f64,
+    refined: &Refined,
+    names: &[&str],
+    ess: &[f64],
+    rhat: &[Option<f64>],
+) {
     let (answer, chains, seconds, stats) = (
         refined.answer,
         &refined.chains,
         refined.seconds,
         refined.stats,
     );
-    let tau = a
-        .tau
-        .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates));
     say!("answer [x,y,z,qw,qx,qy,qz]: {answer}");
     say!(
         "meanL1 {:.3} at the answer, {:.3} at the settled start (tau {})",
@@ -296,19 +300,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &background,
     )?;
     let _out = super::prepare_output(&a.out, a.force)?;
-    let mut soft = ctx.soft_renderer(&background)?;
-    let mut coarse = coarse_renderer(&soft, &settings_search)?;
-    let found = search(
-        &mut soft,
-        coarse.as_mut(),
-        &ctx.physics,
+    let (soft, found) = super::estimate::search_starts(
+        &ctx,
         &observed,
         &background,
         candidates,
         a.chains,
         &settings_search,
     )?;
-    super::estimate::print_search(&found);
     let init = found.starts[0].pose;
     let init_method = found.starts[0].source.name();
     if a.coordinates != Coordinates::Full && init.tilt() > 0.3 {
@@ -365,7 +364,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .collect();
     let stats = refined.stats;
 
-    print_run(a, &refined, names, &ess, &rhat);
+    print_run(a, tau, &refined, names, &ess, &rhat);
     let report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
         "render": format!("{:?}", a.render).to_lowercase(),

@@ -278,10 +278,84 @@ fn print_run(
     );
 }
 
+/// The detection at the chains' size, when the polish stage made none.
+fn detect(
+    target: &mut PoseTarget,
+    answer: &Pose,
+    found: &Found,
+    background: &RgbaImage,
+    observed: &RgbaImage,
+    min_explained: f64,
+) -> anyhow::Result<Detection> {
+    Ok(match target.likelihood_mut() {
+        Likelihood::Soft(soft) => soft_detection(soft, answer, &found.corrected, min_explained)?,
+        Likelihood::Hard { renderer, .. } => {
+            let render = renderer.render(Some(answer))?;
+            let empty = renderer.render(None)?;
+            let footprint = render.diff_mask(&empty, 0)?;
+            Detection::new(&render, &footprint, background, observed, min_explained)?
+        }
+    })
+}
+
+/// The sampled coordinates' names, in the chains' order.
+fn coordinate_names(coordinates: Coordinates) -> &'static [&'static str] {
+    match coordinates {
+        Coordinates::Lying => &["x", "y", "yaw", "roll"],
+        Coordinates::Planar => &["x", "y", "yaw"],
+        Coordinates::Full => &["x", "y", "z", "wx", "wy", "wz"],
+    }
+}
+
+/// Bulk ESS and (with more than one chain) split R-hat per coordinate.
+fn diagnostics(chains: &[softpose_sampler::Chain], dims: usize) -> (Vec<f64>, Vec<Option<f64>>) {
+    let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
+    let ess = (0..dims).map(|i| bulk_ess(&series(i))).collect();
+    let rhat = (0..dims)
+        .map(|i| (chains.len() > 1).then(|| split_rhat(&series(i))))
+        .collect();
+    (ess, rhat)
+}
+
+/// The target's counters for report.json.
+fn stats_json(refined: &Refined) -> serde_json::Value {
+    let (stats, seconds) = (refined.stats, refined.seconds);
+    json!({
+        "settles": stats.settles, "renders": stats.renders, "cache_hits": stats.cache_hits,
+        "out_of_bin": stats.out_of_bin, "seconds": seconds,
+        "renders_per_second": stats.renders as f64 / seconds.max(1e-9),
+    })
+}
+
+/// The start's and the answer's errors against `truth`, printed and added to the report.
+fn report_errors(
+    report: &mut serde_json::Value,
+    ctx: &Context,
+    start: &Pose,
+    answer: &Pose,
+    truth: &Pose,
+) {
+    let points = super::estimate::model_points(&ctx.mesh);
+    say!(
+        "error of the start:  {}",
+        super::estimate::errors_line(start, truth, &points)
+    );
+    say!(
+        "error of the answer: {}",
+        super::estimate::errors_line(answer, truth, &points)
+    );
+    report["truth"] = json!(truth);
+    report["errors"] = json!({
+        "start": super::estimate::errors_json(start, truth, &points),
+        "answer": super::estimate::errors_json(answer, truth, &points),
+    });
+}
+
 pub fn run(a: &Args) -> anyhow::Result<()> {
     let settings = settings(a)?;
     let (tau, coords) = (settings.tau, settings.coordinates);
-    let bop_ids = parse_bop_ids(&a.bop_ids)?;
+    // Checked before any work: write_outputs parses them again.
+    parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
@@ -339,33 +413,22 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let mut refined =
         softpose_eval::refine::refine(&mut target, &starts, &settings, a.seed, &mut |_| false)?;
     let detection = polish(a, &ctx, &settings, &found, &background, &mut refined)?;
-    let (answer, chains, seconds) = (refined.answer, &refined.chains, refined.seconds);
-    let detection = match (detection, target.likelihood_mut()) {
-        (Some(d), _) => d,
-        (None, Likelihood::Soft(soft)) => {
-            soft_detection(soft, &answer, &found.corrected, a.min_explained)?
-        }
-        (None, Likelihood::Hard { renderer, .. }) => {
-            let render = renderer.render(Some(&answer))?;
-            let empty = renderer.render(None)?;
-            let footprint = render.diff_mask(&empty, 0)?;
-            Detection::new(&render, &footprint, &background, &observed, a.min_explained)?
-        }
+    let (answer, chains) = (refined.answer, &refined.chains);
+    let detection = match detection {
+        Some(d) => d,
+        None => detect(
+            &mut target,
+            &answer,
+            &found,
+            &background,
+            &observed,
+            a.min_explained,
+        )?,
     };
-    let names: &[&str] = match a.coordinates {
-        Coordinates::Lying => &["x", "y", "yaw", "roll"],
-        Coordinates::Planar => &["x", "y", "yaw"],
-        Coordinates::Full => &["x", "y", "z", "wx", "wy", "wz"],
-    };
-    let series = |i: usize| chains.iter().map(|c| c.coordinate(i)).collect::<Vec<_>>();
-    let ess: Vec<f64> = (0..names.len()).map(|i| bulk_ess(&series(i))).collect();
-    let rhat: Vec<Option<f64>> = (0..names.len())
-        .map(|i| (a.chains > 1).then(|| split_rhat(&series(i))))
-        .collect();
-    let stats = refined.stats;
-
+    let names = coordinate_names(a.coordinates);
+    let (ess, rhat) = diagnostics(chains, names.len());
     print_run(a, tau, &refined, names, &ess, &rhat);
-    let report = json!({
+    let mut report = json!({
         "sampler": format!("{:?}", a.sampler).to_lowercase(),
         "render": format!("{:?}", a.render).to_lowercase(),
         "tau": tau,
@@ -381,45 +444,40 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             "candidates": found.candidates.len(),
             "starts": found.starts,
             "appearance": found.appearance,
+            "light": found.light,
         },
         "start_settled": start.pose,
         "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
         "detection": detection,
         "start_mean_l1": refined.start_mean_l1,
         "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },
-        "stats": {
-            "settles": stats.settles, "renders": stats.renders, "cache_hits": stats.cache_hits,
-            "out_of_bin": stats.out_of_bin, "seconds": seconds,
-            "renders_per_second": stats.renders as f64 / seconds.max(1e-9),
-        },
+        "stats": stats_json(&refined),
         "chains": chains,
     });
-    let mut report = report;
     if let Some(t) = &truth {
-        let points = super::estimate::model_points(&ctx.mesh);
-        say!(
-            "error of the start:  {}",
-            super::estimate::errors_line(&start.pose, t, &points)
-        );
-        say!(
-            "error of the answer: {}",
-            super::estimate::errors_line(&answer, t, &points)
-        );
-        report["truth"] = json!(t);
-        report["errors"] = json!({
-            "start": super::estimate::errors_json(&start.pose, t, &points),
-            "answer": super::estimate::errors_json(&answer, t, &points),
-        });
+        report_errors(&mut report, &ctx, &start.pose, &answer, t);
     }
-    softpose_core::dataset::write_atomic(
-        &a.out.join("report.json"),
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
     let panel = RgbaImage::hstack(&[
         &observed,
         &hard.render(Some(&start.pose))?,
         &hard.render(Some(&answer))?,
     ]);
+    write_outputs(a, &ctx, &report, &panel, &detection, &refined)
+}
+
+/// report.json and panel.png first (kept when no object is found), then the BOP line.
+fn write_outputs(
+    a: &Args,
+    ctx: &Context,
+    report: &serde_json::Value,
+    panel: &RgbaImage,
+    detection: &Detection,
+    refined: &Refined,
+) -> anyhow::Result<()> {
+    softpose_core::dataset::write_atomic(
+        &a.out.join("report.json"),
+        serde_json::to_string_pretty(report)?.as_bytes(),
+    )?;
     panel.save_png(&a.out.join("panel.png"))?;
     if !detection.found {
         anyhow::bail!(
@@ -432,14 +490,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             out = a.out.display()
         );
     }
+    let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let camera = ctx.config.camera()?;
     let bop = BopResult {
         scene_id: bop_ids.0,
         im_id: bop_ids.1,
         obj_id: bop_ids.2,
         score: (-refined.answer_mean_l1).exp(),
-        gt: BopGt::new(&camera, &answer),
-        time: seconds,
+        gt: BopGt::new(&camera, &refined.answer),
+        time: refined.seconds,
     };
     let csv_name = format!(
         "softpose-{}_user-test.csv",

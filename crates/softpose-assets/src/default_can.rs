@@ -14,6 +14,7 @@ use crate::mesh::Mesh;
 
 /// Radius and height of the YCB 005 tomato soup can, in metres.
 pub const RADIUS: f64 = 0.0339;
+/// Height of the can along its axis (object +z), in metres; the mesh is centred on the origin.
 pub const HEIGHT: f64 = 0.1013;
 const SEGMENTS: usize = 48;
 const TEX_W: u32 = 512;
@@ -21,8 +22,11 @@ const TEX_H: u32 = 256;
 /// The side label occupies texture rows v in [0, LABEL_V]; the caps sit below it.
 const LABEL_V: f64 = 0.75;
 
+/// File name of the default can's OBJ mesh in `assets/soup_can/`.
 pub const OBJ_NAME: &str = "soup_can.obj";
+/// File name of its material library (which names the texture).
 pub const MTL_NAME: &str = "soup_can.mtl";
+/// File name of its label and cap texture.
 pub const PNG_NAME: &str = "soup_can.png";
 
 static EMBEDDED_OBJ: &str = include_str!("../../../assets/soup_can/soup_can.obj");
@@ -138,6 +142,7 @@ pub fn obj_text() -> String {
     )
 }
 
+/// The MTL text of the default can: one white material, `label`, textured with [`PNG_NAME`].
 pub fn mtl_text() -> String {
     format!(
         "# softpose default soup can\nnewmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {PNG_NAME}\n"

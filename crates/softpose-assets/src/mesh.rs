@@ -7,11 +7,17 @@ use softpose_core::{Error, Result, RgbaImage};
 /// texture coordinates. UV (0, 0) is the top-left of the texture image (glTF's convention).
 #[derive(Clone, Debug)]
 pub struct Mesh {
+    /// A label for messages: the OBJ object's name or the glTF file's stem.
     pub name: String,
+    /// Vertex positions (object frame, metres).
     pub positions: Vec<[f32; 3]>,
+    /// Vertex normals, one per position (computed from the faces when the file has none).
     pub normals: Vec<[f32; 3]>,
+    /// Texture coordinates, one per position; (0, 0) is the texture's top-left.
     pub uvs: Vec<[f32; 2]>,
+    /// Three indices into `positions` per triangle.
     pub triangles: Vec<[u32; 3]>,
+    /// The base colour texture that `uvs` sample (1x1 white until a loader sets one).
     pub texture: RgbaImage,
     /// Multiplies the texture (glTF baseColorFactor, OBJ Kd when a texture is given).
     pub base_color: [f32; 4],

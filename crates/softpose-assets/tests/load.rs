@@ -1,3 +1,6 @@
+//! Mesh loading: the default can written as OBJ+MTL+PNG and read back, the YCB glTF, and the
+//! errors for missing or broken files.
+
 use std::path::{Path, PathBuf};
 
 use softpose_assets::{Mesh, default_can};
@@ -9,7 +12,7 @@ fn write_default_can(dir: &Path) -> PathBuf {
     dir.join(default_can::OBJ_NAME)
 }
 
-pub fn ycb_gltf() -> Option<PathBuf> {
+fn ycb_gltf() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/ycb/ycb/meshes/005_tomato_soup_can_textured.gltf");
     if p.exists() {

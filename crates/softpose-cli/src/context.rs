@@ -10,13 +10,18 @@ use crate::SceneArgs;
 
 /// The scene a command works on: configuration, object mesh, physics, and (on demand) the GPU.
 pub struct Context {
+    /// The scene configuration: the file given (or the defaults) with the command-line overrides.
     pub config: SceneConfig,
+    /// The object: `--mesh` (or the embedded default can), placed by the configured mesh pose.
     pub mesh: Mesh,
+    /// Settles poses in this scene.
     pub physics: Physics,
     gpu: OnceLock<Arc<Gpu>>,
 }
 
 impl Context {
+    /// Reads `--config` (or takes the defaults), applies `--mesh`, `--mesh-pose`, `--camera`,
+    /// `--poses` and `--roll`, and loads the mesh; the GPU opens when a renderer is first wanted.
     pub fn new(args: &SceneArgs) -> anyhow::Result<Self> {
         let mut config = match &args.config {
             Some(p) => SceneConfig::load(p)?,
@@ -65,12 +70,12 @@ impl Context {
         Ok(self.gpu.get_or_init(|| g).clone())
     }
 
+    /// The camera renderer of the scene.
     pub fn hard_renderer(&self) -> anyhow::Result<HardRenderer> {
         HardRenderer::new(self.gpu()?, &self.config, &self.mesh)
             .context("setting up the camera renderer")
     }
 
-    /// The soft renderer over `background` (the empty bin, camera or soft size).
     /// A camera renderer of another look of the scene (domain randomisation).
     pub fn hard_renderer_for(
         &self,
@@ -90,6 +95,7 @@ impl Context {
             .context("setting up the soft renderer")
     }
 
+    /// The soft renderer over `background` (the empty bin, camera or soft size).
     pub fn soft_renderer(&self, background: &RgbaImage) -> anyhow::Result<SoftRenderer> {
         SoftRenderer::new(self.gpu()?, &self.config, &self.mesh, background)
             .context("setting up the soft renderer")

@@ -19,6 +19,7 @@ use clap::{Parser, Subcommand};
 
 pub use context::Context;
 
+/// The parsed `softpose` command line.
 #[derive(Parser, Debug)]
 #[command(
     name = "softpose",
@@ -26,6 +27,7 @@ pub use context::Context;
     about = "Object pose from one image by physics-settled inverse graphics"
 )]
 pub struct Cli {
+    /// The subcommand to run.
     #[command(subcommand)]
     pub command: Command,
 }
@@ -77,6 +79,7 @@ pub struct SceneArgs {
     pub roll: Option<String>,
 }
 
+/// The subcommands of `softpose`.
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// The main job on the embedded default: one seeded scene, the shipped network's estimate,
@@ -98,11 +101,13 @@ pub enum Command {
         /// Settle the pose with physics before rendering.
         #[arg(long)]
         settle: bool,
+        /// PNG file to write.
         #[arg(long)]
         out: PathBuf,
         /// Replace --out if it exists.
         #[arg(long)]
         force: bool,
+        /// The scene to render.
         #[command(flatten)]
         scene: SceneArgs,
     },
@@ -121,17 +126,22 @@ pub enum Command {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
         #[arg(long, allow_hyphen_values = true)]
         pose: String,
+        /// The scene to settle in.
         #[command(flatten)]
         scene: SceneArgs,
     },
 }
 
+/// Which renderer scores a settled pose (`refine --render`).
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RenderKind {
+    /// The soft renderer at the soft size (gives gradients).
     Soft,
+    /// The camera's raster image (no gradient: mh only).
     Hard,
 }
 
+/// Runs the subcommand of a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => commands::demo::run(&args),

@@ -1,3 +1,6 @@
+//! The `softpose` binary: parses the command line, runs it with [`softpose_cli::run`] and exits
+//! with status 1, printing the error chain, when it fails.
+
 use std::process::ExitCode;
 
 /// Mesa's Vulkan loader prints an error on every device creation when `XDG_RUNTIME_DIR` is

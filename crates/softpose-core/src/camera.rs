@@ -8,15 +8,20 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
 
+/// Pinhole intrinsics in pixels (no skew, no distortion) of a `width` x `height` image.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
     /// Focal lengths in pixels.
     pub fx: f64,
+    /// Vertical focal length in pixels (equal to `fx` for square pixels).
     pub fy: f64,
     /// Principal point in pixels (image centre = width / 2, height / 2).
     pub cx: f64,
+    /// Vertical coordinate of the principal point in pixels, down from the top edge.
     pub cy: f64,
 }
 
@@ -53,6 +58,8 @@ impl Intrinsics {
         [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
     }
 
+    /// Checks that width, height, fx and fy are positive and cx, cy finite; an [`Error::Config`]
+    /// otherwise.
     pub fn validate(&self) -> Result<()> {
         let ok = self.width > 0
             && self.height > 0
@@ -72,8 +79,10 @@ impl Intrinsics {
     }
 }
 
+/// A pinhole camera placed in the world: intrinsics and the camera-to-world pose (OpenCV axes).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
+    /// Image size, focal lengths and principal point, in pixels.
     pub intrinsics: Intrinsics,
     /// Camera-to-world transform.
     pub world_from_camera: Isometry3<f64>,
@@ -107,6 +116,7 @@ impl Camera {
         })
     }
 
+    /// World-to-camera transform, the inverse of `world_from_camera`.
     pub fn camera_from_world(&self) -> Isometry3<f64> {
         self.world_from_camera.inverse()
     }
@@ -147,6 +157,8 @@ impl Camera {
         )
     }
 
+    /// WebGPU clip-from-world matrix: [`Camera::clip_from_camera`] after the world-to-camera
+    /// transform; `near` and `far` are depths in metres.
     pub fn clip_from_world(&self, near: f64, far: f64) -> Matrix4<f64> {
         self.clip_from_camera(near, far) * self.camera_from_world().to_homogeneous()
     }

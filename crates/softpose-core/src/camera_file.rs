@@ -20,10 +20,13 @@ use crate::{Camera, Error, Result, SceneConfig};
 
 const HELP: &str = "see \"camera.json\" in README.md for the format";
 
+/// The contents of a `camera.json` file (see the module docs for the format).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraFile {
+    /// Image width in pixels (1 to 8192).
     pub width: u32,
+    /// Image height in pixels (1 to 8192).
     pub height: u32,
     /// [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels; pixel (i, j) has its centre at
     /// (i + 0.5, j + 0.5).
@@ -31,13 +34,16 @@ pub struct CameraFile {
     pub k: [[f64; 3]; 3],
     /// Camera-to-world transform, row-major 4x4, metres.
     pub world_from_camera: [[f64; 4]; 4],
+    /// Near end of the raster renderer's depth range in metres; `None` keeps the config's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub near: Option<f64>,
+    /// Far end of the raster renderer's depth range in metres; `None` keeps the config's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub far: Option<f64>,
 }
 
 impl CameraFile {
+    /// Reads and validates a camera file; an error names the file and points to the format's help.
     pub fn load(path: &Path) -> Result<Self> {
         let text = crate::files::read_text(path)?;
         let cam: CameraFile = serde_json::from_str(&text)
@@ -47,6 +53,7 @@ impl CameraFile {
         Ok(cam)
     }
 
+    /// Writes this camera to `path` as pretty-printed JSON, replacing any file there.
     pub fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).expect("a camera file serialises");
         std::fs::write(path, text).map_err(|source| Error::Write {
@@ -80,6 +87,9 @@ impl CameraFile {
         Matrix3::from_fn(|r, c| w[r][c])
     }
 
+    /// Checks the size (1 to 8192 pixels), that all numbers are finite, K has positive focal
+    /// lengths and no skew, `world_from_camera` is a rigid transform (a rotation with det +1, last
+    /// row 0 0 0 1) and, when both are given, 0 < near < far; the error says which check failed.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
         if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {

@@ -13,16 +13,26 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Intrinsics};
 use crate::{Error, Result};
 
+/// A whole scene: bin, camera, lights, object, spawn, physics, soft renderer and randomisation.
+/// `Default` is the write-up's scene; a config file sets any subset of it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct SceneConfig {
+    /// The bin the can lies in.
     pub bin: BinConfig,
+    /// The observing camera.
     pub camera: CameraConfig,
+    /// Ambient and directional light, and the background colour.
     pub lights: LightConfig,
+    /// The can: size, mass, contact and the mesh to render.
     pub object: ObjectConfig,
+    /// Where the scene generator drops the can.
     pub spawn: SpawnConfig,
+    /// Physics settling.
     pub physics: PhysicsConfig,
+    /// The soft renderer of the likelihood.
     pub soft: SoftConfig,
+    /// Domain randomisation of generated images (off by default).
     pub randomize: RandomizeConfig,
 }
 
@@ -53,9 +63,11 @@ pub struct RandomizeConfig {
     pub noise: [f64; 2],
     /// Probability of a Gaussian blur (default 0.3) and its sigma in pixels (default [0.5, 1.2]).
     pub blur_probability: f64,
+    /// Range of the blur's sigma in pixels (default [0.5, 1.2]).
     pub blur_sigma: [f64; 2],
     /// Probability of a JPEG round trip (default 0.3) and its quality (default [50, 90]).
     pub jpeg_probability: f64,
+    /// Range of the JPEG quality, 1-100 (default [50, 90]); the drawn value is rounded.
     pub jpeg_quality: [f64; 2],
 }
 
@@ -123,22 +135,29 @@ impl Default for BinConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CameraConfig {
+    /// Camera centre in world coordinates (default (0, 0, 0.65) m).
     pub position: [f64; 3],
     /// World direction of image +u (right).
     pub right: [f64; 3],
     /// World direction of image +v (down).
     pub down: [f64; 3],
+    /// Image width in pixels (default 320).
     pub width: u32,
+    /// Image height in pixels (default 240).
     pub height: u32,
-    /// Vertical field of view, used when `fx` is not given.
+    /// Vertical field of view (rad, default pi/4): gives whichever of `fx` and `fy` is not given.
     pub fov_y: f64,
     /// Optional explicit intrinsics in pixels; each overrides the value derived from `fov_y`.
     pub fx: Option<f64>,
+    /// Vertical focal length in pixels (default derived from `fov_y`).
     pub fy: Option<f64>,
+    /// Horizontal coordinate of the principal point in pixels (default `width / 2`).
     pub cx: Option<f64>,
+    /// Vertical coordinate of the principal point in pixels (default `height / 2`).
     pub cy: Option<f64>,
     /// Depth range of the raster renderer (default 0.05 m to 2 m).
     pub near: f64,
+    /// Far end of the depth range in metres (default 2); must exceed `near`.
     pub far: f64,
 }
 
@@ -245,19 +264,26 @@ pub struct SpawnConfig {
     pub roll: SpawnRoll,
 }
 
+/// How the generator picks a lying can's roll about its own axis (`spawn.roll`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SpawnRoll {
+    /// Uniform in [0, 2 pi): a can on its side rests at any roll (default).
     #[default]
     Uniform,
+    /// Roll 0, as in the write-up's scenes.
     Fixed,
 }
 
+/// How the generator orients the dropped can (`spawn.orientation`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SpawnOrientation {
+    /// On its side at a uniform random yaw (default, the write-up's).
     #[default]
     Lying,
+    /// A uniform random orientation, dropped where it clears the walls: it may rest on its side,
+    /// upright on either end, or leaning against a wall.
     Full,
 }
 
@@ -318,6 +344,7 @@ impl Default for PhysicsConfig {
 pub struct SoftConfig {
     /// Soft image size (default 160x120, half the camera's: the observation is box-filtered down).
     pub width: u32,
+    /// Soft image height in pixels (default 120).
     pub height: u32,
     /// Edge sharpness: D = sigmoid(+-d^2 / sigma), d the pixel's distance to a triangle in pixels
     /// (default 0.5 px^2).
@@ -373,6 +400,8 @@ impl SoftConfig {
         (self.sigma * ((1.0 - p) / p).ln()).sqrt()
     }
 
+    /// Checks the size (1 to 4096 pixels a side), that sigma, gamma and the coverage exponent are
+    /// positive, the background depth finite and the cut-off probability in (0, 0.5).
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 4096 || self.height > 4096 {
             return Err(Error::Config(format!(
@@ -399,8 +428,11 @@ impl SoftConfig {
 pub struct SensorDraw {
     /// Per-channel gain on the object's texture.
     pub object_gain: [f64; 3],
+    /// Standard deviation of the Gaussian sensor noise, on the 0-255 scale.
     pub noise: f64,
+    /// Sigma in pixels of the Gaussian blur, or `None` for no blur.
     pub blur: Option<f64>,
+    /// Quality (1-100) of the JPEG round trip, or `None` for none.
     pub jpeg: Option<u8>,
 }
 
@@ -462,6 +494,8 @@ impl RandomizeConfig {
         )
     }
 
+    /// Checks that the ranges are ordered and >= 0, the JPEG quality lies in [1, 100], the
+    /// probabilities in [0, 1] and the other amounts are >= 0.
     pub fn validate(&self) -> Result<()> {
         for (name, r) in [
             ("randomize.ambient", self.ambient),
@@ -551,6 +585,8 @@ impl SceneConfig {
         Ok(cfg)
     }
 
+    /// Checks every section; the first problem is an [`Error::Config`] naming the field (e.g.
+    /// `object.mass`), its value and what is allowed.
     pub fn validate(&self) -> Result<()> {
         let b = &self.bin;
         finite("bin.floor_top", &[b.floor_top])?;

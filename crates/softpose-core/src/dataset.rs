@@ -14,12 +14,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Camera, Error, Pose, Result, RgbaImage, SceneConfig};
 
+/// The write-up's labels: one JSON [`Label`] per line.
 pub const LABELS_FILE: &str = "labels.jsonl";
+/// The dataset's [`Meta`]: what made the folder.
 pub const META_FILE: &str = "dataset.json";
+/// BOP ground truth: image id to its [`BopGt`] entries.
 pub const SCENE_GT_FILE: &str = "scene_gt.json";
+/// BOP cameras: image id to its [`BopCamera`].
 pub const SCENE_CAMERA_FILE: &str = "scene_camera.json";
 /// The camera in the format `--camera` reads (see [`crate::CameraFile`]).
 pub const CAMERA_FILE: &str = "camera.json";
+/// The empty bin seen by the dataset's camera (the background the renderers draw the can over).
 pub const BACKGROUND_FILE: &str = "background.png";
 /// BOP object id of the can.
 pub const OBJ_ID: u32 = 1;
@@ -27,6 +32,7 @@ pub const OBJ_ID: u32 = 1;
 /// One image's label: the write-up's 7-vector of the settled pose, plus where it was dropped.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Label {
+    /// Scene index in the whole dataset; the scene is a pure function of (seed, index).
     pub index: u64,
     /// Path relative to the dataset folder.
     pub image: String,
@@ -39,11 +45,14 @@ pub struct Label {
 /// Which part of a dataset a folder holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
+    /// This shard's number, from 0 to `count - 1`.
     pub index: u64,
+    /// How many shards the dataset is split into.
     pub count: u64,
 }
 
 impl Shard {
+    /// The unsharded dataset: shard 0 of 1.
     pub const WHOLE: Shard = Shard { index: 0, count: 1 };
 
     /// Parses `I/N` with 0 <= I < N.
@@ -75,30 +84,44 @@ impl Shard {
 /// `dataset.json`: what made this folder.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Meta {
+    /// Always [`FORMAT`]; readers refuse anything else.
     pub format: String,
+    /// The layout version, [`VERSION`].
     pub version: u32,
+    /// The seed every scene is made from.
     pub seed: u64,
     /// Scenes in the whole dataset (all shards).
     pub count: u64,
+    /// Which part of the dataset this folder holds.
     pub shard: Shard,
+    /// The full scene configuration the scenes were made with.
     pub config: SceneConfig,
+    /// The camera the images were rendered with.
     pub camera: CameraRecord,
+    /// The program that wrote the folder, e.g. `softpose 0.1.0`; ignored when resuming.
     pub generator: String,
 }
 
+/// [`Meta::format`] of a softpose dataset.
 pub const FORMAT: &str = "softpose-dataset";
+/// The [`Meta::version`] this build writes and reads.
 pub const VERSION: u32 = 1;
 
 /// A camera as files record it: intrinsics K (row-major) and the camera-to-world pose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CameraRecord {
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
+    /// K = [fx, 0, cx, 0, fy, cy, 0, 0, 1] in pixels, row-major.
     pub k: [f64; 9],
+    /// Camera-to-world pose (metres).
     pub world_from_camera: Pose,
 }
 
 impl CameraRecord {
+    /// The record of camera `c`.
     pub fn new(c: &Camera) -> Self {
         CameraRecord {
             width: c.intrinsics.width,
@@ -114,8 +137,11 @@ impl CameraRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[allow(non_snake_case)]
 pub struct BopGt {
+    /// Model-to-camera rotation, 3x3 row-major.
     pub cam_R_m2c: [f64; 9],
+    /// Model-to-camera translation in millimetres.
     pub cam_t_m2c: [f64; 3],
+    /// BOP object id ([`OBJ_ID`] for the can).
     pub obj_id: u32,
 }
 
@@ -123,15 +149,21 @@ pub struct BopGt {
 /// `obj_id` in image `im_id` of scene `scene_id`, model-to-camera, R row-major, t in mm.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BopResult {
+    /// BOP scene id.
     pub scene_id: u64,
+    /// Image id within the scene.
     pub im_id: u64,
+    /// BOP object id ([`OBJ_ID`] for the can).
     pub obj_id: u32,
+    /// Confidence of the estimate, higher is better (softpose writes exp(-meanL1)).
     pub score: f64,
+    /// The estimated pose as a BOP model-to-camera entry (an estimate, despite the name).
     pub gt: BopGt,
     /// Seconds spent on the image.
     pub time: f64,
 }
 
+/// The header line of a BOP results CSV, in the column order of [`BopResult::csv_line`].
 pub const BOP_RESULTS_HEADER: &str = "scene_id,im_id,obj_id,score,R,t,time";
 
 impl BopResult {
@@ -161,9 +193,13 @@ impl BopResult {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[allow(non_snake_case)]
 pub struct BopCamera {
+    /// Intrinsics K in pixels, row-major.
     pub cam_K: [f64; 9],
+    /// BOP's depth-image scale (millimetres per depth unit); softpose writes 1.
     pub depth_scale: f64,
+    /// World-to-camera rotation, 3x3 row-major.
     pub cam_R_w2c: [f64; 9],
+    /// World-to-camera translation in millimetres.
     pub cam_t_w2c: [f64; 3],
 }
 
@@ -182,6 +218,7 @@ fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
 }
 
 impl BopGt {
+    /// The entry of an object at `world_from_object` seen by `camera`.
     pub fn new(camera: &Camera, world_from_object: &Pose) -> Self {
         let m2c = camera.camera_from_world() * world_from_object.0;
         let t = m2c.translation.vector * 1000.0;
@@ -205,6 +242,7 @@ impl BopGt {
 }
 
 impl BopCamera {
+    /// The entry of `camera`.
     pub fn new(camera: &Camera) -> Self {
         let w2c = camera.camera_from_world();
         let t = w2c.translation.vector * 1000.0;
@@ -226,6 +264,7 @@ pub struct OutputDir {
 }
 
 impl OutputDir {
+    /// The folder's path, as given.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -549,10 +588,12 @@ impl DatasetWriter {
         self.cams.insert(index, BopCamera::new(&self.camera));
     }
 
+    /// Path of scene `index`'s image relative to the dataset folder: `rgb/NNNNNN.png`.
     pub fn image_name(index: u64) -> String {
         format!("rgb/{index:06}.png")
     }
 
+    /// Writes [`BACKGROUND_FILE`]: `img` should be the empty bin seen by the dataset's camera.
     pub fn write_background(&self, img: &RgbaImage) -> Result<()> {
         img.save_png(&self.dir.join(BACKGROUND_FILE))
     }
@@ -653,6 +694,7 @@ pub fn read_labels(dir: &Path) -> Result<Vec<Label>> {
         .collect()
 }
 
+/// Reads `dataset.json` of a dataset folder; refuses another [`FORMAT`] or [`VERSION`].
 pub fn read_meta(dir: &Path) -> Result<Meta> {
     let m: Meta = read_json(&dir.join(META_FILE))?;
     if m.format != FORMAT || m.version != VERSION {
@@ -666,10 +708,12 @@ pub fn read_meta(dir: &Path) -> Result<Meta> {
     Ok(m)
 }
 
+/// Reads `scene_gt.json` of a dataset folder: image id to its BOP ground-truth entries.
 pub fn read_scene_gt(dir: &Path) -> Result<BTreeMap<u64, Vec<BopGt>>> {
     read_json(&dir.join(SCENE_GT_FILE))
 }
 
+/// Reads `scene_camera.json` of a dataset folder: image id to its BOP camera.
 pub fn read_scene_camera(dir: &Path) -> Result<BTreeMap<u64, BopCamera>> {
     read_json(&dir.join(SCENE_CAMERA_FILE))
 }

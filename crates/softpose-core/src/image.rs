@@ -4,15 +4,19 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
+/// An 8-bit RGBA image, row-major, top row first, 4 bytes (0-255) per pixel.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RgbaImage {
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
     /// `width * height * 4` bytes.
     pub data: Vec<u8>,
 }
 
 impl RgbaImage {
+    /// Wraps `data`; an [`Error::ImageBuffer`] unless it holds exactly `width * height * 4` bytes.
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self> {
         let expected = width as usize * height as usize * 4;
         if data.len() != expected {
@@ -28,6 +32,7 @@ impl RgbaImage {
         })
     }
 
+    /// An image of one colour, `rgba` on the 0-255 scale.
     pub fn filled(width: u32, height: u32, rgba: [u8; 4]) -> Self {
         let data = rgba
             .iter()
@@ -42,6 +47,7 @@ impl RgbaImage {
         }
     }
 
+    /// The RGBA of pixel (x right, y down); panics outside the image.
     pub fn pixel(&self, x: u32, y: u32) -> [u8; 4] {
         let i = 4 * (y as usize * self.width as usize + x as usize);
         [
@@ -52,6 +58,7 @@ impl RgbaImage {
         ]
     }
 
+    /// An [`Error::ImageSize`] unless this image is `width` x `height`.
     pub fn check_size(&self, width: u32, height: u32) -> Result<()> {
         if self.width == width && self.height == height {
             Ok(())
@@ -89,6 +96,8 @@ impl RgbaImage {
             .collect())
     }
 
+    /// Reads an image file (a PNG, or any format [`RgbaImage::decode`] reads) of at most
+    /// [`crate::files::MAX_IMAGE_BYTES`], as RGBA.
     pub fn load_png(path: &Path) -> Result<Self> {
         let bytes = crate::files::read_capped(path, crate::files::MAX_IMAGE_BYTES)?;
         Self::decode(&bytes).map_err(|msg| Error::Image {

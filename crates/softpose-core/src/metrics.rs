@@ -23,6 +23,7 @@ pub struct PoseErrors {
 }
 
 impl PoseErrors {
+    /// The errors of `estimate` against `truth`.
     pub fn between(estimate: &Pose, truth: &Pose) -> Self {
         let yaw = angle_distance(estimate.yaw(), truth.yaw());
         PoseErrors {

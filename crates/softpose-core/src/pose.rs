@@ -18,10 +18,13 @@ pub struct Pose(pub Isometry3<f64>);
 const QUAT_NORM_TOLERANCE: f64 = 1e-3;
 
 impl Pose {
+    /// The object frame equal to the world frame.
     pub fn identity() -> Self {
         Pose(Isometry3::identity())
     }
 
+    /// A pose from a world-frame translation (metres) and a rotation; an error if any number is
+    /// not finite.
     pub fn from_parts(translation: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Result<Self> {
         let p = Pose(Isometry3::from_parts(
             Translation3::from(translation),
@@ -37,6 +40,8 @@ impl Pose {
         Self::from_parts(Vector3::new(x, y, z), Self::lying_rotation(yaw))
     }
 
+    /// The rotation of [`Pose::lying`]: a quarter turn about world +x (the can's +z to world -y),
+    /// then `yaw` about world +z.
     pub fn lying_rotation(yaw: f64) -> UnitQuaternion<f64> {
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2)
@@ -96,10 +101,12 @@ impl Pose {
         [t.x, t.y, t.z, s * q.w, s * q.i, s * q.j, s * q.k]
     }
 
+    /// The object's origin (its centre) in world coordinates, metres.
     pub fn translation(&self) -> Vector3<f64> {
         self.0.translation.vector
     }
 
+    /// The world-from-object rotation.
     pub fn rotation(&self) -> UnitQuaternion<f64> {
         self.0.rotation
     }
@@ -129,6 +136,7 @@ impl Pose {
         self.axis().z.abs().clamp(0.0, 1.0).asin()
     }
 
+    /// An [`Error::InvalidPose`] if any component of the pose is NaN or infinite.
     pub fn check_finite(&self) -> Result<()> {
         let v = self.to_vec7();
         if v.iter().all(|c| c.is_finite()) {

@@ -4,6 +4,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+/// The generator behind every random choice: ChaCha8, the same numbers on every platform.
 pub type Rng = ChaCha8Rng;
 
 /// A generator for one (seed, stream) pair. Streams are independent: scene `i` of a dataset uses

@@ -23,13 +23,16 @@ use crate::{Error, Result};
 /// Observed object colour = gain * rendered + offset, per RGB channel, on the 0-1 scale.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Appearance {
+    /// Per-channel factor (RGB).
     pub gain: [f64; 3],
+    /// Per-channel offset (RGB, 0-1 scale).
     pub offset: [f64; 3],
     /// Pixels the fit used.
     pub pixels: usize,
 }
 
 impl Appearance {
+    /// No change (gain 1, offset 0).
     pub const IDENTITY: Appearance = Appearance {
         gain: [1.0; 3],
         offset: [0.0; 3],
@@ -39,6 +42,7 @@ impl Appearance {
 
 /// Fitting bounds: beyond these the "object" is not the can softpose renders.
 pub const GAIN_RANGE: [f64; 2] = [0.25, 4.0];
+/// See [`GAIN_RANGE`].
 pub const OFFSET_RANGE: [f64; 2] = [-0.5, 0.5];
 /// A render pixel counts as object when its silhouette is at least this.
 const OBJECT_ALPHA: f32 = 0.95;

@@ -18,12 +18,16 @@ use crate::{Error, Result};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Source {
+    /// The background difference's largest region (its axis and centre).
     Silhouette,
+    /// The pose network's estimate.
     Network,
+    /// A pose the user gave (`--init x,y,z,qw,qx,qy,qz`).
     Given,
 }
 
 impl Source {
+    /// The name refine and estimate print ("silhouette", "network", "given").
     pub fn name(self) -> &'static str {
         match self {
             Source::Silhouette => "silhouette",
@@ -36,6 +40,7 @@ impl Source {
 /// One candidate start.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Candidate {
+    /// Where it came from.
     pub source: Source,
     /// Turned half a turn (the axis's other end) from its source's estimate.
     pub flipped: bool,
@@ -71,11 +76,13 @@ pub struct SearchSettings {
     /// Two candidates are the same mode when their settled poses are closer than both
     /// `distinct_m` (default 0.02 m) and `distinct_rad` (default 0.5 rad) apart.
     pub distinct_m: f64,
+    /// See `distinct_m`.
     pub distinct_rad: f64,
     /// Candidates scored again at full size after the appearance fit: the best `rescore` by
     /// meanL1 against the corrected observation (default 8) and, when a coarse size is used, the
     /// best `rescore_fitted` by meanL1 after fitting each one's own appearance (default 4).
     pub rescore: usize,
+    /// See `rescore`.
     pub rescore_fitted: usize,
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
@@ -161,7 +168,9 @@ pub fn around(base: &Pose, source: Source, rolls: usize, config: &SceneConfig) -
 
 /// What the search was given and found.
 pub struct Proposals {
+    /// Every candidate, unscored.
     pub candidates: Vec<Candidate>,
+    /// The silhouette's own estimate, when it found a region.
     pub silhouette: Option<SilhouetteStart>,
     /// Why a source gave no candidates (for example the silhouette found no object).
     pub notes: Vec<String>,
@@ -313,7 +322,9 @@ pub struct Found {
     /// The observation with exposure and appearance undone (what `soft` now holds).
     #[serde(skip)]
     pub corrected: RgbaImage,
+    /// What the caller should print (a source left out and why).
     pub notes: Vec<String>,
+    /// Wall time of the whole search.
     pub seconds: f64,
     /// Where `seconds` went.
     pub timings: SearchTimings,
@@ -337,7 +348,9 @@ pub struct SearchTimings {
 /// A light of the soft renderer: `ambient + directional * max(n . direction, 0)`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Light {
+    /// Share of the albedo lit whatever the normal.
     pub ambient: f64,
+    /// Weight of the directional term.
     pub directional: f64,
     /// World direction towards the light (unit).
     pub direction: [f64; 3],

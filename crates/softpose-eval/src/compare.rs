@@ -17,14 +17,18 @@ use crate::{Error, Result, stats};
 
 /// Yaw error (rad) and position error (m) a run must get under to count as converged.
 pub const YAW_TOLERANCE: f64 = 0.1;
+/// Position error (m) a run must get under, with [`YAW_TOLERANCE`], to count as converged: 3 mm.
 pub const POSITION_TOLERANCE: f64 = 0.003;
 const CHAIN_SALT: u64 = 0x434f_4d50_4152_4500;
 
+/// Where every run of a comparison is cut, checked after each iteration (so a run may end up to one
+/// iteration past it).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Budget {
     /// Forward-render equivalents.
     Renders(f64),
+    /// Wall time of the run (s), all chains together.
     Seconds(f64),
 }
 
@@ -49,12 +53,18 @@ impl Budget {
     }
 }
 
+/// Settings of a sampler comparison.
 #[derive(Clone, Debug, Serialize)]
 pub struct CompareConfig {
+    /// Samplers compared, each on every trial; the first is the reference of [`time_to_reference`].
     pub samplers: Vec<SamplerKind>,
+    /// Trials: trial i is scene i of `seed`, with the same start for every sampler.
     pub trials: usize,
+    /// Budget of every run.
     pub budget: Budget,
+    /// Seeds the scenes, the starts and the chains.
     pub seed: u64,
+    /// Where the chains start.
     pub init: InitMode,
     /// How every run refines; its `sampler` is replaced by each of `samplers` in turn and its
     /// `steps` is the hard cap on iterations per run (the budget usually ends a run first).
@@ -65,7 +75,9 @@ pub struct CompareConfig {
 /// Measured cost of the likelihood at batch 1.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct CostModel {
+    /// Seconds per forward (meanL1-only) evaluation: the median of 15, at the first scene's truth.
     pub forward_seconds: f64,
+    /// Seconds per evaluation with the pose gradient, measured the same way.
     pub gradient_seconds: f64,
     /// A gradient evaluation counts as this many forward renders.
     pub gradient_cost: f64,
@@ -74,33 +86,58 @@ pub struct CostModel {
 /// One row of traces.csv.
 #[derive(Clone, Debug, Serialize)]
 pub struct TraceRow {
+    /// The run's sampler.
     pub sampler: SamplerKind,
+    /// Trial index (scene `trial` of the seed).
     pub trial: usize,
+    /// Iterations done, warm-up included (0: the start, before any).
     pub step: usize,
+    /// Budget spent so far in forward-render equivalents (see [`CostModel::gradient_cost`]).
     pub renders: f64,
+    /// Wall time so far (s).
     pub seconds: f64,
+    /// Soft meanL1 (0-255) of the best state so far.
     pub best_l1: f64,
+    /// Position error (m) of the best state's settled pose.
     pub position_error: f64,
+    /// Yaw error (rad, [0, pi]) of the best state's settled pose.
     pub yaw_error: f64,
 }
 
+/// One run (one sampler on one trial): its errors, what it spent and when it converged.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunSummary {
+    /// The run's sampler.
     pub sampler: SamplerKind,
+    /// Trial index (scene `trial` of the seed).
     pub trial: usize,
+    /// Errors of the start against the truth.
     pub start: PoseErrors,
+    /// Errors of the best state at the end of the run.
     pub last: PoseErrors,
+    /// Forward-render equivalents the run spent.
     pub renders: f64,
+    /// Wall time of the run (s).
     pub seconds: f64,
+    /// Render equivalents spent when the best state first met [`YAW_TOLERANCE`] and
+    /// [`POSITION_TOLERANCE`]; `None` if it never did.
     pub converged_renders: Option<f64>,
+    /// Wall time (s) when the best state first met the tolerances; `None` if it never did.
     pub converged_seconds: Option<f64>,
+    /// Acceptance rate of the draws after warm-up, mean over chains.
     pub acceptance: f64,
+    /// Bulk ESS of the [`yaw_coordinate`], summed over chains, per second of the run (NaN when a
+    /// chain has fewer than 8 draws).
     pub ess_per_second: f64,
 }
 
+/// What [`run`] returns.
 pub struct CompareResult {
+    /// The measured cost of the likelihood.
     pub cost: CostModel,
+    /// Every run's trace rows, in run order.
     pub rows: Vec<TraceRow>,
+    /// Every run's summary, trial by trial, samplers in `samplers` order.
     pub runs: Vec<RunSummary>,
 }
 
@@ -110,6 +147,8 @@ fn render_equivalents(density: usize, grad: usize, cost: &CostModel) -> f64 {
     (density.saturating_sub(grad)) as f64 + cost.gradient_cost * grad as f64
 }
 
+/// Measures the gradient's cost on the first scene, then runs every sampler on every trial, each
+/// run cut at the budget; `on_run` sees each summary as it is made.
 pub fn run(
     cfg: &CompareConfig,
     bench: &mut Workbench,
@@ -263,6 +302,7 @@ fn summarise(
     }
 }
 
+/// Writes `rows` to `path` as traces.csv: a header, then one line per row.
 pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
     let mut s =
         String::from("sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error\n");

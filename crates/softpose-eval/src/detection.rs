@@ -31,6 +31,7 @@ pub struct Detection {
     /// Mean absolute difference (0-255) over the footprint: the answer's render against the
     /// observation, and the empty scene against it.
     pub answer_l1: f64,
+    /// The empty scene against the observation over the footprint (0-255).
     pub empty_l1: f64,
     /// The empty scene against the observation outside the footprint.
     pub outside_l1: f64,
@@ -39,7 +40,11 @@ pub struct Detection {
     /// `1 - answer / empty` (negative infinity when the footprint is too small or the empty
     /// scene already matches it exactly).
     pub explained: f64,
+    /// The least `explained` this verdict asked for (the `min_explained` given to
+    /// [`Detection::new`]).
     pub min_explained: f64,
+    /// Whether the answer counts as found: `explained` at least `min_explained` and `contrast` at
+    /// least [`DEFAULT_MIN_CONTRAST`].
     pub found: bool,
 }
 

@@ -15,12 +15,17 @@ use crate::{Result, stats};
 pub const FAR_START_M: f64 = 0.1;
 const CHAIN_SALT: u64 = 0x4348_4149_4e00_0000;
 
+/// Settings of the experiment. The default is the write-up's: 50 trials, every sampler,
+/// network-position starts, seed 0, default refinement.
 #[derive(Clone, Debug, Serialize)]
 pub struct ExperimentConfig {
+    /// Trials, one fresh scene each (default 50).
     pub trials: usize,
+    /// Samplers run on every trial, from the same start (default all three).
     pub samplers: Vec<SamplerKind>,
     /// Seeds the scenes (scene i is `generate(seed, i)`), the random start yaws and the chains.
     pub seed: u64,
+    /// Where the chains start (default [`InitMode::NetworkPosition`], the write-up's).
     pub init: InitMode,
     /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
     #[serde(flatten)]
@@ -42,37 +47,59 @@ impl Default for ExperimentConfig {
 /// One trial with one sampler.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrialRecord {
+    /// Trial index (scene `trial` of the seed).
     pub trial: usize,
+    /// The sampler that refined.
     pub sampler: SamplerKind,
+    /// The scene's settled pose.
     pub truth: Pose,
+    /// The network's estimate.
     pub network: Pose,
+    /// The first chain's start, as [`Workbench::trial`] made it.
     pub start: Pose,
+    /// The answer: the settled pose of the highest-density state.
     pub refined: Pose,
+    /// Errors of the network's estimate.
     pub network_errors: PoseErrors,
+    /// Errors of `start`.
     pub start_errors: PoseErrors,
     /// Errors of the start after physics settled it (the chain's first state).
     #[serde(default)]
     pub settled_start_errors: PoseErrors,
+    /// Errors of the answer.
     pub refined_errors: PoseErrors,
     /// ADD and ADD-S (m, BOP toolkit definitions) over up to 500 model points.
     pub start_add: f64,
+    /// ADD-S of the start (m).
     pub start_add_s: f64,
+    /// ADD of the answer (m).
     pub refined_add: f64,
+    /// ADD-S of the answer (m).
     pub refined_add_s: f64,
+    /// Soft meanL1 (0-255) of the first chain's start against the chains' observation (infinite if
+    /// it settles outside the bin).
     pub start_mean_l1: f64,
+    /// Soft meanL1 (0-255) of the answer; the BOP score is exp(-refined_mean_l1).
     pub refined_mean_l1: f64,
+    /// Wall time of the sampling (s), the start search not included.
     pub seconds: f64,
     /// Which scored candidate started the first chain, and how long the search took (s).
     #[serde(default)]
     pub start_source: Option<String>,
+    /// Seconds the start search took; `None` unless the starts were scored.
     #[serde(default)]
     pub search_seconds: Option<f64>,
+    /// Renders of the likelihood over all chains (cache hits not included).
     pub renders: usize,
+    /// Of `renders`, those that also computed the pose gradient.
     pub gradients: usize,
+    /// Acceptance rate of the draws after warm-up, mean over chains.
     pub acceptance: f64,
 }
 
 impl TrialRecord {
+    /// Whether the start is further than [`FAR_START_M`] from the truth (counted apart in the
+    /// table).
     pub fn far_start(&self) -> bool {
         self.start_errors.position > FAR_START_M
     }
@@ -85,8 +112,11 @@ impl TrialRecord {
 
 /// Panels for the figure: observed | start | refined of one trial.
 pub struct TrialImages {
+    /// The camera's image of the scene.
     pub observed: RgbaImage,
+    /// The camera's render of the start.
     pub start: RgbaImage,
+    /// The camera's render of the answer.
     pub refined: RgbaImage,
 }
 
@@ -176,18 +206,28 @@ pub fn run(
 /// Means of one sampler's records, over the trials whose start is within [`FAR_START_M`].
 #[derive(Clone, Debug, Serialize)]
 pub struct SamplerSummary {
+    /// The sampler summarised.
     pub sampler: SamplerKind,
+    /// Trials whose start is within [`FAR_START_M`], over which `start`, `refined` and
+    /// `rotation_improved` are taken.
     pub trials: usize,
+    /// Trials left out because their start was further.
     pub far_starts: usize,
+    /// Mean errors of the starts.
     pub start: PoseErrors,
+    /// Mean errors of the answers.
     pub refined: PoseErrors,
+    /// Mean errors of the network's estimates, over all trials.
     pub network: PoseErrors,
     /// Trials (of `trials`) whose refined rotation error is below the start's.
     pub rotation_improved: usize,
+    /// Median wall time of refinement per trial (s), over all trials.
     pub median_seconds: f64,
+    /// Mean acceptance rate, over all trials.
     pub mean_acceptance: f64,
 }
 
+/// One summary per sampler, in the order the records first name them.
 pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
     let mut samplers: Vec<SamplerKind> = vec![];
     for r in records {

@@ -17,14 +17,21 @@ pub use refine::{RefineSettings, Refined, SamplerKind};
 pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 pub use workbench::{InitMode, Workbench};
 
+/// Results of this crate, with its [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// Why an evaluation step failed.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    /// From the core crate, or physics and rendering, which share its error: configuration, poses,
+    /// images, files, the GPU.
     #[error(transparent)]
     Core(#[from] softpose_core::Error),
+    /// From the network crate: its checkpoint or its input.
     #[error(transparent)]
     Net(#[from] softpose_net::Error),
+    /// From the sampler crate: a run that cannot start (a gradient kernel on a density without a
+    /// gradient, counts or dimensions that do not match).
     #[error(transparent)]
     Sampler(#[from] softpose_sampler::Error),
     /// Settings out of range (refinement, comparison budget, camera).

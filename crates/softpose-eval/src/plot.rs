@@ -19,14 +19,22 @@ fn register_font() {
 
 /// One line: points (x, lower quartile, median, upper quartile).
 pub struct Band {
+    /// Legend label.
     pub name: String,
+    /// (x, lower quartile, median, upper quartile): filled between the quartiles, a line through
+    /// the medians.
     pub points: Vec<(f64, f64, f64, f64)>,
 }
 
+/// One chart of a figure; its y axis starts at 0 or below.
 pub struct Panel {
+    /// Caption above the chart.
     pub title: String,
+    /// Label of the x axis, unit included.
     pub x_label: String,
+    /// Label of the y axis, unit included.
     pub y_label: String,
+    /// The lines, coloured in turn from four colours.
     pub bands: Vec<Band>,
 }
 

@@ -8,6 +8,7 @@ use crate::target::{Coordinates, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
 
+/// Which sampler refines.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
@@ -21,8 +22,10 @@ pub enum SamplerKind {
 }
 
 impl SamplerKind {
+    /// Every sampler, in table order.
     pub const ALL: [SamplerKind; 3] = [SamplerKind::Mh, SamplerKind::Mala, SamplerKind::Hmc];
 
+    /// Lower-case name, as in tables, CSV files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             SamplerKind::Mh => "mh",
@@ -31,6 +34,7 @@ impl SamplerKind {
         }
     }
 
+    /// A sampler by name: mh, mala or hmc (any case, surrounding spaces ignored).
     pub fn parse(s: &str) -> Result<SamplerKind> {
         match s.trim().to_ascii_lowercase().as_str() {
             "mh" => Ok(SamplerKind::Mh),
@@ -143,7 +147,9 @@ pub struct RefineSettings {
     /// list their samplers.
     #[serde(skip)]
     pub sampler: SamplerKind,
+    /// Warm-up iterations per chain, during which MALA's and HMC's step sizes adapt (default 20).
     pub warmup: usize,
+    /// Iterations per chain after warm-up, kept as draws (default 100).
     pub steps: usize,
     /// Chains, advanced together (one batched render per round). In lying mode chain c starts
     /// at the start's yaw plus c 2 pi / chains: local moves from one yaw reach the truth or the
@@ -151,9 +157,11 @@ pub struct RefineSettings {
     pub chains: usize,
     /// log p = -meanL1 / tau.
     pub tau: f64,
+    /// Leapfrog steps per HMC iteration (default 4; the other samplers ignore it).
     pub leapfrog: usize,
     /// Probability of a half-turn yaw jump per iteration (lying mode).
     pub jump: f64,
+    /// Which pose coordinates the chains move (default [`Coordinates::Lying`]).
     pub coordinates: Coordinates,
 }
 
@@ -183,6 +191,9 @@ impl Default for RefineSettings {
 }
 
 impl RefineSettings {
+    /// Checks every setting is in range: at least one step, chain and leapfrog step, at most
+    /// [`MAX_ITERATIONS`], [`MAX_CHAINS`] and [`MAX_LEAPFROG`], `jump` in [0, 1] and a positive
+    /// finite `tau`.
     pub fn validate(&self) -> Result<()> {
         if self.steps == 0 || self.chains == 0 || self.leapfrog == 0 {
             return Err(Error::Settings(
@@ -221,24 +232,36 @@ impl RefineSettings {
 /// The best state so far after one iteration (all chains together).
 #[derive(Clone, Debug, Serialize)]
 pub struct TracePoint {
+    /// Iterations done, warm-up included (from 1).
     pub iteration: usize,
     /// Evaluations so far, summed over chains: all of them, and those with a gradient.
     pub density_evals: usize,
+    /// Of `density_evals`, those that also computed the gradient.
     pub grad_evals: usize,
+    /// Wall time since the run began (s).
     pub seconds: f64,
+    /// Soft meanL1 (0-255) of the best state.
     pub best_mean_l1: f64,
     /// Settled pose of the best state.
     pub best: Pose,
 }
 
+/// What [`refine`] returns.
 pub struct Refined {
     /// Settled pose of the highest-density state: the answer.
     pub answer: Pose,
+    /// Soft meanL1 (0-255) of the answer.
     pub answer_mean_l1: f64,
+    /// Soft meanL1 (0-255) of the first start (infinite if it settles outside the bin).
     pub start_mean_l1: f64,
+    /// Every chain's warm-up and draws.
     pub chains: Vec<Chain>,
+    /// What the target did over the run.
     pub stats: TargetStats,
+    /// Wall time of the sampling (s).
     pub seconds: f64,
+    /// The best state after each iteration; iterations before any state settled in the bin are left
+    /// out.
     pub trace: Vec<TracePoint>,
 }
 

@@ -11,16 +11,21 @@ use softpose_net::PoseEstimator;
 
 use crate::{Error, Result};
 
+/// How [`estimate_start`] finds a start.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum StartMethod {
     /// The network when its checkpoint was trained with this camera, else the silhouette.
     Auto,
+    /// The network's estimate; an error when its checkpoint was not trained with this camera (see
+    /// [`network_mismatch`]).
     Network,
+    /// The pose from the silhouette (see [`silhouette_start`]).
     Silhouette,
 }
 
 impl StartMethod {
+    /// A method by name: auto, network or silhouette.
     pub fn parse(s: &str) -> Result<StartMethod> {
         match s {
             "auto" => Ok(StartMethod::Auto),
@@ -45,12 +50,16 @@ const ROUND: f64 = 1.2;
 /// What the silhouette gave.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SilhouetteStart {
+    /// Lying at the resting height along the region's long axis (the yaw known up to the half
+    /// turn), or upright at the can's centre height.
     pub pose: Pose,
     /// Pixels of the largest connected region that differs from the background.
     pub pixels: usize,
     /// Ratio of the region's principal widths on the floor plane (about 1.5 for a lying can
     /// seen from above, 1 for an upright one).
     pub elongation: f64,
+    /// Whether the region is round enough (elongation under 1.2) to be an upright can; only ever
+    /// true when scenes may hold upright cans.
     pub upright: bool,
 }
 
@@ -217,13 +226,19 @@ pub fn network_mismatch(estimator: &PoseEstimator, camera: &Camera) -> Option<St
 
 /// The chosen start for `observed`, and which method made it.
 pub struct Start {
+    /// The start, as estimated (not settled).
     pub pose: Pose,
+    /// Which method made it: `Network` or `Silhouette`, never `Auto`.
     pub method: StartMethod,
     /// Why `Auto` did not use the network, if it did not.
     pub note: Option<String>,
+    /// What the silhouette gave, when it made the start.
     pub silhouette: Option<SilhouetteStart>,
 }
 
+/// A start for `observed` by `method`. `Auto` uses the network when `estimator` was trained with
+/// this camera, and otherwise the silhouette against `background`, noting why; `Network` fails
+/// where `Auto` falls back.
 pub fn estimate_start(
     method: StartMethod,
     observed: &RgbaImage,

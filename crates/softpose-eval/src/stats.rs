@@ -16,10 +16,12 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     }
 }
 
+/// Median of `v` (NaN for an empty slice).
 pub fn median(v: &[f64]) -> f64 {
     quantile(v, 0.5)
 }
 
+/// Arithmetic mean of `v` (NaN for an empty slice).
 pub fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         f64::NAN

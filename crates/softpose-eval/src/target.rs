@@ -32,11 +32,16 @@ pub enum Coordinates {
 /// Counters of what the target has done.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TargetStats {
+    /// Physics settles run, one per point not served from the cache.
     pub settles: usize,
     /// Soft or raster evaluations; `gradients` of them also computed the pose gradient.
     pub renders: usize,
+    /// Of `renders`, those that also computed the pose gradient.
     pub gradients: usize,
+    /// Points scored -infinity without a render: the can settled outside the bin (or the
+    /// coordinates gave no valid pose).
     pub out_of_bin: usize,
+    /// Points served from the cache instead of settled and rendered again.
     pub cache_hits: usize,
     /// Points scored -infinity because the renderer failed (see `PoseTarget::last_error`).
     pub render_errors: usize,
@@ -60,12 +65,15 @@ pub enum Likelihood {
     /// The camera's raster render against the observation: meanL1 only, the write-up's exact
     /// setting. Kernels that need a gradient cannot use it.
     Hard {
+        /// The camera's raster renderer.
         renderer: HardRenderer,
+        /// The observation it is compared with.
         observed: RgbaImage,
     },
 }
 
 impl Likelihood {
+    /// Whether it gives a pose gradient: only the soft renderer does.
     pub fn has_gradient(&self) -> bool {
         matches!(self, Likelihood::Soft(_))
     }
@@ -107,6 +115,8 @@ impl From<SoftRenderer> for Likelihood {
     }
 }
 
+/// The [`Density`] every sampler runs on (see the module docs): its state is the pose in one of
+/// the [`Coordinates`], and every evaluation is cached by its exact coordinates.
 pub struct PoseTarget {
     physics: Physics,
     renderer: Likelihood,
@@ -114,6 +124,7 @@ pub struct PoseTarget {
     coords: Coordinates,
     reference: Pose,
     cache: HashMap<Vec<u64>, Eval>,
+    /// What the target has done so far.
     pub stats: TargetStats,
     /// The last renderer error, if any: a failing GPU must not pass for a bad pose.
     pub last_error: Option<String>,
@@ -146,6 +157,7 @@ impl PoseTarget {
         })
     }
 
+    /// Whether the likelihood gives a pose gradient, which MALA and HMC need.
     pub fn has_gradient(&self) -> bool {
         self.renderer.has_gradient()
     }

@@ -66,6 +66,7 @@ pub fn perturbed(pose: &Pose, dist: f64, angle: f64, rng: &mut impl rand::Rng) -
 }
 
 impl InitMode {
+    /// A start by its kebab-case name: scored, network, network-position or perturbed.
     pub fn parse(s: &str) -> Result<InitMode> {
         match s {
             "network" => Ok(InitMode::Network),
@@ -85,9 +86,13 @@ const START_STREAM: u64 = 0x5354_4152_5400_0000;
 
 /// One trial's inputs.
 pub struct Trial {
+    /// Trial index (scene `index` of the seed).
     pub index: usize,
+    /// The scene's settled pose.
     pub truth: Pose,
+    /// The camera's image of the scene.
     pub observed: RgbaImage,
+    /// The network's estimate from `observed`.
     pub network: Pose,
     /// The first chain's start.
     pub start: Pose,
@@ -96,22 +101,31 @@ pub struct Trial {
     /// What the chains score against: the observation, with the object's fitted appearance
     /// undone for scored starts.
     pub chain_observation: RgbaImage,
+    /// What the start search found (scored starts only).
     pub search: Option<crate::candidates::Found>,
 }
 
+/// Everything one trial needs (see the module docs), built once and reused over trials and
+/// samplers.
 pub struct Workbench {
+    /// The scenes' physics: generates scenes and settles poses.
     pub physics: Physics,
+    /// The camera's raster renderer: observations and figure panels.
     pub hard: HardRenderer,
     soft: Option<SoftRenderer>,
     /// `soft` at the start search's coarse size (see `candidates::coarse_renderer`).
     coarse: Option<SoftRenderer>,
+    /// The camera's image of the empty bin.
     pub background: RgbaImage,
+    /// The pose network: each trial's network estimate and the start search's network candidates.
     pub estimator: PoseEstimator,
     /// Up to 500 of the mesh's vertices (object frame, every k-th), for ADD and ADD-S.
     pub model_points: Vec<nalgebra::Point3<f64>>,
 }
 
 impl Workbench {
+    /// Builds the physics and, on `gpu`, the renderers for `config` and `mesh`; renders the empty
+    /// bin and samples the model points.
     pub fn new(
         config: &SceneConfig,
         mesh: &Mesh,

@@ -14,14 +14,20 @@ use crate::input::InputSpec;
 use crate::model::PoseNet;
 use crate::{Error, Result};
 
+/// The `format` field of every checkpoint's `.json`; loading refuses any other.
 pub const FORMAT: &str = "softpose-posenet";
+/// The checkpoint version this build writes and reads.
 pub const VERSION: u32 = 1;
+/// The network this build constructs, recorded in every checkpoint and checked on load.
 pub const ARCHITECTURE: &str = "pointwise-conv4to3+resnet18(1000)+mlp256+heads(3,4)";
 
+/// How `NAME.bpk` stores the parameters (`"f32"` or `"f16"` in the `.json`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
+    /// Single precision, as trained.
     F32,
+    /// Half precision: half the file size (training's default); loaded back as f32.
     F16,
 }
 
@@ -29,20 +35,29 @@ pub enum Precision {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CheckpointMeta {
+    /// Always [`FORMAT`].
     pub format: String,
+    /// [`VERSION`] for checkpoints this build can load.
     pub version: u32,
+    /// [`ARCHITECTURE`] for checkpoints this build can load.
     pub architecture: String,
+    /// Number of scalar parameters; loading checks it against the network's.
     pub parameters: usize,
+    /// How `NAME.bpk` stores the parameters.
     pub precision: Precision,
+    /// The network's input size and per-channel normalisation.
     pub input: InputSpec,
     /// Camera image size the network was trained on (the input is this box-filtered down).
     pub source_width: u32,
+    /// Height of those camera images (pixels).
     pub source_height: u32,
     /// The camera of the training images (intrinsics and pose), when the data recorded it: the
     /// network's positions are only meaningful for this camera.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<softpose_core::dataset::CameraRecord>,
+    /// Mean of the training labels' positions (metres): the position head's offset.
     pub position_mean: [f32; 3],
+    /// Their standard deviation per axis (metres, at least 1 mm): the position head's scale.
     pub position_std: [f32; 3],
     /// How it was trained (free-form record: data, seed, epochs, alpha, best epoch, errors).
     pub training: serde_json::Value,
@@ -51,7 +66,9 @@ pub struct CheckpointMeta {
 /// A network with everything needed to run it.
 #[derive(Debug)]
 pub struct Checkpoint {
+    /// The `.json` half: what the network expects and how it was trained.
     pub meta: CheckpointMeta,
+    /// The network with its parameters loaded.
     pub model: PoseNet,
 }
 

@@ -8,10 +8,13 @@ use softpose_core::{Pose, RgbaImage, dataset};
 use crate::input::InputSpec;
 use crate::{Error, Result};
 
+/// A dataset folder held in memory: the images at the network input size and their label poses.
 pub struct PoseDataset {
+    /// The folder it was read from.
     pub dir: PathBuf,
     /// Images at input size.
     pub images: Vec<RgbaImage>,
+    /// The label pose of each image, in the same order.
     pub poses: Vec<Pose>,
     /// Size of the images on disk.
     pub source_size: (u32, u32),
@@ -74,10 +77,12 @@ impl PoseDataset {
         })
     }
 
+    /// Number of images.
     pub fn len(&self) -> usize {
         self.images.len()
     }
 
+    /// Whether it holds no images (never for one from [`PoseDataset::load`]).
     pub fn is_empty(&self) -> bool {
         self.images.is_empty()
     }

@@ -9,12 +9,16 @@ use crate::checkpoint::Checkpoint;
 use crate::eval::{predict_rows, row_to_pose};
 use crate::{Error, Result};
 
+/// A checkpoint ready to estimate poses from camera images on [`crate::inference_device`].
 pub struct PoseEstimator {
+    /// The network and its description.
     pub checkpoint: Checkpoint,
     device: Device,
 }
 
 impl PoseEstimator {
+    /// Loads the checkpoint at `path` (`NAME`, `NAME.json`, `NAME.bpk` or a folder holding
+    /// `posenet.json`).
     pub fn load(path: &Path) -> Result<Self> {
         let device = crate::inference_device();
         Ok(PoseEstimator {
@@ -23,6 +27,7 @@ impl PoseEstimator {
         })
     }
 
+    /// Wraps a checkpoint already in memory.
     pub fn from_checkpoint(checkpoint: Checkpoint) -> Self {
         PoseEstimator {
             checkpoint,
@@ -61,6 +66,7 @@ impl PoseEstimator {
         rows.iter().map(row_to_pose).collect()
     }
 
+    /// The pose for one camera image; see [`PoseEstimator::estimate`].
     pub fn estimate_one(&self, image: &RgbaImage) -> Result<Pose> {
         Ok(self.estimate(&[image])?.remove(0))
     }

@@ -79,8 +79,11 @@ pub fn row_to_pose(row: &[f32; 7]) -> Result<Pose> {
 /// Means over a labelled set.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EvalSummary {
+    /// Images scored.
     pub count: usize,
+    /// Mean per-image loss (2) at the given alpha.
     pub loss: f64,
+    /// Mean pose errors against the labels (metres, radians).
     pub mean: PoseErrors,
 }
 

@@ -10,10 +10,13 @@ use crate::{Error, Result};
 /// Smallest standard deviation used for a channel (the alpha of our renders is constant).
 const MIN_STD: f32 = 1e-3;
 
+/// What the network takes: its input size and per-channel normalisation (stored in checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InputSpec {
+    /// Input width in pixels; the camera width must be an integer multiple of it.
     pub width: u32,
+    /// Input height in pixels, by the same factor.
     pub height: u32,
     /// Per-channel mean of the [0, 1]-scaled RGBA input.
     pub mean: [f32; 4],

@@ -14,10 +14,14 @@ use crate::resnet::ResNet18;
 /// `[B, 4]` as (w, x, y, z).
 #[derive(Clone, Debug)]
 pub struct PoseOutput {
+    /// Positions `[B, 3]` in metres.
     pub position: Tensor<2>,
+    /// Unit quaternions `[B, 4]`, (w, x, y, z).
     pub quaternion: Tensor<2>,
 }
 
+/// The pose interpreter network (see the module docs): fresh from [`PoseNet::seeded`], or
+/// loaded from a [`crate::Checkpoint`].
 #[derive(Module, Debug)]
 pub struct PoseNet {
     pointwise: Conv2d,

@@ -67,6 +67,7 @@ impl BasicBlock {
     }
 }
 
+/// The ResNet18 backbone (see the module docs): `[B, 3, H, W]` images to `[B, classes]`.
 #[derive(Module, Debug)]
 pub struct ResNet18 {
     conv1: Conv2d,

@@ -34,6 +34,7 @@ pub struct TrainConfig {
     /// Network input size; the camera image is box-filtered down to it by an integer factor
     /// (default 80x60, a quarter of the 320x240 camera).
     pub width: u32,
+    /// Network input height (default 60); see `width`.
     pub height: u32,
     /// Seeds parameter initialisation and the shuffling of every epoch.
     pub seed: u64,
@@ -100,29 +101,47 @@ impl TrainConfig {
 /// One row of the training log.
 #[derive(Clone, Debug, Serialize)]
 pub struct EpochRecord {
+    /// Epoch number, from 1.
     pub epoch: usize,
+    /// Mean training loss (2) over the epoch's steps.
     pub train_loss: f64,
+    /// Validation scores after the epoch.
     pub val: EvalSummary,
+    /// Wall time of the epoch in seconds (training, validation and any checkpoint save).
     pub seconds: f64,
+    /// Whether its validation loss was the lowest so far (its checkpoint was saved).
     pub best: bool,
 }
 
+/// Progress reported to [`train`]'s callback.
 pub enum TrainEvent<'a> {
+    /// After every training step.
     Step {
+        /// Epoch, from 1.
         epoch: usize,
+        /// Step within the epoch, from 1.
         step: usize,
+        /// Steps per epoch.
         steps: usize,
+        /// Mean training loss of the epoch's steps so far.
         running_loss: f64,
     },
+    /// After each epoch's validation (and checkpoint, when it is the best).
     Epoch(&'a EpochRecord),
 }
 
+/// What [`train`] did and wrote.
 pub struct TrainReport {
+    /// Every epoch's log row, in order.
     pub epochs: Vec<EpochRecord>,
+    /// The best epoch's checkpoint, `out/posenet.json` (with `posenet.bpk` beside it).
     pub checkpoint: PathBuf,
+    /// The training log, `out/train_log.csv`.
     pub log: PathBuf,
 }
 
+/// Header row of `train_log.csv`, one column per [`EpochRecord`] value (errors in metres and
+/// radians).
 pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
 
 /// The checkpoint `--init` names, checked against the training size.

@@ -19,6 +19,7 @@ const SLAB: f32 = 0.2;
 /// The outcome of one settle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Settled {
+    /// The resting pose (world frame).
     pub pose: Pose,
     /// Steps simulated (at most duration / dt).
     pub steps: usize,
@@ -26,17 +27,20 @@ pub struct Settled {
     pub asleep: bool,
 }
 
+/// Settles the can in the bin of one scene configuration; holds no world between calls.
 #[derive(Clone, Debug)]
 pub struct Physics {
     cfg: SceneConfig,
 }
 
 impl Physics {
+    /// Checks `cfg` and keeps a copy of it.
     pub fn new(cfg: &SceneConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(Physics { cfg: cfg.clone() })
     }
 
+    /// The scene configuration it settles in.
     pub fn config(&self) -> &SceneConfig {
         &self.cfg
     }

@@ -10,9 +10,13 @@ use crate::{Physics, Settled};
 /// One generated scene: where the can was dropped and where it came to rest.
 #[derive(Clone, Copy, Debug)]
 pub struct Scene {
+    /// The dataset's seed.
     pub seed: u64,
+    /// Scene number within the dataset; the draws depend on `seed` and `index` alone.
     pub index: u64,
+    /// Where the can was dropped (its pose before settling).
     pub spawn: Pose,
+    /// Where and how it came to rest.
     pub settled: Settled,
 }
 
@@ -131,6 +135,7 @@ pub enum RestKind {
 }
 
 impl RestKind {
+    /// How a can at `pose` rests, from the angle of its axis to the vertical.
     pub fn of(pose: &Pose) -> RestKind {
         let a = pose.rotation() * nalgebra::Vector3::z();
         let ten = 10f64.to_radians();

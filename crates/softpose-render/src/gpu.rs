@@ -4,8 +4,11 @@ use softpose_core::{Error, Result};
 /// Vulkan driver) serves; the same code runs unchanged on a real GPU. `WGPU_BACKEND` and
 /// `WGPU_ADAPTER_NAME` choose among several adapters.
 pub struct Gpu {
+    /// The device every renderer creates its pipelines and buffers on.
     pub device: wgpu::Device,
+    /// Its queue, for uploads and submissions.
     pub queue: wgpu::Queue,
+    /// The adapter it came from (name, backend, device type).
     pub info: wgpu::AdapterInfo,
 }
 
@@ -15,6 +18,8 @@ pub const NO_ADAPTER_HINT: &str = "no GPU adapter was found. On a machine withou
     instead";
 
 impl Gpu {
+    /// Opens the adapter the environment chooses (or the default) and a device with its full
+    /// limits; without one, the error says which driver to install.
     pub fn new() -> Result<Gpu> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());

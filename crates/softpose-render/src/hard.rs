@@ -154,6 +154,8 @@ fn raster_pipeline(gpu: &Gpu) -> Result<(wgpu::BindGroupLayout, wgpu::RenderPipe
 }
 
 impl HardRenderer {
+    /// Checks `scene` and `object` and uploads the bin (built from `scene.bin`) and the object;
+    /// the camera and lights come from `scene`.
     pub fn new(gpu: Arc<Gpu>, scene: &SceneConfig, object: &Mesh) -> Result<Self> {
         scene.validate()?;
         object
@@ -200,6 +202,7 @@ impl HardRenderer {
         })
     }
 
+    /// The camera it renders with.
     pub fn camera(&self) -> &Camera {
         &self.camera
     }

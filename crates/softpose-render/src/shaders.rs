@@ -11,10 +11,17 @@ macro_rules! soft {
     };
 }
 
+/// The camera's textured, lit triangle raster with a depth test (`raster.wgsl`).
 pub const RASTER: &str = include_str!("../../../shaders/raster.wgsl");
+/// Soft pass 1: projects every vertex of every pose (`soft_vertices.wgsl`).
 pub const SOFT_VERTICES: &str = soft!("soft_vertices.wgsl");
+/// Soft pass 2: triangles' grown screen boxes and the tiles each pose can touch
+/// (`soft_triangles.wgsl`).
 pub const SOFT_TRIANGLES: &str = soft!("soft_triangles.wgsl");
+/// Soft pass 3: per pose and screen tile, the triangles that reach it (`soft_bins.wgsl`).
 pub const SOFT_BINS: &str = soft!("soft_bins.wgsl");
+/// Soft pass 4: per pixel, the soft image or meanL1 and its gradient (`soft_raster.wgsl`, with
+/// `soft_loss.wgsl`).
 pub const SOFT_RASTER: &str = soft!("soft_loss.wgsl", "soft_raster.wgsl");
 
 /// Every pipeline's full source with the files it is made of, for validation tests.

@@ -2,6 +2,7 @@
 //! during warm-up the log step size is steered so the mean acceptance statistic approaches a
 //! target (0.574 for MALA, 0.8 for HMC); afterwards the averaged step size is frozen.
 
+/// Dual-averaging state of one step size (Hoffman and Gelman's gamma 0.05, t0 10, kappa 0.75).
 #[derive(Clone, Debug)]
 pub struct DualAveraging {
     target: f64,
@@ -16,6 +17,8 @@ pub struct DualAveraging {
 }
 
 impl DualAveraging {
+    /// Starts at `initial_step`, shrinking towards 10 x `initial_step`, aiming at a mean
+    /// acceptance statistic of `target`.
     pub fn new(initial_step: f64, target: f64) -> Self {
         DualAveraging {
             target,
@@ -55,11 +58,13 @@ impl DualAveraging {
 /// A step size that adapts during warm-up and is frozen after it.
 #[derive(Clone, Debug)]
 pub struct AdaptiveStep {
+    /// The current step size (the frozen one after warm-up).
     pub eps: f64,
     adapt: Option<DualAveraging>,
 }
 
 impl AdaptiveStep {
+    /// Starts at `eps` and adapts towards a mean acceptance statistic of `target_accept`.
     pub fn new(eps: f64, target_accept: f64) -> Self {
         AdaptiveStep {
             eps,
@@ -67,12 +72,14 @@ impl AdaptiveStep {
         }
     }
 
+    /// Warm-up: sets `eps` from one acceptance statistic; nothing once frozen.
     pub fn learn(&mut self, accept_stat: f64) {
         if let Some(a) = &mut self.adapt {
             self.eps = a.update(accept_stat);
         }
     }
 
+    /// Ends adaptation: `eps` becomes the averaged step size; later calls change nothing.
     pub fn freeze(&mut self) {
         if let Some(a) = self.adapt.take() {
             self.eps = a.final_step();

@@ -9,35 +9,50 @@ use crate::{Density, Error};
 /// One sampling iteration as recorded.
 #[derive(Clone, Debug, Serialize)]
 pub struct Record {
+    /// The state after the iteration (the previous one again when the proposal was rejected).
     pub x: Vec<f64>,
+    /// `log p` at `x`.
     pub log_p: f64,
+    /// Whether the proposal was accepted.
     pub accepted: bool,
+    /// HMC only: the energy error exceeded the divergence bound (the proposal was rejected).
     pub divergent: bool,
+    /// The proposal had zero density (e.g. the can settled outside the bin).
     pub impossible: bool,
     /// The chain's density and gradient evaluations so far, start included.
     pub density_evals: usize,
+    /// Likewise its gradient evaluations.
     pub grad_evals: usize,
     /// Wall time since the run began, at the end of this iteration.
     pub seconds: f64,
 }
 
+/// One chain's run: every warm-up and sampling iteration, the step size and what it cost.
 #[derive(Clone, Debug, Serialize)]
 pub struct Chain {
+    /// Name of the kernel that ran it ([`Kernel::name`]).
     pub kernel: String,
+    /// Warm-up iterations, in order (step sizes adapting).
     pub warmup: Vec<Record>,
+    /// Sampling iterations after warm-up, in order: the samples.
     pub draws: Vec<Record>,
+    /// The kernel's step size at the end of the run (MALA, HMC); `None` for kernels without one.
     pub step_size: Option<f64>,
+    /// Density evaluations in all, start included.
     pub density_evals: usize,
+    /// Gradient evaluations in all, start included.
     pub grad_evals: usize,
     /// Wall time of the run (shared by chains advanced together).
     pub seconds: f64,
 }
 
 impl Chain {
+    /// Share of the draws (warm-up excluded) that accepted their proposal; 0 without draws.
     pub fn acceptance_rate(&self) -> f64 {
         self.draws.iter().filter(|r| r.accepted).count() as f64 / self.draws.len().max(1) as f64
     }
 
+    /// Number of divergent draws (warm-up excluded).
     pub fn divergences(&self) -> usize {
         self.draws.iter().filter(|r| r.divergent).count()
     }

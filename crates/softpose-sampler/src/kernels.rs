@@ -11,12 +11,16 @@ use crate::adapt::AdaptiveStep;
 /// A chain state: position, log density and (for gradient kernels) the field at it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct State {
+    /// Position in the density's coordinates.
     pub x: Vec<f64>,
+    /// `log p(x)`; `-inf` for an impossible state.
     pub log_p: f64,
+    /// The field `g(x)`, present when the kernels need it.
     pub grad: Option<Vec<f64>>,
 }
 
 impl State {
+    /// Evaluates `d` at `x`, with the field when `with_grad`.
     pub fn new(d: &mut dyn Density, x: Vec<f64>, with_grad: bool) -> State {
         if with_grad {
             let (log_p, g) = d.log_density_and_grad(&x);
@@ -39,7 +43,9 @@ impl State {
 /// What one transition did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
+    /// The next state (the current one again when the proposal was rejected).
     pub state: State,
+    /// Whether the proposal was accepted.
     pub accepted: bool,
     /// min(1, acceptance ratio): the statistic step-size adaptation targets.
     pub accept_stat: f64,
@@ -47,7 +53,9 @@ pub struct Step {
     pub divergent: bool,
     /// The proposal reached a state of zero density (e.g. a can settled outside the bin).
     pub impossible: bool,
+    /// Density evaluations the transition made (HMC: one per leapfrog step).
     pub density_evals: usize,
+    /// Field evaluations the transition made.
     pub grad_evals: usize,
 }
 
@@ -56,6 +64,7 @@ pub struct Step {
 /// batched (one renderer call for all chains' proposals).
 #[derive(Clone, Debug)]
 pub struct Pending {
+    /// Where the density (and field) is wanted next.
     pub point: Vec<f64>,
     momentum: Vec<f64>,
     h0: f64,
@@ -73,8 +82,12 @@ impl Pending {
     }
 }
 
+/// A transition kernel. Transitions are split into [`Kernel::begin`] and [`Kernel::advance`] so
+/// that many chains can share batched evaluations; [`Kernel::step`] runs one alone.
 pub trait Kernel {
+    /// Short name for records: "mh", "mala", "hmc", or one of them with "+jump".
     fn name(&self) -> &'static str;
+    /// Whether evaluations must carry the field; such kernels refuse a density without one.
     fn needs_grad(&self) -> bool;
     /// Starts a transition from `s`.
     fn begin(&mut self, s: &State, rng: &mut Rng) -> Pending;
@@ -92,6 +105,8 @@ pub trait Kernel {
     fn adapt(&mut self, _accept_stat: f64) {}
     /// Freeze what warm-up learned.
     fn end_warmup(&mut self) {}
+    /// The current step size of a kernel that adapts one (frozen after warm-up); `None` by
+    /// default.
     fn step_size(&self) -> Option<f64> {
         None
     }
@@ -211,13 +226,17 @@ impl Kernel for Mh {
 /// forward and reverse proposal densities in the acceptance ratio. S is a diagonal scale.
 #[derive(Clone, Debug)]
 pub struct Mala {
+    /// The diagonal scale S, one entry per coordinate.
     pub scale: Vec<f64>,
+    /// The step size eps, adapted during warm-up towards [`Mala::TARGET_ACCEPT`].
     pub step: AdaptiveStep,
 }
 
 impl Mala {
+    /// The acceptance statistic warm-up aims at (0.574, optimal for MALA).
     pub const TARGET_ACCEPT: f64 = 0.574;
 
+    /// MALA with scale `scale` and initial step size `eps`.
     pub fn new(scale: Vec<f64>, eps: f64) -> Mala {
         Mala {
             scale,
@@ -308,15 +327,22 @@ impl Kernel for Mala {
 /// Every leapfrog position is evaluated (for poses: settled) before its field is used.
 #[derive(Clone, Debug)]
 pub struct Hmc {
+    /// The diagonal scale S, one entry per coordinate: the inverse mass is S^2.
     pub scale: Vec<f64>,
+    /// The leapfrog step size eps, adapted during warm-up towards [`Hmc::TARGET_ACCEPT`].
     pub step: AdaptiveStep,
+    /// Leapfrog steps L per transition (at least 1).
     pub leapfrog_steps: usize,
+    /// Energy error above which a transition is divergent and rejected (default 1000, as in Stan).
     pub max_energy_error: f64,
 }
 
 impl Hmc {
+    /// The acceptance statistic warm-up aims at (0.8, Stan's default).
     pub const TARGET_ACCEPT: f64 = 0.8;
 
+    /// HMC with scale `scale`, initial step size `eps` and `leapfrog_steps` leapfrog steps (at
+    /// least 1).
     pub fn new(scale: Vec<f64>, eps: f64, leapfrog_steps: usize) -> Hmc {
         Hmc {
             scale,
@@ -436,15 +462,21 @@ impl Kernel for Hmc {
 /// too. In lying mode a half-turn in yaw (offset pi) jumps between the two silhouettes' basins that
 /// only the label tells apart, which local gradient moves rarely cross.
 pub struct ModeJump {
+    /// The kernel of the transitions that do not jump.
     pub inner: Box<dyn Kernel>,
+    /// Index of the coordinate a jump moves (2, yaw, in lying coordinates).
     pub coordinate: usize,
+    /// Length of a jump in that coordinate's units (pi for a half-turn in yaw).
     pub offset: f64,
+    /// Probability in [0, 1] that a transition is a jump.
     pub probability: f64,
     jumping: bool,
     last_was_jump: bool,
 }
 
 impl ModeJump {
+    /// `inner` mixed with jumps of `offset` along `coordinate`, taken with `probability`;
+    /// panics unless it is in [0, 1].
     pub fn new(inner: Box<dyn Kernel>, coordinate: usize, offset: f64, probability: f64) -> Self {
         assert!(
             (0.0..=1.0).contains(&probability),

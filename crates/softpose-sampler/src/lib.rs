@@ -24,27 +24,42 @@ pub enum Error {
         "the {kernel} kernel follows the gradient, but this density has none \
          (use random-walk Metropolis-Hastings, or a density with a gradient)"
     )]
-    NoGradient { kernel: &'static str },
+    NoGradient {
+        /// The kernel's name ([`Kernel::name`]).
+        kernel: &'static str,
+    },
+    /// Chains advanced together need one kernel, one start and one generator each.
     #[error(
         "{kernels} kernel(s), {starts} start(s) and {generators} generator(s): give one of each per chain"
     )]
     Mismatch {
+        /// Kernels given.
         kernels: usize,
+        /// Starts given.
         starts: usize,
+        /// Random generators given.
         generators: usize,
     },
+    /// A start's length is not the density's dimension.
     #[error("a start has {start} coordinates but the density has {density}")]
-    Dimension { density: usize, start: usize },
+    Dimension {
+        /// The density's dimension ([`Density::dim`]).
+        density: usize,
+        /// The start's length.
+        start: usize,
+    },
 }
 
 /// A log density (up to a constant) and a gradient-like field. `-inf` marks impossible states.
 pub trait Density {
+    /// Number of coordinates of `x`.
     fn dim(&self) -> usize;
     /// Whether `log_density_and_grad` returns a real field (default true); kernels that follow
     /// it refuse a density without one.
     fn has_gradient(&self) -> bool {
         true
     }
+    /// `log p(x)` up to a constant; `-inf` where `x` is impossible.
     fn log_density(&mut self, x: &[f64]) -> f64;
     /// `log p(x)` and the field `g(x)` used as its gradient.
     fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>);

@@ -71,6 +71,10 @@ pub struct Args {
     /// at full soft size; see `SearchSettings::coarse`).
     #[arg(long, default_value_t = 2)]
     pub search_coarse: u32,
+    /// The light and the object's appearance are chosen at this many of the first scoring's
+    /// best distinct candidates (see `SearchSettings::light_at`).
+    #[arg(long, default_value_t = SearchSettings::default().light_at)]
+    pub search_light_at: usize,
     /// The answer counts as the object found when, over the pixels its render covers, it
     /// explains at least this share of the image's difference from the empty scene; otherwise
     /// refine reports that no object was found, exits 1 and writes no BOP line.
@@ -362,6 +366,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let background = a.obs.background(&ctx)?;
     let settings_search = SearchSettings {
         coarse: a.search_coarse.max(1),
+        light_at: a.search_light_at.max(1),
         lying_only: a.coordinates != Coordinates::Full,
         ..SearchSettings::default()
     };

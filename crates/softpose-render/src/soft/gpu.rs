@@ -209,6 +209,9 @@ struct Scratch {
     groups: [wgpu::BindGroup; 5],
 }
 
+/// The soft renderer on the GPU for one [`SoftModel`]: soft images of a batch of poses, or their
+/// meanL1 against an observation with or without its pose gradient (up to 64 poses per
+/// submission).
 pub struct SoftRenderer {
     gpu: Arc<Gpu>,
     model: SoftModel,
@@ -246,6 +249,8 @@ impl SoftRenderer {
         Self::from_model(gpu, model)
     }
 
+    /// A renderer of a prepared model (e.g. [`SoftModel::resized`]): compiles the pipelines and
+    /// uploads the mesh, texture and background.
     pub fn from_model(gpu: Arc<Gpu>, model: SoftModel) -> Result<Self> {
         let device = &gpu.device;
         let pipeline = |name: &str, src: &str, entry: &str| -> Result<wgpu::ComputePipeline> {
@@ -320,6 +325,7 @@ impl SoftRenderer {
         Ok(r)
     }
 
+    /// The model it renders, with the current lighting.
     pub fn model(&self) -> &SoftModel {
         &self.model
     }

@@ -32,8 +32,11 @@ use softpose_core::RgbaImage;
 /// A soft render: RGB colour and alpha = silhouette A, all in [0, 1], row-major, top row first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SoftImage {
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
+    /// RGBA, four floats per pixel (`width * height * 4`).
     pub data: Vec<f32>,
 }
 
@@ -81,7 +84,9 @@ impl SoftImage {
 /// omega_y, omega_z).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LossGrad {
+    /// meanL1 on the 0-255 scale.
     pub loss: f64,
+    /// d loss / d theta, world axes: per metre for dt, per radian for omega.
     pub grad: [f64; 6],
 }
 

@@ -15,33 +15,50 @@ pub const WEIGHT_CUTOFF: f64 = 1e-7;
 /// Everything the soft renderer needs besides the poses.
 #[derive(Clone, Debug)]
 pub struct SoftModel {
+    /// Soft image width in pixels (`soft.width` unless resized).
     pub width: u32,
+    /// Soft image height in pixels (`soft.height` unless resized).
     pub height: u32,
     /// The observing camera at the soft image size.
     pub camera: Camera,
+    /// The camera's near plane (metres): vertices nearer are invalid; normalised depth is 1 there.
     pub near: f64,
+    /// The camera's far plane (metres), normalised depth 0: zn = (far - z) / (far - near).
     pub far: f64,
     /// Squared pixels.
     pub sigma: f64,
+    /// Depth-softmax temperature (`soft.gamma`, default 1e-4).
     pub gamma: f64,
+    /// Exponent k in the colour blend's weights D^k exp(z / gamma) (`soft.coverage_exponent`,
+    /// default 30).
     pub coverage_exponent: f64,
+    /// Normalised depth of the background term in the softmax (`soft.background_depth`, default
+    /// 1e-3).
     pub background_depth: f64,
     /// Squared cut-off distance (pixels^2): beyond it an outside pixel ignores a triangle.
     pub cutoff_d2: f64,
+    /// Unit world direction towards the light.
     pub light_dir: [f64; 3],
+    /// Ambient intensity: the shade is ambient + directional * max(n . l, 0).
     pub ambient: f64,
+    /// Directional intensity.
     pub directional: f64,
     /// Object-frame vertices, unit normals, texture coordinates and triangles.
     pub positions: Vec<[f32; 3]>,
+    /// Unit vertex normals (object frame).
     pub normals: Vec<[f32; 3]>,
+    /// Vertex texture coordinates, (0, 0) at the texture's top-left.
     pub uvs: Vec<[f32; 2]>,
+    /// Vertex indices per triangle, after any simplification.
     pub triangles: Vec<[u32; 3]>,
     /// The mip level sampled bilinearly, base colour multiplied in.
     pub texture: RgbaImage,
+    /// Which mip level `texture` is (0 = full size).
     pub texture_level: u32,
     /// Triangles of the mesh given, and the clustering cell (metres) that simplified it to
     /// `triangles` (0 when it was used as given); see `SoftConfig::max_triangles`.
     pub source_triangles: usize,
+    /// The clustering cell (metres) that simplified the mesh; 0 when it was used as given.
     pub lod_cell: f32,
     /// The empty scene at the soft size.
     pub background: RgbaImage,
@@ -155,6 +172,7 @@ impl SoftModel {
         fit_to(observed, self.width, self.height, "observed image")
     }
 
+    /// The camera-from-world rotation: world vectors to camera axes.
     pub fn camera_rotation(&self) -> Matrix3<f64> {
         *self
             .camera

@@ -72,6 +72,7 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
 /// half that altitude of an edge, so coverage changes by under 1e-6 when the rule applies. The
 /// GPU follows the same rules.
 pub const MIN_EDGE2: f64 = 1e-8;
+/// The smallest altitude (pixels) of a triangle that has an inside; see [`MIN_EDGE2`].
 pub const MIN_ALTITUDE: f64 = 1e-3;
 
 struct Geom<R> {

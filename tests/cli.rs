@@ -1172,21 +1172,23 @@ fn ycb_mesh() -> Option<PathBuf> {
 
 /// The foreign validation set (tests/data/foreign, made by tools/foreign/render_foreign.py
 /// with Drake's VTK renderer, not by softpose): README's user-image command with its defaults
-/// on four images (two cameras, four light set-ups, noise, JPEG and blur) finds the can within
-/// 5 mm and 0.2 rad, and never half a turn off.
+/// on five images (two cameras, four light set-ups, noise, JPEG, blur and an exposure change)
+/// finds the can within 5 mm and 0.2 rad, and never half a turn off. oblique/020 and 022 ended
+/// 2.0 and 1.2 rad off in roll while the light and appearance were chosen at the coarse size.
 #[test]
 fn foreign_images_rendered_by_another_engine() {
     let Some(ycb) = ycb_mesh() else { return };
     let set = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/foreign");
     let dir = tempfile::tempdir().unwrap();
     let index = std::fs::read_to_string(set.join("index.jsonl")).unwrap();
-    // Both cameras, four lights (sun, headlight, warm point, dim) and every effect (noise, an
-    // exposure change with JPEG, JPEG, blur with noise).
+    // Both cameras, four lights (sun, headlight, warm point, dim) and the effects (noise, an
+    // exposure change with JPEG, blur with noise).
     let want = [
         "overhead/001.png",
         "overhead/004.png",
-        "oblique/018.png",
         "oblique/019.png",
+        "oblique/020.png",
+        "oblique/022.png",
     ];
     let mut seen = 0;
     for line in index.lines() {

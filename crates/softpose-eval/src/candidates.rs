@@ -96,6 +96,11 @@ pub struct SearchSettings {
     /// chose a light that kept it best (foreign image oblique/023, whose truth scores 1.81
     /// under the light it picks and the answer 1.98 under its own).
     pub light_at: usize,
+    /// The chains' light and appearance are those of the best (candidate, light) pair when the
+    /// pooled candidates are rendered at full size under each of the `profile_lights` best lights
+    /// of the coarse choice, each candidate with its own appearance (default 3; 0 keeps the
+    /// coarse choice). See [`search`].
+    pub profile_lights: usize,
     /// Every candidate lies on its side (default false): set it when the chains move lying
     /// coordinates, which cannot represent an upright can. An upright base (a network estimate
     /// standing the can on an end) then proposes nothing and leaves a note.
@@ -113,6 +118,7 @@ impl Default for SearchSettings {
             fit_light: true,
             coarse: 2,
             light_at: 3,
+            profile_lights: 3,
             lying_only: false,
         }
     }
@@ -341,6 +347,9 @@ pub struct SearchTimings {
     pub score: f64,
     /// The light hypotheses rendered and the appearance fitted under each.
     pub light: f64,
+    /// The pooled candidates rendered at full size under the best lights, each with its own
+    /// appearance fitted.
+    pub profile: f64,
     /// The corrected observation uploaded and the best candidates scored again.
     pub rescore: f64,
 }
@@ -386,7 +395,7 @@ pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
 
 /// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
 /// 0-255 scale (all three images at the soft size).
-fn predicted_l1(
+pub fn predicted_l1(
     render: &SoftImage,
     background: &RgbaImage,
     observed: &RgbaImage,
@@ -439,14 +448,55 @@ pub fn coarse_renderer(soft: &SoftRenderer, s: &SearchSettings) -> Result<Option
     Ok(Some(soft.resized(w / f, h / f, triangles)?))
 }
 
+/// The light (among `lights`) and appearance of the best (candidate, light) pair of `pool`, each
+/// candidate rendered by `soft` under each light with its own appearance fitted (see
+/// [`crate::appearance::fit`]) and scored by [`predicted_l1`] against `observed` (the
+/// exposure-matched observation). None when no candidate of the pool is settled.
+fn profile(
+    soft: &mut SoftRenderer,
+    pool: &[Candidate],
+    lights: &[(f64, Light, Appearance)],
+    observed: &RgbaImage,
+) -> Result<Option<(Light, Appearance)>> {
+    let (_, poses) = settled_poses(pool);
+    if poses.is_empty() {
+        return Ok(None);
+    }
+    let (obs, bg) = {
+        let m = soft.model();
+        (m.fit_observation(observed)?, m.background.clone())
+    };
+    let mut best: Option<(f64, Light, Appearance)> = None;
+    for &(_, h, _) in lights {
+        soft.set_lighting(h.ambient, h.directional, h.direction)?;
+        for r in soft.render(&poses)? {
+            let a = crate::appearance::fit(&r, &bg, &obs)?;
+            let l1 = predicted_l1(&r, &bg, &obs, &a);
+            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+                best = Some((l1, h, a));
+            }
+        }
+    }
+    Ok(best.map(|(_, l, a)| (l, a)))
+}
+
 /// The start search for one observation over `candidates` (from [`propose`] on the
 /// exposure-matched observation, see [`crate::appearance::match_background`], or a single given
-/// pose): score them all, choose the light and fit the object's appearance at the best (see
-/// [`crate::appearance`]), score the best `s.rescore` again against the corrected observation,
-/// and pick `chains` distinct starts (a single candidate is the one start every chain spreads
-/// from). Scoring every candidate and choosing the light use `coarse` when given (see
-/// [`coarse_renderer`]); the rescoring uses `soft`. `soft` is left with the chosen light and the
-/// corrected observation: the target the chains should sample.
+/// pose):
+///
+/// 1. score them all under the config's light;
+/// 2. rank the light hypotheses by the best appearance-fitted score at the best `s.light_at`
+///    distinct candidates (see [`crate::appearance`]);
+/// 3. pool the best `s.rescore` against the observation corrected under the best light, and the
+///    best `s.rescore_fitted` by their own appearance fit;
+/// 4. render the pool at full size under the best `s.profile_lights` lights, each candidate with
+///    its own appearance: the best pair's light and appearance are the chains' (an
+///    empirical-Bayes plug-in, fixed before the chains run);
+/// 5. score the pool against the observation corrected by that appearance and pick `chains`
+///    distinct starts (a single candidate is the one start every chain spreads from).
+///
+/// Steps 1-3 use `coarse` when given (see [`coarse_renderer`]); 4 and 5 use `soft`. `soft` is
+/// left with the chosen light and the corrected observation: the target the chains sample.
 #[allow(clippy::too_many_arguments)]
 pub fn search(
     soft: &mut SoftRenderer,
@@ -509,23 +559,27 @@ pub fn search(
         .iter()
         .filter_map(|c| c.settled)
         .collect();
-    let mut chosen: Option<(f64, Light, Appearance)> = None;
+    // Per light, its best fit over those candidates; the lights ranked by it.
     let hypotheses = if s.fit_light {
         light_hypotheses(physics.config())
     } else {
         light_hypotheses(physics.config())[..1].to_vec()
     };
+    let mut per_light: Vec<(f64, Light, Appearance)> = vec![];
     for h in hypotheses {
         first.set_lighting(h.ambient, h.directional, h.direction)?;
+        let mut best: Option<(f64, Light, Appearance)> = None;
         for render in first.render(&at)? {
             let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
             let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
-            if chosen.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                chosen = Some((l1, h, a));
+            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+                best = Some((l1, h, a));
             }
         }
+        per_light.extend(best);
     }
-    let (_, light, appearance) = chosen.expect("at least one light");
+    per_light.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (_, light, appearance) = *per_light.first().expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
     // Every candidate again under that light, two ways: against the corrected observation (with
@@ -566,6 +620,26 @@ pub fn search(
         }
     }
     split(&mut timings.light);
+    // The light and appearance the chains keep: each pooled candidate at full size under each of
+    // the best few lights with its own appearance, the best of them all. At the coarse size the
+    // oblique camera's can covers about 100 pixels, too few to fit six appearance values and a
+    // light: a wrong roll's fit won there (oblique/020, 022), while at full size each of the 32
+    // foreign images' truth, given its own light and appearance, beats its other 23 rolls and
+    // ends (examples/roll_sweep.rs).
+    let (light, appearance, corrected) = if s.profile_lights > 0 && pool.len() > 1 {
+        let (l, a) = profile(
+            soft,
+            &pool,
+            &per_light[..s.profile_lights.min(per_light.len())],
+            observed,
+        )?
+        .unwrap_or((light, appearance));
+        let c = crate::appearance::corrected(observed, background, &a)?;
+        (l, a, c)
+    } else {
+        (light, appearance, corrected)
+    };
+    split(&mut timings.profile);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
     score(&mut pool, soft)?;

@@ -75,6 +75,11 @@ pub struct Args {
     /// best distinct candidates (see `SearchSettings::light_at`).
     #[arg(long, default_value_t = SearchSettings::default().light_at)]
     pub search_light_at: usize,
+    /// The pooled candidates are scored at full size under this many of the best lights, each
+    /// with its own appearance, to choose the chains' light and appearance (0: the coarse
+    /// choice; see `SearchSettings::profile_lights`).
+    #[arg(long, default_value_t = SearchSettings::default().profile_lights)]
+    pub search_profile_lights: usize,
     /// The answer counts as the object found when, over the pixels its render covers, it
     /// explains at least this share of the image's difference from the empty scene; otherwise
     /// refine reports that no object was found, exits 1 and writes no BOP line.
@@ -367,6 +372,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let settings_search = SearchSettings {
         coarse: a.search_coarse.max(1),
         light_at: a.search_light_at.max(1),
+        profile_lights: a.search_profile_lights,
         lying_only: a.coordinates != Coordinates::Full,
         ..SearchSettings::default()
     };

@@ -11,10 +11,6 @@ struct Params {
     // fx, fy and cx, cy (pixels).
     focal: vec2<f32>,
     principal: vec2<f32>,
-    // Unit world direction towards the light; the shade is ambient + directional * max(n.l, 0).
-    light_dir: vec3<f32>,
-    ambient: f32,
-    directional: f32,
     near: f32,
     far: f32,
     // The depth softmax's temperature.
@@ -45,6 +41,11 @@ struct Params {
 // One pose of the batch.
 struct PoseRec {
     world_from_object: mat4x4<f32>,
+    // The pose's light: unit world direction towards it; the shade is
+    // ambient + directional * max(n.l, 0).
+    light_dir: vec3<f32>,
+    ambient: f32,
+    directional: f32,
     // The background's normalised depth relative to the object's centre (the passes work in
     // depths relative to it; the host takes the difference in f64).
     background_depth: f32,

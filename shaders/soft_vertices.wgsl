@@ -37,7 +37,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let z = max(pc.z, 1e-6);
     let iz = 1.0 / z;
     let nw = rot * mv.normal.xyz;
-    let l = params.light_dir;
+    let l = poses[b].light_dir;
     let ndl = dot(nw, l);
     let qc = rc * q;
     let val = vec4<f32>(
@@ -47,10 +47,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         // small fraction of gamma, which absolute depths near 0.7 lose in f32. (The raster pass
         // differentiates the absolute depth; only differences enter the blend.)
         -qc.z / (far - near),
-        params.ambient + params.directional * max(ndl, 0.0),
+        poses[b].ambient + poses[b].directional * max(ndl, 0.0),
     );
     // d(n.l)/d omega = n x l where the light is on the face; in camera axes, like q.
-    let dshade = select(0.0, params.directional, ndl > 0.0) * (rc * cross(nw, l));
+    let dshade = select(0.0, poses[b].directional, ndl > 0.0) * (rc * cross(nw, l));
     recs[b * nv + vi] = VertexRec(vec4<f32>(qc, iz), vec4<f32>(dshade, pc.z));
     vals[b * nv + vi] = val;
 }

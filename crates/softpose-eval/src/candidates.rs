@@ -354,16 +354,7 @@ pub struct SearchTimings {
     pub rescore: f64,
 }
 
-/// A light of the soft renderer: `ambient + directional * max(n . direction, 0)`.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct Light {
-    /// Share of the albedo lit whatever the normal.
-    pub ambient: f64,
-    /// Weight of the directional term.
-    pub directional: f64,
-    /// World direction towards the light (unit).
-    pub direction: [f64; 3],
-}
+pub use softpose_render::Light;
 
 /// The lights the search tries: the config's own, then straight above and tilted 40 degrees
 /// towards six headings, each with a mostly ambient and a mostly directional mix (the
@@ -448,17 +439,25 @@ pub fn coarse_renderer(soft: &SoftRenderer, s: &SearchSettings) -> Result<Option
     Ok(Some(soft.resized(w / f, h / f, triangles)?))
 }
 
+/// What [`profile`] chose, and the pool's renders under that light.
+struct Profile {
+    light: Light,
+    appearance: Appearance,
+    renders: Vec<(usize, SoftImage)>,
+}
+
 /// The light (among `lights`) and appearance of the best (candidate, light) pair of `pool`, each
 /// candidate rendered by `soft` under each light with its own appearance fitted (see
 /// [`crate::appearance::fit`]) and scored by [`predicted_l1`] against `observed` (the
-/// exposure-matched observation). None when no candidate of the pool is settled.
+/// exposure-matched observation), with the renders under that light (pool index, image). None
+/// when no candidate of the pool is settled.
 fn profile(
     soft: &mut SoftRenderer,
     pool: &[Candidate],
     lights: &[(f64, Light, Appearance)],
     observed: &RgbaImage,
-) -> Result<Option<(Light, Appearance)>> {
-    let (_, poses) = settled_poses(pool);
+) -> Result<Option<Profile>> {
+    let (idx, poses) = settled_poses(pool);
     if poses.is_empty() {
         return Ok(None);
     }
@@ -466,18 +465,33 @@ fn profile(
         let m = soft.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
-    let mut best: Option<(f64, Light, Appearance)> = None;
-    for &(_, h, _) in lights {
-        soft.set_lighting(h.ambient, h.directional, h.direction)?;
-        for r in soft.render(&poses)? {
-            let a = crate::appearance::fit(&r, &bg, &obs)?;
-            let l1 = predicted_l1(&r, &bg, &obs, &a);
-            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                best = Some((l1, h, a));
-            }
+    // Every (light, candidate) pair in one submission.
+    let all: Vec<Pose> = lights.iter().flat_map(|_| poses.iter().copied()).collect();
+    let per_pose: Vec<Light> = lights
+        .iter()
+        .flat_map(|(_, h, _)| std::iter::repeat_n(*h, poses.len()))
+        .collect();
+    let renders = soft.render_lit(&all, &per_pose)?;
+    let mut best: Option<(f64, usize, Appearance)> = None;
+    for (k, r) in renders.iter().enumerate() {
+        let a = crate::appearance::fit(r, &bg, &obs)?;
+        let l1 = predicted_l1(r, &bg, &obs, &a);
+        if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+            best = Some((l1, k, a));
         }
     }
-    Ok(best.map(|(_, l, a)| (l, a)))
+    Ok(best.map(|(_, k, appearance)| {
+        let group = k / poses.len();
+        let renders = renders
+            .into_iter()
+            .skip(group * poses.len())
+            .take(poses.len());
+        Profile {
+            light: per_pose[k],
+            appearance,
+            renders: idx.iter().copied().zip(renders).collect(),
+        }
+    }))
 }
 
 /// The start search for one observation over `candidates` (from [`propose`] on the
@@ -565,15 +579,21 @@ pub fn search(
     } else {
         light_hypotheses(physics.config())[..1].to_vec()
     };
+    // Every (light, candidate) pair in one submission.
+    let poses: Vec<Pose> = hypotheses.iter().flat_map(|_| at.iter().copied()).collect();
+    let lights: Vec<Light> = hypotheses
+        .iter()
+        .flat_map(|h| std::iter::repeat_n(*h, at.len()))
+        .collect();
+    let renders = first.render_lit(&poses, &lights)?;
     let mut per_light: Vec<(f64, Light, Appearance)> = vec![];
-    for h in hypotheses {
-        first.set_lighting(h.ambient, h.directional, h.direction)?;
+    for (h, group) in hypotheses.iter().zip(renders.chunks(at.len().max(1))) {
         let mut best: Option<(f64, Light, Appearance)> = None;
-        for render in first.render(&at)? {
-            let a = crate::appearance::fit(&render, &bg_soft, &obs_soft)?;
-            let l1 = predicted_l1(&render, &bg_soft, &obs_soft, &a);
+        for render in group {
+            let a = crate::appearance::fit(render, &bg_soft, &obs_soft)?;
+            let l1 = predicted_l1(render, &bg_soft, &obs_soft, &a);
             if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                best = Some((l1, h, a));
+                best = Some((l1, *h, a));
             }
         }
         per_light.extend(best);
@@ -626,23 +646,41 @@ pub fn search(
     // light: a wrong roll's fit won there (oblique/020, 022), while at full size each of the 32
     // foreign images' truth, given its own light and appearance, beats its other 23 rolls and
     // ends (examples/roll_sweep.rs).
-    let (light, appearance, corrected) = if s.profile_lights > 0 && pool.len() > 1 {
-        let (l, a) = profile(
+    let chosen = if s.profile_lights > 0 && pool.len() > 1 {
+        profile(
             soft,
             &pool,
             &per_light[..s.profile_lights.min(per_light.len())],
             observed,
         )?
-        .unwrap_or((light, appearance));
-        let c = crate::appearance::corrected(observed, background, &a)?;
-        (l, a, c)
     } else {
-        (light, appearance, corrected)
+        None
+    };
+    let (light, appearance, corrected) = match &chosen {
+        Some(p) => (
+            p.light,
+            p.appearance,
+            crate::appearance::corrected(observed, background, &p.appearance)?,
+        ),
+        None => (light, appearance, corrected),
     };
     split(&mut timings.profile);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
-    score(&mut pool, soft)?;
+    match chosen {
+        // The pool under the chosen light is already rendered: score those images.
+        Some(p) => {
+            let target = soft.model().fit_observation(&corrected)?;
+            for c in pool.iter_mut() {
+                c.mean_l1 = f64::INFINITY;
+            }
+            for (i, r) in p.renders {
+                pool[i].mean_l1 = r.mean_l1(&target);
+            }
+            pool.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+        }
+        None => score(&mut pool, soft)?,
+    }
     split(&mut timings.rescore);
     let rest: Vec<Candidate> = candidates
         .into_iter()

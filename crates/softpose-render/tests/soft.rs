@@ -241,6 +241,55 @@ fn batches_equal_single_renders_and_repeat_exactly() {
     assert_eq!(lg[69], batch[69 % 16]);
 }
 
+/// Light hypotheses in one batch: pose i under lights[i] renders as it does alone after
+/// set_lighting(lights[i]), and the lights differ (so a renderer that ignored them would fail).
+#[test]
+fn per_pose_lights_equal_renders_under_each_light() {
+    use softpose_render::Light;
+    let cfg = scene(80, 60);
+    let (mut soft, _) = setup(&cfg, &default_can::mesh());
+    let poses = random_poses(3, 9, &cfg);
+    let lights = [
+        Light {
+            ambient: 0.5,
+            directional: 0.5,
+            direction: [0.0, 0.0, 1.0],
+        },
+        Light {
+            ambient: 0.15,
+            directional: 0.85,
+            direction: [0.6, 0.0, 0.8],
+        },
+        Light {
+            ambient: 0.3,
+            directional: 0.9,
+            direction: [0.0, -2.0, 1.0],
+        },
+    ];
+    let batch: Vec<Pose> = poses.iter().flat_map(|p| [*p; 3]).collect();
+    let lit: Vec<Light> = poses.iter().flat_map(|_| lights).collect();
+    let imgs = soft.render_lit(&batch, &lit).unwrap();
+    for (i, (p, l)) in batch.iter().zip(&lit).enumerate() {
+        soft.set_lighting(l.ambient, l.directional, l.direction)
+            .unwrap();
+        assert_eq!(
+            imgs[i],
+            soft.render(std::slice::from_ref(p)).unwrap()[0],
+            "pose {i}"
+        );
+    }
+    assert_ne!(imgs[0], imgs[1], "the lights must change the image");
+    assert_ne!(imgs[1], imgs[2], "the lights must change the image");
+    let e = soft.render_lit(&batch, &lit[..2]).unwrap_err().to_string();
+    assert!(e.contains("one light per pose"), "{e}");
+    let dark = [Light {
+        direction: [0.0; 3],
+        ..lights[0]
+    }];
+    let e = soft.render_lit(&batch[..1], &dark).unwrap_err().to_string();
+    assert!(e.contains("must be non-zero"), "{e}");
+}
+
 #[test]
 fn bad_input_gives_errors_not_panics() {
     let cfg = scene(80, 60);

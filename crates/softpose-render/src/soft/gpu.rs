@@ -8,7 +8,7 @@ use softpose_core::config::SceneConfig;
 use softpose_core::{Error, Pose, Result, RgbaImage};
 use wgpu::util::DeviceExt;
 
-use super::model::{SoftModel, WEIGHT_CUTOFF};
+use super::model::{Light, SoftModel, WEIGHT_CUTOFF};
 use super::{LossGrad, SoftImage, loss};
 use crate::gpu::Gpu;
 use crate::hard::read_buffers;
@@ -28,9 +28,6 @@ shader_struct! {
         camera_row2: [f32; 4],
         focal: [f32; 2],
         principal: [f32; 2],
-        light_dir: [f32; 3],
-        ambient: f32,
-        directional: f32,
         near: f32,
         far: f32,
         gamma: f32,
@@ -50,6 +47,7 @@ shader_struct! {
         pool_capacity: u32,
         texture_width: u32,
         texture_height: u32,
+        _pad: [u32; 1],
     }
 }
 
@@ -58,8 +56,12 @@ shader_struct! {
     pub(crate) struct PoseRec as "PoseRec" {
         /// Column-major, as WGSL's `mat4x4` reads it.
         world_from_object: [[f32; 4]; 4],
+        /// Unit world direction towards the pose's light.
+        light_dir: [f32; 3],
+        ambient: f32,
+        directional: f32,
         background_depth: f32,
-        _pad: [f32; 3],
+        _pad: [f32; 2],
     }
 }
 
@@ -348,21 +350,15 @@ impl SoftRenderer {
         directional: f64,
         direction: [f64; 3],
     ) -> Result<()> {
-        let l = nalgebra::Vector3::from(direction)
-            .try_normalize(1e-12)
-            .filter(|v| v.iter().all(|c| c.is_finite()))
-            .ok_or_else(|| {
-                Error::Config(format!("light direction {direction:?} must be non-zero"))
-            })?;
-        if !(ambient.is_finite() && directional.is_finite() && ambient >= 0.0 && directional >= 0.0)
-        {
-            return Err(Error::Config(format!(
-                "ambient {ambient} and directional {directional} must be numbers >= 0"
-            )));
+        let l = Light {
+            ambient,
+            directional,
+            direction,
         }
-        self.model.light_dir = [l.x, l.y, l.z];
-        self.model.ambient = ambient;
-        self.model.directional = directional;
+        .checked()?;
+        self.model.light_dir = l.direction;
+        self.model.ambient = l.ambient;
+        self.model.directional = l.directional;
         Ok(())
     }
 
@@ -377,11 +373,26 @@ impl SoftRenderer {
         Ok(())
     }
 
-    /// Soft images of a batch of poses.
+    /// Soft images of a batch of poses, under the renderer's light.
     pub fn render(&mut self, poses: &[Pose]) -> Result<Vec<SoftImage>> {
+        let lights = vec![self.model.light(); poses.len()];
+        self.render_lit(poses, &lights)
+    }
+
+    /// Soft images of a batch of poses, pose `i` under `lights[i]`: light hypotheses scored in
+    /// one submission (on lavapipe a submission costs about 17 ms before any pixel).
+    pub fn render_lit(&mut self, poses: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
+        if lights.len() != poses.len() {
+            return Err(Error::Usage(format!(
+                "render_lit: {} poses but {} lights (one light per pose)",
+                poses.len(),
+                lights.len()
+            )));
+        }
+        let lights: Vec<Light> = lights.iter().map(|l| l.checked()).collect::<Result<_>>()?;
         let mut out = Vec::with_capacity(poses.len());
-        for chunk in poses.chunks(MAX_BATCH) {
-            let bytes = self.run(chunk, false)?;
+        for (chunk, lit) in poses.chunks(MAX_BATCH).zip(lights.chunks(MAX_BATCH)) {
+            let bytes = self.run(chunk, lit, false)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
             let n = (self.model.width * self.model.height * 4) as usize;
             out.extend(floats.chunks_exact(n).take(chunk.len()).map(|d| SoftImage {
@@ -418,7 +429,8 @@ impl SoftRenderer {
         // The shader's sums are in camera axes; theta's are the world's.
         let world_from_camera = self.model.camera_rotation().transpose();
         for chunk in poses.chunks(MAX_BATCH) {
-            let bytes = self.run(chunk, true)?;
+            let lights = vec![self.model.light(); chunk.len()];
+            let bytes = self.run(chunk, &lights, true)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
             for b in 0..chunk.len() {
                 let mut acc = [0.0f64; 8];
@@ -458,9 +470,6 @@ impl SoftRenderer {
             camera_row2: row(2),
             focal: [k.fx as f32, k.fy as f32],
             principal: [k.cx as f32, k.cy as f32],
-            light_dir: m.light_dir.map(|c| c as f32),
-            ambient: m.ambient as f32,
-            directional: m.directional as f32,
             near: m.near as f32,
             far: m.far as f32,
             gamma: m.gamma as f32,
@@ -480,6 +489,7 @@ impl SoftRenderer {
             pool_capacity: pool.min(u32::MAX as u64) as u32,
             texture_width: m.texture.width,
             texture_height: m.texture.height,
+            _pad: [0],
         };
         self.gpu
             .queue
@@ -618,12 +628,13 @@ impl SoftRenderer {
 
     /// Runs one batch; returns the image or partials bytes. Retries with a larger binning pool
     /// if the first one overflowed.
-    fn run(&mut self, poses: &[Pose], grad: bool) -> Result<Vec<u8>> {
+    fn run(&mut self, poses: &[Pose], lights: &[Light], grad: bool) -> Result<Vec<u8>> {
         let md = &self.model;
         let cam = md.camera.camera_from_world();
         let recs: Vec<PoseRec> = poses
             .iter()
-            .map(|p| {
+            .zip(lights)
+            .map(|(p, l)| {
                 p.check_finite()?;
                 let m = p.0.to_homogeneous();
                 // The background's depth relative to the object's centre, in f64.
@@ -632,9 +643,12 @@ impl SoftRenderer {
                     world_from_object: std::array::from_fn(|c| {
                         std::array::from_fn(|r| m[(r, c)] as f32)
                     }),
+                    light_dir: l.direction.map(|c| c as f32),
+                    ambient: l.ambient as f32,
+                    directional: l.directional as f32,
                     background_depth: (md.background_depth - (md.far - zc) / (md.far - md.near))
                         as f32,
-                    _pad: [0.0; 3],
+                    _pad: [0.0; 2],
                 })
             })
             .collect::<Result<_>>()?;

@@ -25,7 +25,7 @@ mod model;
 pub mod reference;
 
 pub use gpu::SoftRenderer;
-pub use model::{SoftModel, WEIGHT_CUTOFF};
+pub use model::{Light, SoftModel, WEIGHT_CUTOFF};
 
 use softpose_core::RgbaImage;
 

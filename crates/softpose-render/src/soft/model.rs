@@ -12,6 +12,43 @@ use crate::texture::mip_chain;
 /// in the colour blend (they still count in the silhouette).
 pub const WEIGHT_CUTOFF: f64 = 1e-7;
 
+/// A light of the soft renderer: the shade is `ambient + directional * max(n . direction, 0)`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Light {
+    /// Share of the albedo lit whatever the normal.
+    pub ambient: f64,
+    /// Weight of the directional term.
+    pub directional: f64,
+    /// World direction towards the light (unit once [`Light::checked`]).
+    pub direction: [f64; 3],
+}
+
+impl Light {
+    /// The light with a unit direction, or an error naming what is wrong: a zero or non-finite
+    /// direction, a negative or non-finite intensity.
+    pub fn checked(self) -> Result<Light> {
+        let l = nalgebra::Vector3::from(self.direction)
+            .try_normalize(1e-12)
+            .filter(|v| v.iter().all(|c| c.is_finite()))
+            .ok_or_else(|| {
+                Error::Config(format!(
+                    "light direction {:?} must be non-zero",
+                    self.direction
+                ))
+            })?;
+        let (a, d) = (self.ambient, self.directional);
+        if !(a.is_finite() && d.is_finite() && a >= 0.0 && d >= 0.0) {
+            return Err(Error::Config(format!(
+                "ambient {a} and directional {d} must be numbers >= 0"
+            )));
+        }
+        Ok(Light {
+            direction: [l.x, l.y, l.z],
+            ..self
+        })
+    }
+}
+
 /// Everything the soft renderer needs besides the poses.
 #[derive(Clone, Debug)]
 pub struct SoftModel {
@@ -65,6 +102,15 @@ pub struct SoftModel {
 }
 
 impl SoftModel {
+    /// The light renders use unless given one per pose.
+    pub fn light(&self) -> Light {
+        Light {
+            ambient: self.ambient,
+            directional: self.directional,
+            direction: self.light_dir,
+        }
+    }
+
     /// `background` is the empty bin seen by the camera, at the camera's size or the soft size.
     pub fn new(scene: &SceneConfig, mesh: &Mesh, background: &RgbaImage) -> Result<SoftModel> {
         scene.validate()?;

@@ -2,8 +2,10 @@
 //! rendered by Drake) when ../shared/ycb is present, else on the default can's own render: the
 //! whole search with the shipped network's candidates too (48: both ends x 12 rolls from the
 //! silhouette and from the network; exposure; every candidate scored at the coarse size with its
-//! own appearance fit; 15 lights; rescored under the light; the best 8 at full soft size), the
-//! same at full size only (`coarse: 1`, the baseline), and its parts.
+//! own appearance fit; 15 lights ranked at 3 candidates in one submission; the pool rendered at
+//! full soft size under the best 3 lights with its own appearance each), the same without that
+//! full-size profile (`profile_lights: 0`: the nuisance's cost), at full size only (`coarse: 1`,
+//! the baseline), with the config's light only, and its parts.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -113,6 +115,25 @@ fn starts(c: &mut Criterion) {
             .unwrap()
         })
     });
+    let no_profile = SearchSettings {
+        profile_lights: 0,
+        ..settings.clone()
+    };
+    group.bench_function(format!("search_{n}_candidates_no_profile"), |b| {
+        b.iter(|| {
+            search(
+                &mut soft,
+                Some(&mut coarse),
+                &physics,
+                &observed,
+                &background,
+                proposals.candidates.clone(),
+                2,
+                &no_profile,
+            )
+            .unwrap()
+        })
+    });
     let no_light = SearchSettings {
         fit_light: false,
         ..settings.clone()
@@ -194,6 +215,15 @@ fn starts(c: &mut Criterion) {
     group.bench_function("render_one_light_hypothesis_coarse", |b| {
         b.iter(|| coarse.render(&[best]).unwrap())
     });
+    let lights = softpose_eval::candidates::light_hypotheses(&cfg);
+    let poses = vec![best; lights.len()];
+    group.bench_function(
+        format!(
+            "render_{}_light_hypotheses_coarse_one_submission",
+            lights.len()
+        ),
+        |b| b.iter(|| coarse.render_lit(&poses, &lights).unwrap()),
+    );
     group.finish();
 }
 

@@ -439,6 +439,113 @@ pub fn coarse_renderer(soft: &SoftRenderer, s: &SearchSettings) -> Result<Option
     Ok(Some(soft.resized(w / f, h / f, triangles)?))
 }
 
+/// The candidates the full-size profile considers. With a coarse renderer every candidate is
+/// rendered again under its light and ranked two ways: against the corrected observation, and
+/// each with its own fitted appearance, which ranks the rolls of a dim or low-contrast image
+/// better (measured on foreign image oblique/019: the truth's roll was not among the plain
+/// ranking's 8) but flatters wrong rolls elsewhere (oblique/020 and 026); the pool is the best
+/// `s.rescore` of the first and the best `s.rescore_fitted` of the second. Without one, the best
+/// `s.rescore` of the first scoring. `candidates` are left sorted by the plain ranking;
+/// `fit_to` is the exposure-matched observation and the background at `first`'s size.
+fn pool_under(
+    first: &mut SoftRenderer,
+    candidates: &mut [Candidate],
+    corrected: &RgbaImage,
+    fit_to: (&RgbaImage, &RgbaImage),
+    is_coarse: bool,
+    s: &SearchSettings,
+) -> Result<Vec<Candidate>> {
+    let (obs_soft, bg_soft) = fit_to;
+    let mut fitted = candidates.to_vec();
+    if is_coarse {
+        first.set_observation(corrected)?;
+        let corrected_soft = first.model().fit_observation(corrected)?;
+        let (idx, poses) = settled_poses(candidates);
+        // Both rankings from one batched render of every candidate under that light.
+        let renders = first.render(&poses)?;
+        for c in candidates.iter_mut().chain(fitted.iter_mut()) {
+            c.mean_l1 = f64::INFINITY;
+        }
+        for (&i, r) in idx.iter().zip(&renders) {
+            candidates[i].mean_l1 = r.mean_l1(&corrected_soft);
+            if s.rescore_fitted > 0 {
+                let a = crate::appearance::fit(r, bg_soft, obs_soft)?;
+                fitted[i].mean_l1 = predicted_l1(r, bg_soft, obs_soft, &a);
+            }
+        }
+        candidates.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+        fitted.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+    }
+    let k = s.rescore.min(candidates.len());
+    let mut pool: Vec<Candidate> = candidates[..k].to_vec();
+    if is_coarse {
+        for c in fitted.iter().take(s.rescore_fitted) {
+            if !pool.iter().any(|p| same_candidate(p, c)) {
+                pool.push(c.clone());
+            }
+        }
+    }
+    Ok(pool)
+}
+
+/// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at` (the light,
+/// the appearance fitted there), best first: every (light, candidate) pair in one submission.
+fn rank_lights(
+    first: &mut SoftRenderer,
+    at: &[Pose],
+    hypotheses: &[Light],
+    obs_soft: &RgbaImage,
+    bg_soft: &RgbaImage,
+) -> Result<Vec<(f64, Light, Appearance)>> {
+    let poses: Vec<Pose> = hypotheses.iter().flat_map(|_| at.iter().copied()).collect();
+    let lights: Vec<Light> = hypotheses
+        .iter()
+        .flat_map(|h| std::iter::repeat_n(*h, at.len()))
+        .collect();
+    let renders = first.render_lit(&poses, &lights)?;
+    let mut per_light: Vec<(f64, Light, Appearance)> = vec![];
+    for (h, group) in hypotheses.iter().zip(renders.chunks(at.len().max(1))) {
+        let mut best: Option<(f64, Light, Appearance)> = None;
+        for render in group {
+            let a = crate::appearance::fit(render, bg_soft, obs_soft)?;
+            let l1 = predicted_l1(render, bg_soft, obs_soft, &a);
+            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
+                best = Some((l1, *h, a));
+            }
+        }
+        per_light.extend(best);
+    }
+    per_light.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(per_light)
+}
+
+/// The same candidate of the same source (its settled pose may differ between scorings).
+fn same_candidate(a: &Candidate, b: &Candidate) -> bool {
+    a.source == b.source && a.flipped == b.flipped && a.roll == b.roll
+}
+
+/// Ranks the pool against `corrected` under `soft`'s light: from the profile's renders under that
+/// light when there are some, else by rendering it.
+fn rank_pool(
+    soft: &mut SoftRenderer,
+    pool: &mut [Candidate],
+    chosen: Option<Profile>,
+    corrected: &RgbaImage,
+) -> Result<()> {
+    let Some(p) = chosen else {
+        return score(pool, soft);
+    };
+    let target = soft.model().fit_observation(corrected)?;
+    for c in pool.iter_mut() {
+        c.mean_l1 = f64::INFINITY;
+    }
+    for (i, r) in p.renders {
+        pool[i].mean_l1 = r.mean_l1(&target);
+    }
+    pool.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
+    Ok(())
+}
+
 /// What [`profile`] chose, and the pool's renders under that light.
 struct Profile {
     light: Light,
@@ -446,6 +553,13 @@ struct Profile {
     renders: Vec<(usize, SoftImage)>,
 }
 
+/// The light and appearance the chains keep: each pooled candidate at full size under each of
+/// the best few lights with its own appearance, the best of them all. At the coarse size the
+/// oblique camera's can covers about 100 pixels, too few to fit six appearance values and a
+/// light: a wrong roll's fit won there (foreign images oblique/020, 022), while at full size each
+/// of the 32 foreign images' truth, given its own light and appearance, beats its other 23 rolls
+/// and ends (`softpose-cli/examples/roll_sweep.rs`).
+///
 /// The light (among `lights`) and appearance of the best (candidate, light) pair of `pool`, each
 /// candidate rendered by `soft` under each light with its own appearance fitted (see
 /// [`crate::appearance::fit`]) and scored by [`predicted_l1`] against `observed` (the
@@ -554,7 +668,7 @@ pub fn search(
     };
     score(&mut candidates, first)?;
     split(&mut timings.score);
-    let Some(_) = candidates[0].settled else {
+    if candidates[0].settled.is_none() {
         let why = physics
             .settle(&candidates[0].pose)
             .err()
@@ -562,7 +676,7 @@ pub fn search(
         return Err(Error::NoStart(format!(
             "no candidate start stays in the bin when settled{why}"
         )));
-    };
+    }
     // The light and appearance that explain one of the best few candidates best, all of
     // them rendered in one batch per light.
     let (obs_soft, bg_soft) = {
@@ -573,118 +687,44 @@ pub fn search(
         .iter()
         .filter_map(|c| c.settled)
         .collect();
-    // Per light, its best fit over those candidates; the lights ranked by it.
     let hypotheses = if s.fit_light {
         light_hypotheses(physics.config())
     } else {
         light_hypotheses(physics.config())[..1].to_vec()
     };
-    // Every (light, candidate) pair in one submission.
-    let poses: Vec<Pose> = hypotheses.iter().flat_map(|_| at.iter().copied()).collect();
-    let lights: Vec<Light> = hypotheses
-        .iter()
-        .flat_map(|h| std::iter::repeat_n(*h, at.len()))
-        .collect();
-    let renders = first.render_lit(&poses, &lights)?;
-    let mut per_light: Vec<(f64, Light, Appearance)> = vec![];
-    for (h, group) in hypotheses.iter().zip(renders.chunks(at.len().max(1))) {
-        let mut best: Option<(f64, Light, Appearance)> = None;
-        for render in group {
-            let a = crate::appearance::fit(render, &bg_soft, &obs_soft)?;
-            let l1 = predicted_l1(render, &bg_soft, &obs_soft, &a);
-            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                best = Some((l1, *h, a));
-            }
-        }
-        per_light.extend(best);
-    }
-    per_light.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let per_light = rank_lights(first, &at, &hypotheses, &obs_soft, &bg_soft)?;
     let (_, light, appearance) = *per_light.first().expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
-    // Every candidate again under that light, two ways: against the corrected observation (with
-    // a coarse renderer), and each with its own fitted appearance, which ranks the rolls of a dim
-    // or low-contrast image better (measured on foreign image oblique/019: the truth's roll was
-    // not among the plain ranking's 8) but flatters wrong rolls elsewhere (oblique/020 and 026).
-    // The best of both are scored at full size against the corrected observation.
-    // Both rankings from one batched render of every candidate under that light.
-    let mut fitted = candidates.clone();
-    if is_coarse {
-        first.set_observation(&corrected)?;
-        let corrected_soft = first.model().fit_observation(&corrected)?;
-        let (idx, poses) = settled_poses(&candidates);
-        let renders = first.render(&poses)?;
-        for c in candidates.iter_mut().chain(fitted.iter_mut()) {
-            c.mean_l1 = f64::INFINITY;
-        }
-        for (&i, r) in idx.iter().zip(&renders) {
-            candidates[i].mean_l1 = r.mean_l1(&corrected_soft);
-            if s.rescore_fitted > 0 {
-                let a = crate::appearance::fit(r, &bg_soft, &obs_soft)?;
-                fitted[i].mean_l1 = predicted_l1(r, &bg_soft, &obs_soft, &a);
-            }
-        }
-        candidates.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
-        fitted.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
-    }
-    let same = |a: &Candidate, b: &Candidate| {
-        a.source == b.source && a.flipped == b.flipped && a.roll == b.roll
-    };
-    let k = s.rescore.min(candidates.len());
-    let mut pool: Vec<Candidate> = candidates[..k].to_vec();
-    if is_coarse {
-        for c in fitted.iter().take(s.rescore_fitted) {
-            if !pool.iter().any(|p| same(p, c)) {
-                pool.push(c.clone());
-            }
-        }
-    }
+    let mut pool = pool_under(
+        first,
+        &mut candidates,
+        &corrected,
+        (&obs_soft, &bg_soft),
+        is_coarse,
+        s,
+    )?;
     split(&mut timings.light);
-    // The light and appearance the chains keep: each pooled candidate at full size under each of
-    // the best few lights with its own appearance, the best of them all. At the coarse size the
-    // oblique camera's can covers about 100 pixels, too few to fit six appearance values and a
-    // light: a wrong roll's fit won there (oblique/020, 022), while at full size each of the 32
-    // foreign images' truth, given its own light and appearance, beats its other 23 rolls and
-    // ends (examples/roll_sweep.rs).
-    let chosen = if s.profile_lights > 0 && pool.len() > 1 {
-        profile(
-            soft,
-            &pool,
-            &per_light[..s.profile_lights.min(per_light.len())],
-            observed,
-        )?
+    let (light, appearance, corrected, chosen) = if s.profile_lights > 0 && pool.len() > 1 {
+        let lights = &per_light[..s.profile_lights.min(per_light.len())];
+        match profile(soft, &pool, lights, observed)? {
+            Some(p) => {
+                let c = crate::appearance::corrected(observed, background, &p.appearance)?;
+                (p.light, p.appearance, c, Some(p))
+            }
+            None => (light, appearance, corrected, None),
+        }
     } else {
-        None
-    };
-    let (light, appearance, corrected) = match &chosen {
-        Some(p) => (
-            p.light,
-            p.appearance,
-            crate::appearance::corrected(observed, background, &p.appearance)?,
-        ),
-        None => (light, appearance, corrected),
+        (light, appearance, corrected, None)
     };
     split(&mut timings.profile);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
-    match chosen {
-        // The pool under the chosen light is already rendered: score those images.
-        Some(p) => {
-            let target = soft.model().fit_observation(&corrected)?;
-            for c in pool.iter_mut() {
-                c.mean_l1 = f64::INFINITY;
-            }
-            for (i, r) in p.renders {
-                pool[i].mean_l1 = r.mean_l1(&target);
-            }
-            pool.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
-        }
-        None => score(&mut pool, soft)?,
-    }
+    rank_pool(soft, &mut pool, chosen, &corrected)?;
     split(&mut timings.rescore);
     let rest: Vec<Candidate> = candidates
         .into_iter()
-        .filter(|c| !pool.iter().any(|p| same(p, c)))
+        .filter(|c| !pool.iter().any(|p| same_candidate(p, c)))
         .collect();
     let n = pool.len();
     let candidates: Vec<Candidate> = pool.into_iter().chain(rest).collect();

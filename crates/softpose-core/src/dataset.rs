@@ -505,7 +505,7 @@ impl DatasetWriter {
     pub fn resume(dir: &Path, meta: &Meta, camera: &Camera) -> Result<(Self, Vec<u64>)> {
         if !dir.join(META_FILE).exists() {
             return Err(Error::Dataset(format!(
-                "{} holds no {META_FILE}: nothing to resume; run without --resume",
+                "{} holds no {META_FILE}: nothing to resume (start a new run there instead)",
                 dir.display()
             )));
         }

@@ -145,6 +145,42 @@ pub struct TrainReport {
 pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
 
 /// The checkpoint `--init` names, checked against the training size.
+/// `out` created and its `train_log.csv` opened with the header written.
+fn open_log(out: &Path) -> Result<(std::fs::File, PathBuf)> {
+    std::fs::create_dir_all(out)
+        .map_err(|e| Error::Training(format!("cannot create {}: {e}", out.display())))?;
+    let log_path = out.join("train_log.csv");
+    let mut log = std::fs::File::create(&log_path)
+        .map_err(|e| Error::Training(format!("cannot write {}: {e}", log_path.display())))?;
+    writeln!(log, "{LOG_HEADER}").map_err(|e| Error::Training(e.to_string()))?;
+    Ok((log, log_path))
+}
+
+/// The checkpoint description of a network trained on `train` with `spec` and the position
+/// statistics `stats` (mean, std); `training` is left null for the caller.
+fn checkpoint_meta(
+    cfg: &TrainConfig,
+    spec: &InputSpec,
+    train: &PoseDataset,
+    stats: ([f32; 3], [f32; 3]),
+    parameters: usize,
+) -> CheckpointMeta {
+    CheckpointMeta {
+        format: FORMAT.into(),
+        version: VERSION,
+        architecture: ARCHITECTURE.into(),
+        parameters,
+        precision: cfg.precision,
+        input: spec.clone(),
+        source_width: train.source_size.0,
+        source_height: train.source_size.1,
+        camera: train.camera.clone(),
+        position_mean: stats.0,
+        position_std: stats.1,
+        training: serde_json::Value::Null,
+    }
+}
+
 fn initial_checkpoint(cfg: &TrainConfig, device: &Device) -> Result<Option<Checkpoint>> {
     let Some(p) = &cfg.init else {
         return Ok(None);
@@ -228,26 +264,10 @@ pub fn train(
     let mut optim = AdamConfig::new().init();
     let mut rng = rng::seeded(cfg.seed, 0x74_7261_696e);
 
-    std::fs::create_dir_all(out)
-        .map_err(|e| Error::Training(format!("cannot create {}: {e}", out.display())))?;
-    let log_path = out.join("train_log.csv");
-    let mut log = std::fs::File::create(&log_path)
-        .map_err(|e| Error::Training(format!("cannot write {}: {e}", log_path.display())))?;
-    writeln!(log, "{LOG_HEADER}").map_err(|e| Error::Training(e.to_string()))?;
-
-    let meta_for = |epoch: usize, val_summary: &EvalSummary, parameters: usize| CheckpointMeta {
-        format: FORMAT.into(),
-        version: VERSION,
-        architecture: ARCHITECTURE.into(),
-        parameters,
-        precision: cfg.precision,
-        input: spec.clone(),
-        source_width: train.source_size.0,
-        source_height: train.source_size.1,
-        camera: train.camera.clone(),
-        position_mean,
-        position_std,
-        training: serde_json::json!({
+    let (mut log, log_path) = open_log(out)?;
+    let meta_for = |epoch: usize, val_summary: &EvalSummary, parameters: usize| {
+        let mut m = checkpoint_meta(cfg, &spec, train, (position_mean, position_std), parameters);
+        m.training = serde_json::json!({
             "config": cfg,
             "train_data": train.dir,
             "train_images": train.len(),
@@ -255,7 +275,8 @@ pub fn train(
             "val_images": val.len(),
             "best_epoch": epoch,
             "val": val_summary,
-        }),
+        });
+        m
     };
 
     let val_images: Vec<&RgbaImage> = val.images.iter().collect();
@@ -279,7 +300,7 @@ pub fn train(
             let value = loss.clone().into_scalar::<f32>() as f64;
             if !value.is_finite() {
                 return Err(Error::Training(format!(
-                    "loss became {value} at epoch {epoch} step {}; lower --lr",
+                    "loss became {value} at epoch {epoch} step {}; lower the learning rate",
                     step + 1
                 )));
             }

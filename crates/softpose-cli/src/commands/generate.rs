@@ -62,7 +62,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         generator: format!("softpose {}", env!("CARGO_PKG_VERSION")),
     };
     let (mut writer, done) = if a.resume {
-        DatasetWriter::resume(out, &meta, &camera)?
+        DatasetWriter::resume(out, &meta, &camera)
+            .context("--resume (run without it to start anew)")?
     } else {
         (DatasetWriter::create(out, &meta, &camera, a.force)?, vec![])
     };

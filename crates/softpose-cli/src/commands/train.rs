@@ -133,6 +133,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 if r.best { "  [saved]" } else { "" }
             );
         }
+    })
+    .map_err(|e| match e {
+        softpose_net::Error::Training(m) if m.contains("loss became") => {
+            anyhow::anyhow!("{m}: try a smaller --lr")
+        }
+        e => e.into(),
     })?;
     say!(
         "checkpoint {}; log {}",

@@ -369,13 +369,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
     let background = a.obs.background(&ctx)?;
-    let settings_search = SearchSettings {
-        coarse: a.search_coarse.max(1),
-        light_at: a.search_light_at.max(1),
-        profile_lights: a.search_profile_lights,
-        lying_only: a.coordinates != Coordinates::Full,
-        ..SearchSettings::default()
-    };
+    let settings_search = search_settings(a);
     let candidates = super::estimate::candidates_for(
         &a.init,
         &settings_search,
@@ -395,14 +389,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     )?;
     let init = found.starts[0].pose;
     let init_method = found.starts[0].source.name();
-    if a.coordinates != Coordinates::Full && init.tilt() > 0.3 {
-        eprintln!(
-            "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
-             the can on its side; use --coordinates full for upright or leaning cans",
-            init.tilt(),
-            a.coordinates
-        );
-    }
+    warn_if_tilted(a, &init);
     let start = ctx
         .physics
         .settle(&init)
@@ -449,14 +436,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "coordinates": names,
         "init": init,
         "init_method": init_method,
-        "search": {
-            "seconds": found.seconds,
-            "timings": found.timings,
-            "candidates": found.candidates.len(),
-            "starts": found.starts,
-            "appearance": found.appearance,
-            "light": found.light,
-        },
+        "search": search_json(&found),
         "start_settled": start.pose,
         "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
         "detection": detection,
@@ -474,6 +454,41 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &hard.render(Some(&answer))?,
     ]);
     write_outputs(a, &ctx, &report, &panel, &detection, &refined)
+}
+
+/// The start search's settings these flags give.
+fn search_settings(a: &Args) -> SearchSettings {
+    SearchSettings {
+        coarse: a.search_coarse.max(1),
+        light_at: a.search_light_at.max(1),
+        profile_lights: a.search_profile_lights,
+        lying_only: a.coordinates != Coordinates::Full,
+        ..SearchSettings::default()
+    }
+}
+
+/// A note on stderr when lying coordinates start from a tilted can (they cannot represent it).
+fn warn_if_tilted(a: &Args, init: &Pose) {
+    if a.coordinates != Coordinates::Full && init.tilt() > 0.3 {
+        eprintln!(
+            "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
+             the can on its side; use --coordinates full for upright or leaning cans",
+            init.tilt(),
+            a.coordinates
+        );
+    }
+}
+
+/// What the start search did, for report.json.
+fn search_json(found: &Found) -> serde_json::Value {
+    json!({
+        "seconds": found.seconds,
+        "timings": found.timings,
+        "candidates": found.candidates.len(),
+        "starts": found.starts,
+        "appearance": found.appearance,
+        "light": found.light,
+    })
 }
 
 /// report.json and panel.png first (kept when no object is found), then the BOP line.

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::Device;
 use rand::seq::SliceRandom;
 use serde::Serialize;
@@ -145,6 +145,55 @@ pub struct TrainReport {
 pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
 
 /// The checkpoint `--init` names, checked against the training size.
+/// What every step of an epoch reads.
+struct EpochContext<'a> {
+    cfg: &'a TrainConfig,
+    train: &'a PoseDataset,
+    spec: &'a InputSpec,
+    stats: ([f32; 3], [f32; 3]),
+    device: &'a Device,
+}
+
+/// One epoch of Adam steps over `batches` (indices into the training set); returns the model
+/// and the sum of the steps' losses. A loss that is not finite stops training with an error.
+fn train_epoch<'b>(
+    mut model: PoseNet,
+    optim: &mut ModuleOptimizer,
+    batches: impl Iterator<Item = &'b [usize]>,
+    epoch: usize,
+    steps: usize,
+    ctx: &EpochContext,
+    on_event: &mut impl FnMut(TrainEvent),
+) -> Result<(PoseNet, f64)> {
+    let (cfg, train) = (ctx.cfg, ctx.train);
+    let mut sum = 0.0;
+    for (step, idx) in batches.enumerate() {
+        let images: Vec<&RgbaImage> = idx.iter().map(|&i| &train.images[i]).collect();
+        let poses: Vec<_> = idx.iter().map(|&i| train.poses[i]).collect();
+        let x = input_tensor(ctx.spec, &images, ctx.device);
+        let (p, q) = label_tensors(&poses, ctx.device);
+        let output = model.forward(x, &ctx.stats.0, &ctx.stats.1);
+        let loss = pose_loss(&output, p, q, cfg.alpha);
+        let value = loss.clone().into_scalar::<f32>() as f64;
+        if !value.is_finite() {
+            return Err(Error::Training(format!(
+                "loss became {value} at epoch {epoch} step {}; lower the learning rate",
+                step + 1
+            )));
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(learning_rate(cfg, epoch, step, steps), model, grads);
+        sum += value;
+        on_event(TrainEvent::Step {
+            epoch,
+            step: step + 1,
+            steps,
+            running_loss: sum / (step + 1) as f64,
+        });
+    }
+    Ok((model, sum))
+}
+
 /// `out` created and its `train_log.csv` opened with the header written.
 fn open_log(out: &Path) -> Result<(std::fs::File, PathBuf)> {
     std::fs::create_dir_all(out)
@@ -289,35 +338,28 @@ pub fn train(
     for epoch in 1..=cfg.epochs {
         let start = Instant::now();
         order.shuffle(&mut rng);
-        let mut sum = 0.0;
-        for (step, idx) in order.chunks(cfg.batch).take(steps).enumerate() {
-            let images: Vec<&RgbaImage> = idx.iter().map(|&i| &train.images[i]).collect();
-            let poses: Vec<_> = idx.iter().map(|&i| train.poses[i]).collect();
-            let x = input_tensor(&spec, &images, &device);
-            let (p, q) = label_tensors(&poses, &device);
-            let output = model.forward(x, &position_mean, &position_std);
-            let loss = pose_loss(&output, p, q, cfg.alpha);
-            let value = loss.clone().into_scalar::<f32>() as f64;
-            if !value.is_finite() {
-                return Err(Error::Training(format!(
-                    "loss became {value} at epoch {epoch} step {}; lower the learning rate",
-                    step + 1
-                )));
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(learning_rate(cfg, epoch, step, steps), model, grads);
-            sum += value;
-            on_event(TrainEvent::Step {
-                epoch,
-                step: step + 1,
-                steps,
-                running_loss: sum / (step + 1) as f64,
-            });
-        }
-        let meta = meta_for(epoch, &EvalSummary::default(), model.parameter_count());
+        let batches = order.chunks(cfg.batch).take(steps);
+        let ctx = EpochContext {
+            cfg,
+            train,
+            spec: &spec,
+            stats: (position_mean, position_std),
+            device: &device,
+        };
+        let (trained, sum) = train_epoch(
+            model,
+            &mut optim,
+            batches,
+            epoch,
+            steps,
+            &ctx,
+            &mut on_event,
+        )?;
+        model = trained;
+        let parameters = model.parameter_count();
         let val_summary = evaluate(
             &model.valid(),
-            &meta,
+            &meta_for(epoch, &EvalSummary::default(), parameters),
             &val_images,
             &val.poses,
             cfg.alpha,
@@ -326,11 +368,9 @@ pub fn train(
         let best = val_summary.loss < best_loss;
         if best {
             best_loss = val_summary.loss;
-            let ckpt = Checkpoint {
-                meta: meta_for(epoch, &val_summary, model.parameter_count()),
-                model: model.valid(),
-            };
-            ckpt.save(&ckpt_path)?;
+            let meta = meta_for(epoch, &val_summary, parameters);
+            let model = model.valid();
+            Checkpoint { meta, model }.save(&ckpt_path)?;
         }
         let record = EpochRecord {
             epoch,

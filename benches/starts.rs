@@ -81,78 +81,49 @@ fn starts(c: &mut Criterion) {
         .sample_size(10)
         .measurement_time(Duration::from_secs(8))
         .warm_up_time(Duration::from_secs(1));
-    group.bench_function(format!("search_{n}_candidates"), |b| {
-        b.iter(|| {
-            search(
-                &mut soft,
-                Some(&mut coarse),
-                &physics,
-                &observed,
-                &background,
-                proposals.candidates.clone(),
-                2,
-                &settings,
-            )
-            .unwrap()
-        })
-    });
-    let full_only = SearchSettings {
-        coarse: 1,
-        ..settings.clone()
-    };
-    group.bench_function(format!("search_{n}_candidates_full_size_only"), |b| {
-        b.iter(|| {
-            search(
-                &mut soft,
-                None,
-                &physics,
-                &observed,
-                &background,
-                proposals.candidates.clone(),
-                2,
-                &full_only,
-            )
-            .unwrap()
-        })
-    });
-    let no_profile = SearchSettings {
-        profile_lights: 0,
-        ..settings.clone()
-    };
-    group.bench_function(format!("search_{n}_candidates_no_profile"), |b| {
-        b.iter(|| {
-            search(
-                &mut soft,
-                Some(&mut coarse),
-                &physics,
-                &observed,
-                &background,
-                proposals.candidates.clone(),
-                2,
-                &no_profile,
-            )
-            .unwrap()
-        })
-    });
-    let no_light = SearchSettings {
-        fit_light: false,
-        ..settings.clone()
-    };
-    group.bench_function(format!("search_{n}_candidates_config_light"), |b| {
-        b.iter(|| {
-            search(
-                &mut soft,
-                Some(&mut coarse),
-                &physics,
-                &observed,
-                &background,
-                proposals.candidates.clone(),
-                2,
-                &no_light,
-            )
-            .unwrap()
-        })
-    });
+    // The default search and its variants; `coarse: 1` runs without the coarse renderer.
+    let variants = [
+        ("", settings.clone()),
+        (
+            "_full_size_only",
+            SearchSettings {
+                coarse: 1,
+                ..settings.clone()
+            },
+        ),
+        (
+            "_no_profile",
+            SearchSettings {
+                profile_lights: 0,
+                ..settings.clone()
+            },
+        ),
+        (
+            "_config_light",
+            SearchSettings {
+                fit_light: false,
+                ..settings.clone()
+            },
+        ),
+    ];
+    for (suffix, s) in &variants {
+        group.bench_function(format!("search_{n}_candidates{suffix}"), |b| {
+            b.iter(|| {
+                let c = (s.coarse > 1).then_some(&mut coarse);
+                search(
+                    &mut soft,
+                    c,
+                    &physics,
+                    &observed,
+                    &background,
+                    proposals.candidates.clone(),
+                    2,
+                    s,
+                )
+                .unwrap()
+            })
+        });
+    }
     group.bench_function("propose_silhouette_and_network", |b| {
         b.iter(|| {
             propose(

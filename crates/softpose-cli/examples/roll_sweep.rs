@@ -122,13 +122,12 @@ fn main() -> anyhow::Result<()> {
                 r.model().fit_observation(&matched)?,
                 r.model().background.clone(),
             );
+            let lights = candidates::light_hypotheses(&ctx.config);
+            let fitted = candidates::fitted_renders(r, &poses, &lights, &obs, &bg)?;
             let mut best = vec![f64::INFINITY; poses.len()];
-            for h in candidates::light_hypotheses(&ctx.config) {
-                r.set_lighting(h.ambient, h.directional, h.direction)?;
-                for (i, img) in r.render(&poses)?.iter().enumerate() {
-                    let ap = softpose_eval::appearance::fit(img, &bg, &obs)?;
-                    best[i] = best[i].min(candidates::predicted_l1(img, &bg, &obs, &ap));
-                }
+            for (k, f) in fitted.iter().enumerate() {
+                let i = k % poses.len();
+                best[i] = best[i].min(f.mean_l1);
             }
             for (row, b) in rows.iter_mut().zip(best) {
                 row[if k == 0 { "profile" } else { "profile_coarse" }] = serde_json::json!(b);

@@ -345,12 +345,14 @@ pub struct SearchTimings {
     pub settle: f64,
     /// The batched forward render of every candidate.
     pub score: f64,
-    /// The light hypotheses rendered and the appearance fitted under each.
+    /// The light hypotheses ranked (each rendered with its appearance fitted) and, with a coarse
+    /// renderer, every candidate ranked again under the best of them.
     pub light: f64,
     /// The pooled candidates rendered at full size under the best lights, each with its own
     /// appearance fitted.
     pub profile: f64,
-    /// The corrected observation uploaded and the best candidates scored again.
+    /// The corrected observation uploaded and the pool ranked against it (from the profile's
+    /// renders when it ran, else rendered again).
     pub rescore: f64,
 }
 
@@ -386,7 +388,7 @@ pub fn light_hypotheses(config: &SceneConfig) -> Vec<Light> {
 
 /// The rendered object with `a` applied to its colour, against `observed`: meanL1 on the
 /// 0-255 scale (all three images at the soft size).
-pub fn predicted_l1(
+fn predicted_l1(
     render: &SoftImage,
     background: &RgbaImage,
     observed: &RgbaImage,
@@ -488,8 +490,47 @@ fn pool_under(
     Ok(pool)
 }
 
+/// One render of a (light, pose) pair with the object's appearance fitted to it.
+pub struct Fitted {
+    /// [`predicted_l1`] under the fitted appearance.
+    pub mean_l1: f64,
+    /// The appearance fitted to this render.
+    pub appearance: Appearance,
+    /// The render.
+    pub render: SoftImage,
+}
+
+/// Every pose of `poses` under every light of `lights`, in one submission, each render with its
+/// own appearance fitted (see [`crate::appearance::fit`]) against `observed` and `background`
+/// (at `soft`'s size). Light-major: light `i` with pose `j` is entry `i * poses.len() + j`.
+pub fn fitted_renders(
+    soft: &mut SoftRenderer,
+    poses: &[Pose],
+    lights: &[Light],
+    observed: &RgbaImage,
+    background: &RgbaImage,
+) -> Result<Vec<Fitted>> {
+    let all: Vec<Pose> = lights.iter().flat_map(|_| poses.iter().copied()).collect();
+    let per_pose: Vec<Light> = lights
+        .iter()
+        .flat_map(|h| std::iter::repeat_n(*h, poses.len()))
+        .collect();
+    soft.render_lit(&all, &per_pose)?
+        .into_iter()
+        .map(|render| {
+            let appearance = crate::appearance::fit(&render, background, observed)?;
+            let mean_l1 = predicted_l1(&render, background, observed, &appearance);
+            Ok(Fitted {
+                mean_l1,
+                appearance,
+                render,
+            })
+        })
+        .collect()
+}
+
 /// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at` (the light,
-/// the appearance fitted there), best first: every (light, candidate) pair in one submission.
+/// the appearance fitted there), best first.
 fn rank_lights(
     first: &mut SoftRenderer,
     at: &[Pose],
@@ -497,24 +538,17 @@ fn rank_lights(
     obs_soft: &RgbaImage,
     bg_soft: &RgbaImage,
 ) -> Result<Vec<(f64, Light, Appearance)>> {
-    let poses: Vec<Pose> = hypotheses.iter().flat_map(|_| at.iter().copied()).collect();
-    let lights: Vec<Light> = hypotheses
+    let fitted = fitted_renders(first, at, hypotheses, obs_soft, bg_soft)?;
+    let mut per_light: Vec<(f64, Light, Appearance)> = hypotheses
         .iter()
-        .flat_map(|h| std::iter::repeat_n(*h, at.len()))
+        .zip(fitted.chunks(at.len().max(1)))
+        .filter_map(|(h, group)| {
+            let best = group
+                .iter()
+                .min_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1))?;
+            Some((best.mean_l1, *h, best.appearance))
+        })
         .collect();
-    let renders = first.render_lit(&poses, &lights)?;
-    let mut per_light: Vec<(f64, Light, Appearance)> = vec![];
-    for (h, group) in hypotheses.iter().zip(renders.chunks(at.len().max(1))) {
-        let mut best: Option<(f64, Light, Appearance)> = None;
-        for render in group {
-            let a = crate::appearance::fit(render, bg_soft, obs_soft)?;
-            let l1 = predicted_l1(render, bg_soft, obs_soft, &a);
-            if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-                best = Some((l1, *h, a));
-            }
-        }
-        per_light.extend(best);
-    }
     per_light.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(per_light)
 }
@@ -579,32 +613,23 @@ fn profile(
         let m = soft.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
-    // Every (light, candidate) pair in one submission.
-    let all: Vec<Pose> = lights.iter().flat_map(|_| poses.iter().copied()).collect();
-    let per_pose: Vec<Light> = lights
-        .iter()
-        .flat_map(|(_, h, _)| std::iter::repeat_n(*h, poses.len()))
-        .collect();
-    let renders = soft.render_lit(&all, &per_pose)?;
-    let mut best: Option<(f64, usize, Appearance)> = None;
-    for (k, r) in renders.iter().enumerate() {
-        let a = crate::appearance::fit(r, &bg, &obs)?;
-        let l1 = predicted_l1(r, &bg, &obs, &a);
-        if best.as_ref().is_none_or(|(b, _, _)| l1 < *b) {
-            best = Some((l1, k, a));
-        }
-    }
-    Ok(best.map(|(_, k, appearance)| {
-        let group = k / poses.len();
-        let renders = renders
-            .into_iter()
-            .skip(group * poses.len())
-            .take(poses.len());
-        Profile {
-            light: per_pose[k],
-            appearance,
-            renders: idx.iter().copied().zip(renders).collect(),
-        }
+    let lights: Vec<Light> = lights.iter().map(|(_, l, _)| *l).collect();
+    let fitted = fitted_renders(soft, &poses, &lights, &obs, &bg)?;
+    let Some(k) =
+        (0..fitted.len()).min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
+    else {
+        return Ok(None);
+    };
+    let (group, appearance) = (k / poses.len(), fitted[k].appearance);
+    let renders = fitted
+        .into_iter()
+        .skip(group * poses.len())
+        .take(poses.len())
+        .map(|f| f.render);
+    Ok(Some(Profile {
+        light: lights[group],
+        appearance,
+        renders: idx.iter().copied().zip(renders).collect(),
     }))
 }
 
@@ -677,8 +702,7 @@ pub fn search(
             "no candidate start stays in the bin when settled{why}"
         )));
     }
-    // The light and appearance that explain one of the best few candidates best, all of
-    // them rendered in one batch per light.
+    // The lights ranked by how well they explain one of the best few candidates.
     let (obs_soft, bg_soft) = {
         let m = first.model();
         (m.fit_observation(observed)?, m.background.clone())

@@ -363,8 +363,8 @@ fn report_errors(
 pub fn run(a: &Args) -> anyhow::Result<()> {
     let settings = settings(a)?;
     let (tau, coords) = (settings.tau, settings.coordinates);
-    // Checked before any work: write_outputs parses them again.
-    parse_bop_ids(&a.bop_ids)?;
+    // Checked before any work.
+    let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
@@ -453,7 +453,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &hard.render(Some(&start.pose))?,
         &hard.render(Some(&answer))?,
     ]);
-    write_outputs(a, &ctx, &report, &panel, &detection, &refined)
+    write_outputs(a, &ctx, &report, &panel, &detection, &refined, bop_ids)
 }
 
 /// The start search's settings these flags give.
@@ -499,6 +499,7 @@ fn write_outputs(
     panel: &RgbaImage,
     detection: &Detection,
     refined: &Refined,
+    bop_ids: (u64, u64, u32),
 ) -> anyhow::Result<()> {
     softpose_core::dataset::write_atomic(
         &a.out.join("report.json"),
@@ -516,7 +517,6 @@ fn write_outputs(
             out = a.out.display()
         );
     }
-    let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let camera = ctx.config.camera()?;
     let bop = BopResult {
         scene_id: bop_ids.0,

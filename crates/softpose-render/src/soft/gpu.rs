@@ -350,15 +350,12 @@ impl SoftRenderer {
         directional: f64,
         direction: [f64; 3],
     ) -> Result<()> {
-        let l = Light {
+        self.model.light = Light {
             ambient,
             directional,
             direction,
         }
         .checked()?;
-        self.model.light_dir = l.direction;
-        self.model.ambient = l.ambient;
-        self.model.directional = l.directional;
         Ok(())
     }
 
@@ -375,12 +372,13 @@ impl SoftRenderer {
 
     /// Soft images of a batch of poses, under the renderer's light.
     pub fn render(&mut self, poses: &[Pose]) -> Result<Vec<SoftImage>> {
-        let lights = vec![self.model.light(); poses.len()];
-        self.render_lit(poses, &lights)
+        let lights = vec![self.model.light; poses.len()];
+        self.render_checked(poses, &lights)
     }
 
     /// Soft images of a batch of poses, pose `i` under `lights[i]`: light hypotheses scored in
-    /// one submission (on lavapipe a submission costs about 17 ms before any pixel).
+    /// one submission (on lavapipe 15 lights at one coarse pose took 51 ms as one batch and 98 ms
+    /// as 15 submissions: `benches/starts.rs`).
     pub fn render_lit(&mut self, poses: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
         if lights.len() != poses.len() {
             return Err(Error::Usage(format!(
@@ -390,6 +388,11 @@ impl SoftRenderer {
             )));
         }
         let lights: Vec<Light> = lights.iter().map(|l| l.checked()).collect::<Result<_>>()?;
+        self.render_checked(poses, &lights)
+    }
+
+    /// [`SoftRenderer::render_lit`] with lights already checked (unit directions).
+    fn render_checked(&mut self, poses: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
         let mut out = Vec::with_capacity(poses.len());
         for (chunk, lit) in poses.chunks(MAX_BATCH).zip(lights.chunks(MAX_BATCH)) {
             let bytes = self.run(chunk, lit, false)?;
@@ -429,7 +432,7 @@ impl SoftRenderer {
         // The shader's sums are in camera axes; theta's are the world's.
         let world_from_camera = self.model.camera_rotation().transpose();
         for chunk in poses.chunks(MAX_BATCH) {
-            let lights = vec![self.model.light(); chunk.len()];
+            let lights = vec![self.model.light; chunk.len()];
             let bytes = self.run(chunk, &lights, true)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
             for b in 0..chunk.len() {

@@ -27,7 +27,7 @@ impl Light {
     /// The light with a unit direction, or an error naming what is wrong: a zero or non-finite
     /// direction, a negative or non-finite intensity.
     pub fn checked(self) -> Result<Light> {
-        let l = nalgebra::Vector3::from(self.direction)
+        let l = Vector3::from(self.direction)
             .try_normalize(1e-12)
             .filter(|v| v.iter().all(|c| c.is_finite()))
             .ok_or_else(|| {
@@ -74,12 +74,8 @@ pub struct SoftModel {
     pub background_depth: f64,
     /// Squared cut-off distance (pixels^2): beyond it an outside pixel ignores a triangle.
     pub cutoff_d2: f64,
-    /// Unit world direction towards the light.
-    pub light_dir: [f64; 3],
-    /// Ambient intensity: the shade is ambient + directional * max(n . l, 0).
-    pub ambient: f64,
-    /// Directional intensity.
-    pub directional: f64,
+    /// The light renders use unless given one per pose (its direction unit).
+    pub light: Light,
     /// Object-frame vertices, unit normals, texture coordinates and triangles.
     pub positions: Vec<[f32; 3]>,
     /// Unit vertex normals (object frame).
@@ -102,15 +98,6 @@ pub struct SoftModel {
 }
 
 impl SoftModel {
-    /// The light renders use unless given one per pose.
-    pub fn light(&self) -> Light {
-        Light {
-            ambient: self.ambient,
-            directional: self.directional,
-            direction: self.light_dir,
-        }
-    }
-
     /// `background` is the empty bin seen by the camera, at the camera's size or the soft size.
     pub fn new(scene: &SceneConfig, mesh: &Mesh, background: &RgbaImage) -> Result<SoftModel> {
         scene.validate()?;
@@ -125,9 +112,12 @@ impl SoftModel {
         let mesh = &lod;
         let camera = scene.camera()?.resized(s.width, s.height);
         let background = fit_to(background, s.width, s.height, "background image")?;
-        let l = Vector3::from(scene.lights.direction)
-            .try_normalize(1e-12)
-            .ok_or_else(|| Error::Config("lights.direction must be non-zero".into()))?;
+        let light = Light {
+            ambient: scene.lights.ambient,
+            directional: scene.lights.directional,
+            direction: scene.lights.direction,
+        }
+        .checked()?;
         let normals = mesh
             .normals
             .iter()
@@ -164,9 +154,7 @@ impl SoftModel {
             coverage_exponent: s.coverage_exponent,
             background_depth: s.background_depth,
             cutoff_d2: s.cutoff_distance().powi(2),
-            light_dir: [l.x, l.y, l.z],
-            ambient: scene.lights.ambient,
-            directional: scene.lights.directional,
+            light,
             positions: mesh.positions.clone(),
             normals,
             uvs: mesh.uvs.clone(),

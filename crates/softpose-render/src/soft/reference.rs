@@ -37,7 +37,7 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
     let t = pose.translation();
     let omega = [theta[3], theta[4], theta[5]];
     let c = |x: f64| R::cst(x);
-    let l = m.light_dir.map(c);
+    let l = m.light.direction.map(c);
     m.positions
         .iter()
         .zip(&m.normals)
@@ -59,7 +59,7 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
                 u: c(k.fx) * pc[0] / pc[2] + c(k.cx),
                 v: c(k.fy) * pc[1] / pc[2] + c(k.cy),
                 zn: (c(m.far) - pc[2]) / c(m.far - m.near),
-                shade: c(m.ambient) + c(m.directional) * lit,
+                shade: c(m.light.ambient) + c(m.light.directional) * lit,
                 valid: pc[2].val() > m.near,
             }
         })

@@ -16,6 +16,9 @@ use softpose_eval::candidates::{self, Candidate, SearchSettings, Source};
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
+    if a.len() < 5 {
+        anyhow::bail!("usage: roll_sweep SET MESH MESH_POSE OUT [IMAGE,IMAGE,...]");
+    }
     let (set, mesh, mesh_pose, out) = (
         PathBuf::from(&a[1]),
         PathBuf::from(&a[2]),
@@ -78,10 +81,11 @@ fn main() -> anyhow::Result<()> {
         let mut poses = vec![truth];
         let mut labels = vec![("truth".to_string(), false, 0.0)];
         for c in candidates::around(&truth, Source::Given, 12, &ctx.config) {
+            // The truth itself is row 0.
+            if !c.flipped && c.roll == 0.0 {
+                continue;
+            }
             if let Ok(settled) = ctx.physics.settle(&c.pose) {
-                if !c.flipped && c.roll == 0.0 {
-                    continue;
-                }
                 poses.push(settled.pose);
                 labels.push((
                     format!(
@@ -117,7 +121,7 @@ fn main() -> anyhow::Result<()> {
         let (matched, _) = softpose_eval::appearance::match_background(&observed, &background)?;
         let s2 = SearchSettings::default();
         let mut coarse = candidates::coarse_renderer(&soft, &s2)?.expect("coarse");
-        for (k, r) in [&mut soft, &mut coarse].into_iter().enumerate() {
+        for (size, r) in [&mut soft, &mut coarse].into_iter().enumerate() {
             let (obs, bg) = (
                 r.model().fit_observation(&matched)?,
                 r.model().background.clone(),
@@ -130,7 +134,11 @@ fn main() -> anyhow::Result<()> {
                 best[i] = best[i].min(f.mean_l1);
             }
             for (row, b) in rows.iter_mut().zip(best) {
-                row[if k == 0 { "profile" } else { "profile_coarse" }] = serde_json::json!(b);
+                row[if size == 0 {
+                    "profile"
+                } else {
+                    "profile_coarse"
+                }] = serde_json::json!(b);
             }
         }
         // Where the truth ranks among the 24 poses under each score (0: best), and the

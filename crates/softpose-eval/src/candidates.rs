@@ -492,7 +492,7 @@ fn pool_under(
 
 /// One render of a (light, pose) pair with the object's appearance fitted to it.
 pub struct Fitted {
-    /// [`predicted_l1`] under the fitted appearance.
+    /// meanL1 (0-255 scale) of the render with that appearance applied to the object.
     pub mean_l1: f64,
     /// The appearance fitted to this render.
     pub appearance: Appearance,

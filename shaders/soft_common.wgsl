@@ -36,6 +36,8 @@ struct Params {
     pool_capacity: u32,
     texture_width: u32,
     texture_height: u32,
+    // 1: triangles facing away from the camera are skipped (their box is empty).
+    cull_back_faces: u32,
 }
 
 // One pose of the batch.

@@ -27,13 +27,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let s0 = vals[i.x].xy;
         let s1 = vals[i.y].xy;
         let s2 = vals[i.z].xy;
+        // Twice the signed screen area: negative for a triangle wound counter-clockwise as the
+        // camera sees it (y points down), the mesh's front faces.
+        let e1 = s1 - s0;
+        let e2 = s2 - s0;
+        let area2 = e1.x * e2.y - e1.y * e2.x;
+        let culled = params.cull_back_faces != 0u && area2 > 0.0;
         let lo = min(min(s0, s1), s2) - vec2<f32>(cut);
         let hi = max(max(s0, s1), s2) + vec2<f32>(cut);
         // Pixels whose centres fall in the box.
         let wh = vec2<f32>(f32(params.width), f32(params.height));
         let p0 = max(ceil(lo - vec2<f32>(0.5)), vec2<f32>(0.0));
         let p1 = min(floor(hi - vec2<f32>(0.5)), wh - vec2<f32>(1.0));
-        if (all(p0 <= p1)) {
+        if (all(p0 <= p1) && !culled) {
             bb = vec4<f32>(lo, hi);
             let t0 = vec2<i32>(p0) / i32(TILE);
             let t1 = vec2<i32>(p1) / i32(TILE);

@@ -101,6 +101,10 @@ pub struct SearchSettings {
     /// of the coarse choice, each candidate with its own appearance (default 3; 0 keeps the
     /// coarse choice). See [`search`].
     pub profile_lights: usize,
+    /// The search's renders skip back faces (default true; see
+    /// `softpose_render::SoftModel::cull_back_faces`): about half the triangles, the image
+    /// changed only at the silhouette's rim. The chains' renderer is left with every triangle.
+    pub cull_back_faces: bool,
     /// Every candidate lies on its side (default false): set it when the chains move lying
     /// coordinates, which cannot represent an upright can. An upright base (a network estimate
     /// standing the can on an end) then proposes nothing and leaves a note.
@@ -119,6 +123,7 @@ impl Default for SearchSettings {
             coarse: 2,
             light_at: 3,
             profile_lights: 3,
+            cull_back_faces: true,
             lying_only: false,
         }
     }
@@ -677,9 +682,11 @@ pub fn search(
     let l = &physics.config().lights;
     soft.set_lighting(l.ambient, l.directional, l.direction)?;
     soft.set_observation(observed)?;
+    soft.set_back_face_culling(s.cull_back_faces);
     if let Some(c) = coarse.as_deref_mut() {
         c.set_lighting(l.ambient, l.directional, l.direction)?;
         c.set_observation(observed)?;
+        c.set_back_face_culling(s.cull_back_faces);
     }
     split(&mut timings.exposure);
     for c in candidates.iter_mut() {
@@ -742,6 +749,7 @@ pub fn search(
         (light, appearance, corrected, None)
     };
     split(&mut timings.profile);
+    soft.set_back_face_culling(false);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
     rank_pool(soft, &mut pool, chosen, &corrected)?;

@@ -465,3 +465,63 @@ fn forward_only_loss_equals_the_loss_of_loss_grad() {
         );
     }
 }
+
+/// Sum of alpha and the mean absolute colour difference between two renders.
+fn alpha_and_diff(a: &softpose_render::SoftImage, b: &softpose_render::SoftImage) -> (f64, f64) {
+    let alpha: f64 = a.data.chunks_exact(4).map(|p| p[3] as f64).sum();
+    let diff: f64 = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .sum::<f64>()
+        / a.data.len() as f64;
+    (alpha, diff)
+}
+
+fn culling_changes_only_the_rim(mesh: &Mesh, cfg: &SceneConfig) {
+    let (mut soft, _) = setup(cfg, mesh);
+    let poses = random_poses(4, 21, cfg);
+    let all = soft.render(&poses).unwrap();
+    soft.set_back_face_culling(true);
+    let culled = soft.render(&poses).unwrap();
+    for ((p, a), c) in poses.iter().zip(&all).zip(&culled) {
+        let (alpha_all, _) = alpha_and_diff(a, a);
+        let (alpha_culled, diff) = alpha_and_diff(c, a);
+        eprintln!(
+            "{}: alpha {alpha_all:.1} -> {alpha_culled:.1}, mean abs difference {diff:.2e}",
+            mesh.name
+        );
+        assert!(alpha_culled > 0.9 * alpha_all, "pose {p}");
+        assert!(diff < 0.01, "pose {p}: {diff}");
+        // The reference applies the same rule.
+        let r = reference::render(soft.model(), p);
+        assert!(
+            c.max_abs_diff(&r) < 1e-3,
+            "pose {p}: {}",
+            c.max_abs_diff(&r)
+        );
+    }
+    // The same mesh wound the other way keeps only the far side: the silhouette stays (the far
+    // side covers it too) but the colours are the far side's.
+    let mut inside_out = mesh.clone();
+    for t in inside_out.triangles.iter_mut() {
+        t.swap(1, 2);
+    }
+    let (mut soft, _) = setup(cfg, &inside_out);
+    soft.set_back_face_culling(true);
+    for ((a, c), far) in all.iter().zip(&culled).zip(soft.render(&poses).unwrap()) {
+        let (_, near_diff) = alpha_and_diff(c, a);
+        let (_, far_diff) = alpha_and_diff(&far, a);
+        eprintln!("far side only: mean abs difference {far_diff:.2e}");
+        assert!(far_diff > 3.0 * near_diff, "{far_diff} vs {near_diff}");
+    }
+}
+
+#[test]
+fn culled_back_faces_change_only_the_rim() {
+    culling_changes_only_the_rim(&default_can::mesh(), &scene(80, 60));
+    if let Some(m) = ycb() {
+        culling_changes_only_the_rim(&m, &scene(80, 60));
+    }
+}

@@ -72,7 +72,7 @@ pub struct Pending {
 }
 
 impl Pending {
-    fn at(point: Vec<f64>) -> Pending {
+    pub(crate) fn at(point: Vec<f64>) -> Pending {
         Pending {
             point,
             momentum: vec![],

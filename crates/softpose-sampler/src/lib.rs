@@ -10,10 +10,12 @@
 
 pub mod adapt;
 pub mod chain;
+pub mod data_driven;
 pub mod diagnostics;
 pub mod kernels;
 
 pub use chain::{Chain, Record, run, run_chains, run_chains_until};
+pub use data_driven::{DataDriven, GaussianMixture};
 pub use kernels::{Hmc, Kernel, Mala, Mh, ModeJump, State, Step};
 
 /// Why a run cannot start.

@@ -4,7 +4,9 @@
 
 use softpose_core::rng;
 use softpose_sampler::diagnostics::{ess, split_rhat};
-use softpose_sampler::{Density, Hmc, Kernel, Mala, Mh, ModeJump, run, run_chains};
+use softpose_sampler::{
+    DataDriven, Density, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run, run_chains,
+};
 
 /// N(0, S) with S = [[1, 0.8 * 2], [0.8 * 2, 4]].
 struct Gaussian {
@@ -152,6 +154,24 @@ fn kernels() -> Vec<(&'static str, MakeKernel)> {
                 )) as Box<dyn Kernel>
             }),
         ),
+        (
+            "mala+data",
+            Box::new(|| {
+                // Deliberately unlike the targets (off-centre, unequal weights): only the
+                // proposal-density correction keeps them.
+                let q = GaussianMixture::new(
+                    vec![0.7, 0.3],
+                    vec![vec![1.0, 0.5], vec![-1.5, -2.0]],
+                    vec![vec![1.0, 2.0], vec![0.7, 1.5]],
+                )
+                .unwrap();
+                Box::new(DataDriven::new(
+                    Box::new(Mala::new(vec![1.0, 2.0], 0.5)),
+                    q,
+                    0.3,
+                )) as Box<dyn Kernel>
+            }),
+        ),
     ]
 }
 
@@ -262,5 +282,90 @@ fn chains_run_together_equal_chains_run_alone() {
             let xs: Vec<Vec<f64>> = together[c].draws.iter().map(|r| r.x.clone()).collect();
             assert_eq!(xs, alone[c], "{name} chain {c}");
         }
+    }
+}
+
+/// Two far-apart modes in 1-D: weight 0.3 at -6 and 0.7 at +6, standard deviation 0.5.
+struct TwoModes;
+
+const MODE_W: f64 = 0.3;
+
+impl Density for TwoModes {
+    fn dim(&self) -> usize {
+        1
+    }
+    fn log_density(&mut self, x: &[f64]) -> f64 {
+        let g = |m: f64| (-0.5 * ((x[0] - m) / 0.5).powi(2)).exp();
+        (MODE_W * g(-6.0) + (1.0 - MODE_W) * g(6.0)).ln()
+    }
+    fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+        let g = |m: f64| (-0.5 * ((x[0] - m) / 0.5).powi(2)).exp();
+        let (a, b) = (MODE_W * g(-6.0), (1.0 - MODE_W) * g(6.0));
+        let d = (a * -(x[0] + 6.0) + b * -(x[0] - 6.0)) / 0.25 / (a + b);
+        (self.log_density(x), vec![d])
+    }
+}
+
+/// Share of `xs` in the positive mode.
+fn right_share(xs: &[f64]) -> f64 {
+    xs.iter().filter(|x| **x > 0.0).count() as f64 / xs.len() as f64
+}
+
+/// The data-driven kernel's mixture of independence proposals (weighted 0.8 / 0.2 towards the
+/// lighter mode, wider than the modes) recovers the mode weights 0.3 / 0.7 within 4 MCSE, and
+/// jumps between the modes; the same local random walk alone never leaves the mode it started
+/// in.
+#[test]
+fn data_driven_proposals_jump_between_modes_and_keep_their_weights() {
+    let q = GaussianMixture::new(
+        vec![0.8, 0.2],
+        vec![vec![-5.5], vec![6.5]],
+        vec![vec![1.0], vec![0.8]],
+    )
+    .unwrap();
+    let steps = 20_000;
+    let mut shares = vec![];
+    let mut indicator_chains = vec![];
+    let mut switches = 0;
+    for c in 0..4 {
+        let mut r = rng::seeded(99, c);
+        let mut k = DataDriven::new(Box::new(Mh::isotropic(vec![0.5])), q.clone(), 0.2);
+        let start = if c % 2 == 0 { -6.0 } else { 6.0 };
+        let ch = run(&mut k, &mut TwoModes, vec![start], 500, steps, &mut r).unwrap();
+        assert_eq!(ch.kernel, "mh+data");
+        let xs = ch.coordinate(0);
+        switches += xs
+            .windows(2)
+            .filter(|w| (w[0] > 0.0) != (w[1] > 0.0))
+            .count();
+        shares.push(right_share(&xs));
+        indicator_chains.push(
+            xs.iter()
+                .map(|x| f64::from(u8::from(*x > 0.0)))
+                .collect::<Vec<f64>>(),
+        );
+    }
+    let all: Vec<f64> = indicator_chains.concat();
+    let p = all.iter().sum::<f64>() / all.len() as f64;
+    let mcse = (p * (1.0 - p) / ess(&indicator_chains)).sqrt();
+    eprintln!(
+        "data-driven: right-mode share {p:.4} (truth {}, mcse {mcse:.4}), per chain {shares:.3?}, \
+         {switches} mode switches",
+        1.0 - MODE_W
+    );
+    assert!(
+        (p - (1.0 - MODE_W)).abs() < 4.0 * mcse,
+        "share {p} vs {}",
+        1.0 - MODE_W
+    );
+    assert!(mcse < 0.02, "mcse {mcse}");
+    assert!(switches > 400, "{switches} switches");
+    // Local moves alone stay where they started.
+    for (c, start) in [(0, -6.0), (1, 6.0)] {
+        let mut r = rng::seeded(99, c);
+        let mut k = Mh::isotropic(vec![0.5]);
+        let ch = run(&mut k, &mut TwoModes, vec![start], 500, steps, &mut r).unwrap();
+        let share = right_share(&ch.coordinate(0));
+        assert_eq!(share, if start > 0.0 { 1.0 } else { 0.0 });
     }
 }

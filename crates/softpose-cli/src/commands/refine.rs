@@ -80,6 +80,11 @@ pub struct Args {
     /// choice; see `SearchSettings::profile_lights`).
     #[arg(long, default_value_t = SearchSettings::default().profile_lights)]
     pub search_profile_lights: usize,
+    /// Render the start search with back faces too (by default it skips them, about half the
+    /// triangles; see `SearchSettings::cull_back_faces`). The chains always render every
+    /// triangle.
+    #[arg(long)]
+    pub search_back_faces: bool,
     /// The answer counts as the object found when, over the pixels its render covers, it
     /// explains at least this share of the image's difference from the empty scene; otherwise
     /// refine reports that no object was found, exits 1 and writes no BOP line.
@@ -462,6 +467,7 @@ fn search_settings(a: &Args) -> SearchSettings {
         coarse: a.search_coarse.max(1),
         light_at: a.search_light_at.max(1),
         profile_lights: a.search_profile_lights,
+        cull_back_faces: !a.search_back_faces,
         lying_only: a.coordinates != Coordinates::Full,
         ..SearchSettings::default()
     }

@@ -47,7 +47,7 @@ shader_struct! {
         pool_capacity: u32,
         texture_width: u32,
         texture_height: u32,
-        _pad: [u32; 1],
+        cull_back_faces: u32,
     }
 }
 
@@ -359,6 +359,11 @@ impl SoftRenderer {
         Ok(())
     }
 
+    /// Whether later renders skip back faces (see [`SoftModel::cull_back_faces`]).
+    pub fn set_back_face_culling(&mut self, cull: bool) {
+        self.model.cull_back_faces = cull;
+    }
+
     /// Sets the observed image the loss compares against (camera or soft size).
     pub fn set_observation(&mut self, observed: &RgbaImage) -> Result<()> {
         let img = self.model.fit_observation(observed)?;
@@ -492,7 +497,7 @@ impl SoftRenderer {
             pool_capacity: pool.min(u32::MAX as u64) as u32,
             texture_width: m.texture.width,
             texture_height: m.texture.height,
-            _pad: [0],
+            cull_back_faces: m.cull_back_faces as u32,
         };
         self.gpu
             .queue

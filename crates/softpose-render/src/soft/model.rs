@@ -76,6 +76,11 @@ pub struct SoftModel {
     pub cutoff_d2: f64,
     /// The light renders use unless given one per pose (its direction unit).
     pub light: Light,
+    /// Skip triangles that face away from the camera (default false). For a closed mesh the
+    /// front faces alone cover the silhouette, so the image changes only at its rim; each pose
+    /// then blends about half the triangles. For scoring many candidates, not for the chains'
+    /// target (which keeps every triangle).
+    pub cull_back_faces: bool,
     /// Object-frame vertices, unit normals, texture coordinates and triangles.
     pub positions: Vec<[f32; 3]>,
     /// Unit vertex normals (object frame).
@@ -155,6 +160,7 @@ impl SoftModel {
             background_depth: s.background_depth,
             cutoff_d2: s.cutoff_distance().powi(2),
             light,
+            cull_back_faces: false,
             positions: mesh.positions.clone(),
             normals,
             uvs: mesh.uvs.clone(),

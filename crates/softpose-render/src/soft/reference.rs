@@ -190,6 +190,11 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
         // Farther than the cut-off from the triangle's box: the test below would skip it too.
         let us = vs.map(|v| v.u.val());
         let ws = vs.map(|v| v.v.val());
+        if m.cull_back_faces
+            && (us[1] - us[0]) * (ws[2] - ws[0]) - (ws[1] - ws[0]) * (us[2] - us[0]) > 0.0
+        {
+            continue;
+        }
         if px < us.iter().fold(f64::INFINITY, |a, &b| a.min(b)) - cut
             || px > us.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) + cut
             || py < ws.iter().fold(f64::INFINITY, |a, &b| a.min(b)) - cut

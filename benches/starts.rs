@@ -71,7 +71,7 @@ fn starts(c: &mut Criterion) {
         &matched,
         Some(&background),
         &camera,
-        &cfg,
+        &physics,
         Some(&estimator),
         &settings,
     );
@@ -130,7 +130,7 @@ fn starts(c: &mut Criterion) {
                 &matched,
                 Some(&background),
                 &camera,
-                &cfg,
+                &physics,
                 Some(&estimator),
                 &settings,
             )

@@ -8,6 +8,14 @@
 // Per pose: min tile x, min tile y, max tile x, max tile y.
 @group(0) @binding(5) var<storage, read_write> bounds: array<atomic<i32>>;
 
+// A back face is culled when the cosine between its normal and the line of sight exceeds this.
+const CULL_COS: f32 = 0.2;
+
+// The camera-frame point seen at screen position `s` (pixels) and depth `z`.
+fn camera_point(s: vec2<f32>, z: f32) -> vec3<f32> {
+    return vec3<f32>((s - params.principal) * z / params.focal, z);
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ti = gid.x;
@@ -28,11 +36,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let s1 = vals[i.y].xy;
         let s2 = vals[i.z].xy;
         // Twice the signed screen area: negative for a triangle wound counter-clockwise as the
-        // camera sees it (y points down), the mesh's front faces.
+        // camera sees it (y points down), the mesh's front faces. Only back faces that clearly
+        // face away are culled: those seen nearly edge-on make the silhouette's rim.
         let e1 = s1 - s0;
         let e2 = s2 - s0;
         let area2 = e1.x * e2.y - e1.y * e2.x;
-        let culled = params.cull_back_faces != 0u && area2 > 0.0;
+        var culled = false;
+        if (params.cull_back_faces != 0u && area2 > 0.0) {
+            let c0 = camera_point(s0, recs[i.x].m_z.w);
+            let c1 = camera_point(s1, recs[i.y].m_z.w);
+            let c2 = camera_point(s2, recs[i.z].m_z.w);
+            let n = cross(c1 - c0, c2 - c0);
+            let mid = c0 + c1 + c2;
+            culled = abs(dot(n, mid)) > CULL_COS * length(n) * length(mid);
+        }
         let lo = min(min(s0, s1), s2) - vec2<f32>(cut);
         let hi = max(max(s0, s1), s2) + vec2<f32>(cut);
         // Pixels whose centres fall in the box.

@@ -8,6 +8,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use softpose_core::{Camera, Pose, RgbaImage, SceneConfig};
 use softpose_net::PoseEstimator;
 use softpose_physics::Physics;
+use softpose_physics::scene::RestKind;
 use softpose_render::{SoftImage, SoftRenderer};
 
 use crate::appearance::Appearance;
@@ -56,10 +57,17 @@ pub struct Candidate {
 }
 
 impl Candidate {
-    /// "silhouette, flipped, roll 1.57".
+    /// "silhouette, other end, roll +1.57" (with the rest state when it is not on its side:
+    /// "silhouette, upright top down, roll +0.52").
     pub fn describe(&self) -> String {
+        let rest = match RestKind::of(&self.settled.unwrap_or(self.pose)) {
+            RestKind::Side => "",
+            RestKind::UprightTopUp => ", upright top up",
+            RestKind::UprightTopDown => ", upright top down",
+            RestKind::Leaning => ", leaning",
+        };
         format!(
-            "{}{}, roll {:+.2}",
+            "{}{}{rest}, roll {:+.2}",
             self.source.name(),
             if self.flipped { ", other end" } else { "" },
             self.roll
@@ -96,14 +104,18 @@ pub struct SearchSettings {
     /// chose a light that kept it best (foreign image oblique/023, whose truth scores 1.81
     /// under the light it picks and the answer 1.98 under its own).
     pub light_at: usize,
+    /// With a coarse renderer the first scoring, which only picks the candidates the lights are
+    /// ranked at, scores every `first_stride`-th candidate (default 2: every other roll, 60
+    /// degrees apart); every candidate is scored under the chosen light after.
+    pub first_stride: usize,
     /// The chains' light and appearance are those of the best (candidate, light) pair when the
     /// pooled candidates are rendered at full size under each of the `profile_lights` best lights
     /// of the coarse choice, each candidate with its own appearance (default 3; 0 keeps the
     /// coarse choice). See [`search`].
     pub profile_lights: usize,
-    /// The search's renders skip back faces (default true; see
-    /// `softpose_render::SoftModel::cull_back_faces`): about half the triangles, the image
-    /// changed only at the silhouette's rim. The chains' renderer is left with every triangle.
+    /// The search's renders skip the back faces that clearly face away (default true; see
+    /// `softpose_render::SoftModel::cull_back_faces`): about half the triangles for an image
+    /// that barely changes. The chains' renderer is left with every triangle.
     pub cull_back_faces: bool,
     /// Every candidate lies on its side (default false): set it when the chains move lying
     /// coordinates, which cannot represent an upright can. An upright base (a network estimate
@@ -122,6 +134,7 @@ impl Default for SearchSettings {
             fit_light: true,
             coarse: 2,
             light_at: 3,
+            first_stride: 2,
             profile_lights: 3,
             cull_back_faces: true,
             lying_only: false,
@@ -188,15 +201,18 @@ pub struct Proposals {
 }
 
 /// Candidates from the silhouette (when a background is given) and from the network (when
-/// one is given and accepts the image's size).
+/// one is given and accepts the image's size). With `s.lying_only` the silhouette's are lying
+/// (both ends, every roll); otherwise every rest state's (see [`crate::rest`]: on its side,
+/// upright, leaning on a wall within reach).
 pub fn propose(
     observed: &RgbaImage,
     background: Option<&RgbaImage>,
     camera: &Camera,
-    config: &SceneConfig,
+    physics: &Physics,
     estimator: Option<&PoseEstimator>,
     s: &SearchSettings,
 ) -> Proposals {
+    let config = physics.config();
     let mut p = Proposals {
         candidates: vec![],
         silhouette: None,
@@ -205,8 +221,18 @@ pub fn propose(
     if let Some(bg) = background {
         match silhouette_start(observed, bg, camera, config) {
             Ok(sil) => {
-                p.candidates
-                    .extend(around(&sil.pose, Source::Silhouette, s.rolls, config));
+                if s.lying_only {
+                    p.candidates
+                        .extend(around(&sil.pose, Source::Silhouette, s.rolls, config));
+                } else {
+                    p.candidates.extend(crate::rest::rest_candidates(
+                        &sil,
+                        camera,
+                        physics,
+                        s.rolls,
+                        &mut p.notes,
+                    ));
+                }
                 p.silhouette = Some(sil);
             }
             Err(e) => p.notes.push(format!("silhouette: {e}")),
@@ -348,11 +374,14 @@ pub struct SearchTimings {
     pub exposure: f64,
     /// Every candidate settled by physics.
     pub settle: f64,
-    /// The batched forward render of every candidate.
+    /// The first batched forward render (with a coarse renderer, of every `first_stride`-th
+    /// candidate).
     pub score: f64,
-    /// The light hypotheses ranked (each rendered with its appearance fitted) and, with a coarse
-    /// renderer, every candidate ranked again under the best of them.
+    /// The light hypotheses ranked (each rendered with its appearance fitted).
     pub light: f64,
+    /// With a coarse renderer, every candidate ranked again under the best light, plainly and
+    /// with its own appearance: the pool.
+    pub pool: f64,
     /// The pooled candidates rendered at full size under the best lights, each with its own
     /// appearance fitted.
     pub profile: f64,
@@ -534,6 +563,18 @@ pub fn fitted_renders(
         .collect()
 }
 
+impl Found {
+    /// The poses (before settling) of the best `k` candidates that differ from each other (see
+    /// [`SearchSettings`]'s default distinctness), best first: the modes a data-driven
+    /// proposal mixes.
+    pub fn modes(&self, k: usize) -> Vec<Pose> {
+        distinct(&self.candidates, k, &SearchSettings::default())
+            .into_iter()
+            .map(|c| c.pose)
+            .collect()
+    }
+}
+
 /// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at` (the light,
 /// the appearance fitted there), best first.
 fn rank_lights(
@@ -689,7 +730,8 @@ pub fn search(
         c.set_back_face_culling(s.cull_back_faces);
     }
     split(&mut timings.exposure);
-    for c in candidates.iter_mut() {
+    // Candidates that come settled (rest states spun about their axis) are not settled again.
+    for c in candidates.iter_mut().filter(|c| c.settled.is_none()) {
         c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
     }
     split(&mut timings.settle);
@@ -698,23 +740,33 @@ pub fn search(
         Some(c) => c,
         None => &mut *soft,
     };
-    score(&mut candidates, first)?;
-    split(&mut timings.score);
-    if candidates[0].settled.is_none() {
+    if candidates.iter().all(|c| c.settled.is_none()) {
         let why = physics
             .settle(&candidates[0].pose)
             .err()
-            .map_or_else(String::new, |e| format!(" (the best: {e})"));
+            .map_or_else(String::new, |e| format!(" (the first: {e})"));
         return Err(Error::NoStart(format!(
             "no candidate start stays in the bin when settled{why}"
         )));
     }
+    // The first scoring picks where the lights are ranked; with a coarse renderer, which scores
+    // every candidate again under the chosen light, every `first_stride`-th candidate does.
+    let stride = if is_coarse { s.first_stride.max(1) } else { 1 };
+    let mut sampled: Vec<Candidate> = candidates.iter().step_by(stride).cloned().collect();
+    if !sampled.iter().any(|c| c.settled.is_some()) {
+        sampled = candidates.clone();
+    }
+    score(&mut sampled, first)?;
+    if stride == 1 {
+        candidates = sampled.clone();
+    }
+    split(&mut timings.score);
     // The lights ranked by how well they explain one of the best few candidates.
     let (obs_soft, bg_soft) = {
         let m = first.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
-    let at: Vec<Pose> = distinct(&candidates, s.light_at.max(1), s)
+    let at: Vec<Pose> = distinct(&sampled, s.light_at.max(1), s)
         .iter()
         .filter_map(|c| c.settled)
         .collect();
@@ -727,6 +779,7 @@ pub fn search(
     let (_, light, appearance) = *per_light.first().expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
+    split(&mut timings.light);
     let mut pool = pool_under(
         first,
         &mut candidates,
@@ -735,7 +788,7 @@ pub fn search(
         is_coarse,
         s,
     )?;
-    split(&mut timings.light);
+    split(&mut timings.pool);
     let (light, appearance, corrected, chosen) = if s.profile_lights > 0 && pool.len() > 1 {
         let lights = &per_light[..s.profile_lights.min(per_light.len())];
         match profile(soft, &pool, lights, observed)? {

@@ -174,6 +174,7 @@ pub fn run(
             truth,
             start,
             starts,
+            modes,
             chain_observation,
             ..
         } = bench.trial(cfg.seed, trial, cfg.init, cfg.refine.chains)?;
@@ -200,6 +201,7 @@ pub fn run(
             let r = bench.refine(
                 &chain_observation,
                 &starts,
+                &modes,
                 &settings,
                 cfg.seed ^ CHAIN_SALT ^ trial as u64,
                 &mut stop,

@@ -135,6 +135,7 @@ pub fn run(
             network,
             start,
             starts,
+            modes,
             chain_observation,
             search,
             ..
@@ -154,6 +155,7 @@ pub fn run(
             let r = bench.refine(
                 &chain_observation,
                 &starts,
+                &modes,
                 &settings,
                 cfg.seed ^ CHAIN_SALT ^ trial as u64,
                 &mut |_| false,

@@ -8,6 +8,7 @@ pub mod detection;
 pub mod experiment;
 pub mod plot;
 pub mod refine;
+pub mod rest;
 pub mod start;
 pub mod stats;
 pub mod target;

@@ -2,7 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 use softpose_core::{Pose, rng};
-use softpose_sampler::{Chain, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until};
+use softpose_sampler::{
+    Chain, DataDriven, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until,
+};
 
 use crate::target::{Coordinates, PoseTarget, TargetStats};
 
@@ -65,6 +67,12 @@ impl SamplerKind {
 /// measured); spread starts, which were measured, do the job.
 pub const DEFAULT_JUMP: f64 = 0.0;
 
+/// Default probability of a data-driven proposal per iteration (see [`proposal_mixture`]): off.
+pub const DEFAULT_PROPOSALS: f64 = 0.0;
+
+/// How many of the start search's distinct modes the data-driven proposal mixes.
+pub const PROPOSAL_MODES: usize = 8;
+
 /// Default likelihood temperature: log p = -meanL1 / tau. The write-up's is 1; at 1 a 100-step
 /// chain barely concentrates (meanL1 differences between good and bad poses are about 1), and
 /// 0.03 gave the lowest errors of 1, 0.1 and 0.03 in a 10-trial pilot (docs/RESULTS.md).
@@ -110,17 +118,22 @@ pub const FULL_MH_STEP_M: f64 = 0.003;
 /// Full-mode MH's step per rotation-tangent axis (rad).
 pub const FULL_MH_STEP_RAD: f64 = 0.05;
 
+/// The local kernels' scale per coordinate: 3 mm per translation axis, 0.1 rad per angle.
+fn local_scale(coords: Coordinates) -> Vec<f64> {
+    match coords {
+        Coordinates::Planar => vec![0.003, 0.003, 0.1],
+        Coordinates::Lying => vec![0.003, 0.003, 0.1, 0.1],
+        Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
+    }
+}
+
 /// The kernel of a sampler with its default scales: planar (m, m, rad), lying (m, m, rad,
 /// rad), full (m x3, rad x3). Planar MH is the write-up's; lying MH moves translation, yaw or
 /// roll with probability 1/3 each, roll with the write-up's yaw step. Full-mode MH moves
 /// translation or rotation with probability 1/2 each, by [`FULL_MH_STEP_M`] and
 /// [`FULL_MH_STEP_RAD`] per axis.
 pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> Box<dyn Kernel> {
-    let scale = match coords {
-        Coordinates::Planar => vec![0.003, 0.003, 0.1],
-        Coordinates::Lying => vec![0.003, 0.003, 0.1, 0.1],
-        Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
-    };
+    let scale = local_scale(coords);
     match (kind, coords) {
         (SamplerKind::Mh, Coordinates::Planar) => Box::new(Mh::write_up()),
         (SamplerKind::Mh, Coordinates::Lying) => {
@@ -161,6 +174,9 @@ pub struct RefineSettings {
     pub leapfrog: usize,
     /// Probability of a half-turn yaw jump per iteration (lying mode).
     pub jump: f64,
+    /// Probability per iteration of a data-driven proposal drawn around the start search's
+    /// modes (see [`proposal_mixture`]; default [`DEFAULT_PROPOSALS`]).
+    pub proposals: f64,
     /// Which pose coordinates the chains move (default [`Coordinates::Lying`]).
     pub coordinates: Coordinates,
 }
@@ -185,6 +201,7 @@ impl Default for RefineSettings {
             tau: default_tau(Coordinates::Lying),
             leapfrog: 4,
             jump: DEFAULT_JUMP,
+            proposals: DEFAULT_PROPOSALS,
             coordinates: Coordinates::Lying,
         }
     }
@@ -211,6 +228,12 @@ impl RefineSettings {
                 "{} chains and {} leapfrog steps: at most {MAX_CHAINS} chains and \
                  {MAX_LEAPFROG} leapfrog steps",
                 self.chains, self.leapfrog
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.proposals) {
+            return Err(Error::Settings(format!(
+                "the data-driven proposal probability must be in [0, 1], got {}",
+                self.proposals
             )));
         }
         if !(0.0..=1.0).contains(&self.jump) {
@@ -265,12 +288,38 @@ pub struct Refined {
     pub trace: Vec<TracePoint>,
 }
 
+/// The data-driven proposal of a chain on `target`: an equal-weight mixture of Gaussians at the
+/// coordinates of each pose of `modes` (the start search's best distinct candidates), with
+/// 1.5 times the local kernels' scales (see [`base_kernel`]); yaw and roll wrap. `None` without
+/// modes.
+pub fn proposal_mixture(target: &PoseTarget, modes: &[Pose]) -> Result<Option<GaussianMixture>> {
+    if modes.is_empty() {
+        return Ok(None);
+    }
+    let coords = target.coordinates_kind();
+    let stds: Vec<f64> = local_scale(coords).iter().map(|v| 1.5 * v).collect();
+    let tau = std::f64::consts::TAU;
+    let periods = match coords {
+        Coordinates::Lying => vec![None, None, Some(tau), Some(tau)],
+        Coordinates::Planar => vec![None, None, Some(tau)],
+        Coordinates::Full => vec![None; 6],
+    };
+    let means: Vec<Vec<f64>> = modes.iter().map(|m| target.coordinates(m)).collect();
+    let mixture = GaussianMixture::new(vec![1.0; modes.len()], means, vec![stds; modes.len()])
+        .and_then(|m| m.with_periods(periods))
+        .map_err(|e| Error::Settings(e.to_string()))?;
+    Ok(Some(mixture))
+}
+
 /// Runs the chains on `target` (which holds the observation) from `starts`: one pose per
 /// chain (scored starts), or a single pose that every chain starts from, spread evenly in yaw
-/// in lying and planar coordinates; `stop` may end the run after any iteration.
+/// in lying and planar coordinates; `stop` may end the run after any iteration. With
+/// `s.proposals` above 0 every chain's kernel is mixed with data-driven proposals around
+/// `modes` (see [`proposal_mixture`]; none when `modes` is empty).
 pub fn refine(
     target: &mut PoseTarget,
     starts: &[Pose],
+    modes: &[Pose],
     s: &RefineSettings,
     seed: u64,
     stop: &mut dyn FnMut(&[Chain]) -> bool,
@@ -284,8 +333,19 @@ pub fn refine(
         )));
     }
     let u0 = target.coordinates(&starts[0]);
+    let mixture = if s.proposals > 0.0 {
+        proposal_mixture(target, modes)?
+    } else {
+        None
+    };
     let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains)
-        .map(|_| kernel(s.sampler, s.leapfrog, s.coordinates, s.jump))
+        .map(|_| {
+            let k = kernel(s.sampler, s.leapfrog, s.coordinates, s.jump);
+            match &mixture {
+                Some(m) => Box::new(DataDriven::new(k, m.clone(), s.proposals)) as Box<dyn Kernel>,
+                None => k,
+            }
+        })
         .collect();
     let mut kernels: Vec<&mut dyn Kernel> = boxed
         .iter_mut()

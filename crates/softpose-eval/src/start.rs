@@ -61,6 +61,10 @@ pub struct SilhouetteStart {
     /// Whether the region is round enough (elongation under 1.2) to be an upright can; only ever
     /// true when scenes may hold upright cans.
     pub upright: bool,
+    /// The region's centroid in the image (pixels, x right and y down).
+    pub centroid: [f64; 2],
+    /// The region's long axis as a lying can's yaw (known up to the half turn).
+    pub lying_yaw: f64,
 }
 
 /// A pose from the silhouette: the largest 4-connected region of pixels that differ from
@@ -121,6 +125,13 @@ pub fn silhouette_start(
     };
     let elongation = (eig.eigenvalues[big] / eig.eigenvalues[small].max(1e-18)).sqrt();
     let upright = config.spawn.orientation == SpawnOrientation::Full && elongation < ROUND;
+    let centroid = region.iter().fold([0.0, 0.0], |a, &i| {
+        [a[0] + (i % w) as f64 + 0.5, a[1] + (i / w) as f64 + 0.5]
+    });
+    let centroid = centroid.map(|c| c / region.len() as f64);
+    let e = eig.eigenvectors.column(big);
+    // Lying yaw is the heading of the axis (sin yaw, -cos yaw).
+    let lying_yaw = e[0].atan2(-e[1]);
     let pose = if upright {
         let z = config.bin.floor_top + 0.5 * config.object.height;
         let (m, _) = moments(&floor_points(z)?);
@@ -129,15 +140,15 @@ pub fn silhouette_start(
             nalgebra::UnitQuaternion::identity(),
         )?
     } else {
-        let e = eig.eigenvectors.column(big);
-        // Lying yaw is the heading of the axis (sin yaw, -cos yaw).
-        Pose::lying(mean.x, mean.y, lying_z, e[0].atan2(-e[1]))?
+        Pose::lying(mean.x, mean.y, lying_z, lying_yaw)?
     };
     Ok(SilhouetteStart {
         pose,
         pixels: region.len(),
         elongation,
         upright,
+        centroid,
+        lying_yaw,
     })
 }
 

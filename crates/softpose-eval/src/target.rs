@@ -197,6 +197,11 @@ impl PoseTarget {
         self.physics.config().resting_height() + self.physics.config().spawn.drop_height
     }
 
+    /// Which coordinates the chains move.
+    pub fn coordinates_kind(&self) -> Coordinates {
+        self.coords
+    }
+
     /// Coordinates of a pose (lying: its x, y, yaw and roll; planar: x, y and yaw).
     pub fn coordinates(&self, p: &Pose) -> Vec<f64> {
         let t = p.translation();

@@ -103,6 +103,9 @@ pub struct Trial {
     pub chain_observation: RgbaImage,
     /// What the start search found (scored starts only).
     pub search: Option<crate::candidates::Found>,
+    /// The search's best distinct candidates (up to `refine::PROPOSAL_MODES`; none without a
+    /// search): the data-driven proposals' modes.
+    pub modes: Vec<Pose>,
 }
 
 /// Everything one trial needs (see the module docs), built once and reused over trials and
@@ -173,7 +176,9 @@ impl Workbench {
         if init == InitMode::Scored {
             let found = self.search(&observed, chains)?;
             let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
+            let modes = found.modes(crate::refine::PROPOSAL_MODES);
             return Ok(Trial {
+                modes,
                 index,
                 truth: scene.settled.pose,
                 start: starts[0],
@@ -199,6 +204,7 @@ impl Workbench {
             start,
             starts: vec![start],
             search: None,
+            modes: vec![],
         })
     }
 
@@ -224,7 +230,7 @@ impl Workbench {
             &matched,
             Some(&self.background),
             &camera,
-            self.physics.config(),
+            &self.physics,
             Some(&self.estimator),
             &settings,
         );
@@ -265,11 +271,13 @@ impl Workbench {
         Ok(self.physics.settle(&raw).map(|s| s.pose).unwrap_or(raw))
     }
 
-    /// Refines from `starts` (one, or one per chain) against `observed` with the soft likelihood.
+    /// Refines from `starts` (one, or one per chain) against `observed` with the soft likelihood;
+    /// `modes` feed the data-driven proposals when `s.proposals` is above 0.
     pub fn refine(
         &mut self,
         observed: &RgbaImage,
         starts: &[Pose],
+        modes: &[Pose],
         s: &RefineSettings,
         seed: u64,
         stop: &mut dyn FnMut(&[Chain]) -> bool,
@@ -289,7 +297,7 @@ impl Workbench {
             s.coordinates,
             starts[0],
         )?;
-        let out = refine(&mut target, starts, s, seed, stop);
+        let out = refine(&mut target, starts, modes, s, seed, stop);
         if let Likelihood::Soft(r) = target.into_likelihood() {
             self.soft = Some(r);
         }

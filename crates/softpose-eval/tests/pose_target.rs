@@ -186,3 +186,72 @@ fn lying_roll_gradient_matches_a_central_difference() {
         "the roll barely changed the loss on most scenes"
     );
 }
+
+/// Started at the can's other end (the half-turn twin), small local MALA steps do not reach the
+/// truth's end in 40 steps; mixed
+/// with data-driven proposals around two modes (the twin and the truth moved 3 mm) the same
+/// chain reaches the truth's end, at equal renders (a proposal costs one evaluation, as a MALA
+/// step does). `refine` with `proposals` above 0 runs that kernel.
+#[test]
+fn data_driven_proposals_move_chains_to_the_better_mode() {
+    use softpose_eval::refine::{RefineSettings, SamplerKind, proposal_mixture, refine};
+    use softpose_sampler::DataDriven;
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let cfg = SceneConfig::default();
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let truth = physics.generate(11, 0).unwrap().settled.pose;
+    let observed = hard.render(Some(&truth)).unwrap();
+    let t = truth.translation();
+    let lying = |dx: f64, yaw: f64, roll: f64| {
+        softpose_core::Pose::lying_rolled(t.x + dx, t.y, t.z, yaw, roll).unwrap()
+    };
+    let twin = lying(0.0, truth.yaw() + std::f64::consts::PI, -truth.roll());
+    let near = lying(0.003, truth.yaw(), truth.roll());
+    let target = || {
+        let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &bg).unwrap();
+        soft.set_observation(&observed).unwrap();
+        PoseTarget::new(physics.clone(), soft, 0.03, Coordinates::Lying, twin).unwrap()
+    };
+    // +1: the truth's end; -1: the other.
+    let end = |p: &softpose_core::Pose| p.axis().dot(&truth.axis());
+    let mut with_end = vec![];
+    for proposals in [0.0, 0.3] {
+        let mut tg = target();
+        let q = proposal_mixture(&tg, &[twin, near]).unwrap().unwrap();
+        let local = Box::new(Mala::new(vec![0.003, 0.003, 0.1, 0.1], 0.3));
+        let mut k = DataDriven::new(local, q, proposals);
+        let mut r = rng::seeded(4, 0);
+        let u0 = tg.coordinates(&twin);
+        let chain = run(&mut k, &mut tg, u0, 0, 40, &mut r).unwrap();
+        let best = tg.settled(&chain.best().unwrap().x).unwrap();
+        eprintln!(
+            "proposals {proposals}: the best state's end {:.3}",
+            end(&best)
+        );
+        with_end.push(end(&best));
+    }
+    assert!(with_end[0] < 0.5, "without proposals: {}", with_end[0]);
+    assert!(with_end[1] > 0.95, "with proposals: {}", with_end[1]);
+    let s = RefineSettings {
+        sampler: SamplerKind::Mala,
+        warmup: 10,
+        steps: 40,
+        proposals: 0.3,
+        ..RefineSettings::default()
+    };
+    let r = refine(
+        &mut target(),
+        &[twin, twin],
+        &[twin, near],
+        &s,
+        4,
+        &mut |_| false,
+    )
+    .unwrap();
+    assert_eq!(r.chains[0].kernel, "mala+data");
+    assert!(end(&r.answer) > 0.95);
+    assert!(r.answer.rotation().angle_to(&truth.rotation()) < 0.5);
+}

@@ -492,8 +492,8 @@ fn culling_changes_only_the_rim(mesh: &Mesh, cfg: &SceneConfig) {
             "{}: alpha {alpha_all:.1} -> {alpha_culled:.1}, mean abs difference {diff:.2e}",
             mesh.name
         );
-        assert!(alpha_culled > 0.9 * alpha_all, "pose {p}");
-        assert!(diff < 0.01, "pose {p}: {diff}");
+        assert!(alpha_culled > 0.97 * alpha_all, "pose {p}");
+        assert!(diff < 1e-3, "pose {p}: {diff}");
         // The reference applies the same rule.
         let r = reference::render(soft.model(), p);
         assert!(
@@ -514,7 +514,7 @@ fn culling_changes_only_the_rim(mesh: &Mesh, cfg: &SceneConfig) {
         let (_, near_diff) = alpha_and_diff(c, a);
         let (_, far_diff) = alpha_and_diff(&far, a);
         eprintln!("far side only: mean abs difference {far_diff:.2e}");
-        assert!(far_diff > 3.0 * near_diff, "{far_diff} vs {near_diff}");
+        assert!(far_diff > 5.0 * near_diff, "{far_diff} vs {near_diff}");
     }
 }
 

@@ -13,12 +13,20 @@ use crate::kernels::{Kernel, Pending, State, Step};
 
 /// A mixture of axis-aligned Gaussians: component k has weight `weights[k]` (normalised on
 /// construction), mean `means[k]` and per-coordinate standard deviations `stds[k]`.
+///
+/// A coordinate may be periodic (an angle): its Gaussians are then wrapped onto one period, so
+/// the density is periodic too, and draws are placed at the copy nearest the chain's state.
 #[derive(Clone, Debug)]
 pub struct GaussianMixture {
     weights: Vec<f64>,
     means: Vec<Vec<f64>>,
     stds: Vec<Vec<f64>>,
+    periods: Vec<Option<f64>>,
 }
+
+/// Copies of a wrapped Gaussian summed on each side: with standard deviations up to a quarter of
+/// the period the next copy weighs under 1e-30.
+const WRAPS: i32 = 3;
 
 /// Why a mixture cannot be built.
 #[derive(Debug, thiserror::Error)]
@@ -75,9 +83,38 @@ impl GaussianMixture {
         }
         Ok(GaussianMixture {
             weights: weights.iter().map(|w| w / total).collect(),
+            periods: vec![None; dim],
             means,
             stds,
         })
+    }
+
+    /// The same mixture with coordinate `i` periodic of period `periods[i]` where given (2 pi for
+    /// an angle). Errors: a length other than the dimension, a period that is not positive and
+    /// finite, or a standard deviation over a quarter of its period.
+    pub fn with_periods(mut self, periods: Vec<Option<f64>>) -> Result<Self, MixtureError> {
+        if periods.len() != self.dim() {
+            return Err(MixtureError(format!(
+                "{} periods for {} coordinates",
+                periods.len(),
+                self.dim()
+            )));
+        }
+        for (i, p) in periods.iter().enumerate() {
+            let Some(p) = p else { continue };
+            if !(p.is_finite() && *p > 0.0) {
+                return Err(MixtureError(format!(
+                    "period {p} must be a positive number"
+                )));
+            }
+            if self.stds.iter().any(|s| s[i] > 0.25 * p) {
+                return Err(MixtureError(format!(
+                    "coordinate {i}: a standard deviation over a quarter of its period {p}"
+                )));
+            }
+        }
+        self.periods = periods;
+        Ok(self)
     }
 
     /// Number of coordinates.
@@ -105,6 +142,18 @@ impl GaussianMixture {
         &self.means
     }
 
+    /// One draw (a component by weight, then its Gaussian), its periodic coordinates moved by
+    /// whole periods to the copy nearest `near`.
+    pub fn sample_near(&self, near: &[f64], rng: &mut Rng) -> Vec<f64> {
+        let mut x = self.sample(rng);
+        for ((xi, p), ni) in x.iter_mut().zip(&self.periods).zip(near) {
+            if let Some(p) = p {
+                *xi += p * ((ni - *xi) / p).round();
+            }
+        }
+        x
+    }
+
     /// One draw: a component by weight, then its Gaussian.
     pub fn sample(&self, rng: &mut Rng) -> Vec<f64> {
         let mut u = rng.random::<f64>();
@@ -126,9 +175,9 @@ impl GaussianMixture {
             .collect()
     }
 
-    /// The normalised log density at `x` (log-sum-exp over the components).
+    /// The normalised log density at `x` (log-sum-exp over the components; per period for the
+    /// periodic coordinates).
     pub fn log_density(&self, x: &[f64]) -> f64 {
-        let half_log_tau = 0.5 * std::f64::consts::TAU.ln();
         let terms: Vec<f64> = self
             .weights
             .iter()
@@ -136,20 +185,34 @@ impl GaussianMixture {
             .filter(|(w, _)| **w > 0.0)
             .map(|(w, (m, s))| {
                 w.ln()
-                    + x.iter()
-                        .zip(m.iter().zip(s))
-                        .map(|(xi, (mi, si))| {
-                            let z = (xi - mi) / si;
-                            -0.5 * z * z - si.ln() - half_log_tau
-                        })
+                    + (0..x.len())
+                        .map(|i| log_normal_1d(x[i] - m[i], s[i], self.periods[i]))
                         .sum::<f64>()
             })
             .collect();
-        let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if !top.is_finite() {
-            return top;
+        log_sum_exp(&terms)
+    }
+}
+
+fn log_sum_exp(terms: &[f64]) -> f64 {
+    let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !top.is_finite() {
+        return top;
+    }
+    top + terms.iter().map(|t| (t - top).exp()).sum::<f64>().ln()
+}
+
+/// log N(d; 0, s), wrapped onto `period` when given.
+fn log_normal_1d(d: f64, s: f64, period: Option<f64>) -> f64 {
+    let c = -s.ln() - 0.5 * std::f64::consts::TAU.ln();
+    let at = |d: f64| -0.5 * (d / s).powi(2) + c;
+    match period {
+        None => at(d),
+        Some(p) => {
+            let d = d - p * (d / p).round();
+            let copies: Vec<f64> = (-WRAPS..=WRAPS).map(|k| at(d + k as f64 * p)).collect();
+            log_sum_exp(&copies)
         }
-        top + terms.iter().map(|t| (t - top).exp()).sum::<f64>().ln()
     }
 }
 
@@ -208,7 +271,7 @@ impl Kernel for DataDriven {
         if !self.proposing {
             return self.inner.begin(s, rng);
         }
-        Pending::at(self.proposal.sample(rng))
+        Pending::at(self.proposal.sample_near(&s.x, rng))
     }
     fn advance(
         &mut self,
@@ -287,6 +350,34 @@ mod tests {
         let n = 40_000;
         let mean: f64 = (0..n).map(|_| m.sample(&mut r)[0]).sum::<f64>() / n as f64;
         assert!((mean - 0.25).abs() < 0.03, "{mean}");
+    }
+
+    #[test]
+    fn wrapped_density_integrates_to_one_over_a_period_and_draws_land_near_the_state() {
+        let tau = std::f64::consts::TAU;
+        let m = GaussianMixture::new(
+            vec![1.0, 1.0],
+            vec![vec![3.0], vec![-1.0]],
+            vec![vec![0.8], vec![0.3]],
+        )
+        .unwrap()
+        .with_periods(vec![Some(tau)])
+        .unwrap();
+        let h = 1e-4;
+        let n = (tau / h) as usize;
+        let total: f64 = (0..n)
+            .map(|i| m.log_density(&[10.0 + (i as f64 + 0.5) * h]).exp() * h)
+            .sum();
+        assert!((total - 1.0).abs() < 1e-3, "{total}");
+        // Periodic: equal a period apart.
+        assert!((m.log_density(&[0.4]) - m.log_density(&[0.4 + 3.0 * tau])).abs() < 1e-9);
+        let mut r = softpose_core::rng::seeded(6, 0);
+        for _ in 0..100 {
+            let x = m.sample_near(&[20.0], &mut r)[0];
+            assert!((x - 20.0).abs() <= 0.5 * tau + 1e-9, "{x}");
+        }
+        let too_wide = GaussianMixture::new(vec![1.0], vec![vec![0.0]], vec![vec![2.0]]).unwrap();
+        assert!(too_wide.with_periods(vec![Some(tau)]).is_err());
     }
 
     #[test]

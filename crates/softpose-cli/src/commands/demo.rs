@@ -49,6 +49,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         network,
         start,
         starts,
+        modes,
         chain_observation,
         ..
     } = bench.trial(a.trial.seed, 0, init, a.trial.chains)?;
@@ -59,6 +60,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let r = bench.refine(
         &chain_observation,
         &starts,
+        &modes,
         &settings,
         a.trial.seed,
         &mut |_| false,

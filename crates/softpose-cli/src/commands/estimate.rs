@@ -213,7 +213,7 @@ pub fn candidates_for(
                 &matched,
                 Some(background),
                 &camera,
-                &ctx.config,
+                &ctx.physics,
                 estimator.as_ref(),
                 settings,
             );
@@ -274,8 +274,9 @@ pub fn print_search(found: &Found) {
     );
     let t = &found.timings;
     eprintln!(
-        "  (exposure {:.3} s, settling {:.3} s, scoring {:.3} s, lights {:.3} s, rescoring {:.3} s)",
-        t.exposure, t.settle, t.score, t.light, t.rescore
+        "  (exposure {:.3} s, settling {:.3} s, scoring {:.3} s, lights {:.3} s, pool {:.3} s, \
+         profile {:.3} s, rescoring {:.3} s)",
+        t.exposure, t.settle, t.score, t.light, t.pool, t.profile, t.rescore
     );
     for (c, s) in found.starts.iter().enumerate().skip(1) {
         eprintln!(

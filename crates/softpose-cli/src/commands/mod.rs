@@ -57,6 +57,12 @@ pub struct TrialArgs {
     /// sampler; 0, the default, gives the plain kernels).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
     pub jump: f64,
+    /// Probability per iteration of a data-driven proposal: a draw from a mixture of Gaussians
+    /// around the start search's best distinct candidates (up to 8), accepted with the
+    /// proposal's density at both ends so the chains keep the same target; 0, the default, gives
+    /// the plain kernels. Needs scored starts.
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_PROPOSALS)]
+    pub proposals: f64,
     /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_CHAINS)]
     pub chains: usize,
@@ -98,11 +104,13 @@ impl TrialArgs {
             tau: self.tau(),
             leapfrog: self.leapfrog,
             jump: self.jump,
+            proposals: self.proposals,
             coordinates: self.coordinates(),
         };
         use anyhow::Context as _;
-        s.validate()
-            .context("check --steps, --warmup, --chains, --leapfrog, --tau and --jump")?;
+        s.validate().context(
+            "check --steps, --warmup, --chains, --leapfrog, --tau, --jump and --proposals",
+        )?;
         Ok(s)
     }
 }

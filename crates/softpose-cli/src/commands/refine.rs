@@ -54,6 +54,12 @@ pub struct Args {
     /// sampler; 0 gives the plain kernels, the write-up's MH among them).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
     pub jump: f64,
+    /// Probability per iteration of a data-driven proposal: a draw from a mixture of Gaussians
+    /// around the start search's best distinct candidates (up to 8), accepted with the
+    /// proposal's density at both ends so the chains keep the same target; 0, the default, gives
+    /// the plain kernels. Needs scored starts.
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_PROPOSALS)]
+    pub proposals: f64,
     /// Steps of a final stage at the camera's full size (soft renders at the camera's
     /// resolution, up to 320x240; at most --steps, plus a third as many warm-up steps), every
     /// chain started at the answer of the first stage; 0 skips it. The first stage's half-size likelihood places a foreign image's can to about
@@ -144,11 +150,12 @@ fn settings(a: &Args) -> anyhow::Result<softpose_eval::RefineSettings> {
             .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates)),
         leapfrog: a.leapfrog,
         jump: a.jump,
+        proposals: a.proposals,
         coordinates: a.coordinates,
     };
     settings
         .validate()
-        .context("check --steps, --warmup, --chains, --leapfrog, --tau and --jump")?;
+        .context("check --steps, --warmup, --chains, --leapfrog, --tau, --jump and --proposals")?;
     if !(0.0..1.0).contains(&a.min_explained) {
         anyhow::bail!(
             "--min-explained must be a share in [0, 1), got {}",
@@ -212,6 +219,7 @@ fn polish(
         let fine_run = softpose_eval::refine::refine(
             &mut fine_target,
             &starts,
+            &[],
             &polish,
             a.seed ^ 0x504f,
             &mut |_| false,
@@ -413,8 +421,15 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
 
     // All chains advance together: each round's proposals are settled, then rendered in one
     // batch; in lying mode they start spread evenly in yaw.
-    let mut refined =
-        softpose_eval::refine::refine(&mut target, &starts, &settings, a.seed, &mut |_| false)?;
+    let modes = found.modes(softpose_eval::refine::PROPOSAL_MODES);
+    let mut refined = softpose_eval::refine::refine(
+        &mut target,
+        &starts,
+        &modes,
+        &settings,
+        a.seed,
+        &mut |_| false,
+    )?;
     let detection = polish(a, &ctx, &settings, &found, &background, &mut refined)?;
     let (answer, chains) = (refined.answer, &refined.chains);
     let detection = match detection {

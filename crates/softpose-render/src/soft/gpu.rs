@@ -743,7 +743,11 @@ mod tests {
     fn shared_constants_agree() {
         let src = shaders::SOFT_RASTER;
         assert_eq!(check::constant("soft_raster", src, "TILE"), TILE as f64);
-        use crate::soft::reference::{MIN_ALTITUDE, MIN_EDGE2};
+        use crate::soft::reference::{CULL_COS, MIN_ALTITUDE, MIN_EDGE2};
+        assert_eq!(
+            check::constant("soft_triangles", shaders::SOFT_TRIANGLES, "CULL_COS") as f32,
+            CULL_COS as f32
+        );
         assert_eq!(
             check::constant("soft_raster", src, "MIN_EDGE2") as f32,
             MIN_EDGE2 as f32

@@ -76,10 +76,10 @@ pub struct SoftModel {
     pub cutoff_d2: f64,
     /// The light renders use unless given one per pose (its direction unit).
     pub light: Light,
-    /// Skip triangles that face away from the camera (default false). For a closed mesh the
-    /// front faces alone cover the silhouette, so the image changes only at its rim; each pose
-    /// then blends about half the triangles. For scoring many candidates, not for the chains'
-    /// target (which keeps every triangle).
+    /// Skip triangles that clearly face away from the camera (default false; those seen nearly
+    /// edge-on, which make the silhouette's rim, stay). For a closed mesh the front faces hide
+    /// them, so the image barely changes while each pose blends about half the triangles. For
+    /// scoring many candidates, not for the chains' target (which keeps every triangle).
     pub cull_back_faces: bool,
     /// Object-frame vertices, unit normals, texture coordinates and triangles.
     pub positions: Vec<[f32; 3]>,

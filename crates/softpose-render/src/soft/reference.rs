@@ -15,6 +15,8 @@ struct Vert<R> {
     zn: R,
     shade: R,
     valid: bool,
+    /// Camera-frame position (values only): for back-face culling.
+    cam: [f64; 3],
 }
 
 type V3<R> = [R; 3];
@@ -61,6 +63,7 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
                 zn: (c(m.far) - pc[2]) / c(m.far - m.near),
                 shade: c(m.light.ambient) + c(m.light.directional) * lit,
                 valid: pc[2].val() > m.near,
+                cam: pc.map(|v| v.val()),
             }
         })
         .collect()
@@ -173,6 +176,24 @@ fn bilinear<R: Real>(tex: &RgbaImage, u: R, v: R) -> V3<R> {
 }
 
 /// Colour (rgb in [0, 1]) and silhouette A of pixel (i, j).
+/// A back face (wound clockwise on screen) is culled when the cosine between its normal and the
+/// line of sight to it exceeds this: it clearly faces away (`shaders/soft_triangles.wgsl` uses
+/// the same rule); those seen nearly edge-on make the silhouette's rim and stay.
+pub const CULL_COS: f64 = 0.2;
+
+/// Whether the triangle of vertices `vs` is a back face [`CULL_COS`] culls.
+fn culled<R: Real>(vs: [&Vert<R>; 3]) -> bool {
+    let (us, ws) = (vs.map(|v| v.u.val()), vs.map(|v| v.v.val()));
+    let area2 = (us[1] - us[0]) * (ws[2] - ws[0]) - (ws[1] - ws[0]) * (us[2] - us[0]);
+    if area2 <= 0.0 {
+        return false;
+    }
+    let p = vs.map(|v| Vector3::from(v.cam));
+    let n = (p[1] - p[0]).cross(&(p[2] - p[0]));
+    let mid = p[0] + p[1] + p[2];
+    n.dot(&mid).abs() > CULL_COS * n.norm() * mid.norm()
+}
+
 fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R) {
     let c = |x: f64| R::cst(x);
     let (px, py) = (i as f64 + 0.5, j as f64 + 0.5);
@@ -190,9 +211,7 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
         // Farther than the cut-off from the triangle's box: the test below would skip it too.
         let us = vs.map(|v| v.u.val());
         let ws = vs.map(|v| v.v.val());
-        if m.cull_back_faces
-            && (us[1] - us[0]) * (ws[2] - ws[0]) - (ws[1] - ws[0]) * (us[2] - us[0]) > 0.0
-        {
+        if m.cull_back_faces && culled(vs) {
             continue;
         }
         if px < us.iter().fold(f64::INFINITY, |a, &b| a.min(b)) - cut

@@ -1,0 +1,268 @@
+//! The global start of full coordinates: every way the can rests in the bin (on its side at any
+//! yaw and roll, upright on either end, leaning on a wall), each placed from the silhouette, so
+//! no start needs to be known. The can's collision shape is a cylinder, unchanged by a turn
+//! about its own axis or by swapping its ends, so physics settles one pose per rest state and
+//! every roll and end of it rests the same way: they are scored already settled.
+
+use nalgebra::{Unit, UnitQuaternion, Vector3};
+use softpose_core::{Camera, Pose};
+use softpose_physics::Physics;
+use softpose_physics::scene::RestKind;
+
+use crate::candidates::{Candidate, Source, around};
+use crate::start::SilhouetteStart;
+
+/// Tilts from the vertical a leaning can is placed at (radians), the least and the most: a
+/// steeper can stands, a flatter one lies.
+const LEAN_RANGE: [f64; 2] = [0.17, 0.98];
+/// How much farther than the farthest leaning centre the silhouette may be from a wall (m) for
+/// that wall to get leaning candidates.
+const LEAN_REACH_SLACK: f64 = 0.025;
+/// Tilts tried after the first, this much steeper each (radians).
+const LEAN_STEP: f64 = 0.1;
+
+/// Candidates for every rest state from the silhouette `sil` (seen by `camera`): on its side along
+/// the silhouette's axis, upright on both ends, and leaning on each wall within reach, each at
+/// both ends and `rolls` turns about its axis (about the vertical when upright). Upright and
+/// leaning candidates come settled; `notes` says why a rest state gave none.
+pub fn rest_candidates(
+    sil: &SilhouetteStart,
+    camera: &Camera,
+    physics: &Physics,
+    rolls: usize,
+    notes: &mut Vec<String>,
+) -> Vec<Candidate> {
+    let cfg = physics.config();
+    let (r, h) = (cfg.object.radius, cfg.object.height);
+    let at = |z: f64| camera.ray_at_height(sil.centroid[0], sil.centroid[1], z);
+    let mut out = vec![];
+    // On its side: the silhouette's axis (its lying estimate when it is elongated).
+    let side = if sil.upright {
+        at(cfg.resting_height())
+            .and_then(|p| Pose::lying(p.x, p.y, cfg.resting_height(), sil.lying_yaw).ok())
+    } else {
+        Some(sil.pose)
+    };
+    if let Some(base) = side {
+        out.extend(around(&base, Source::Silhouette, rolls, cfg));
+    }
+    // Upright: one settle, then both ends and every turn about the vertical.
+    let z_up = cfg.bin.floor_top + 0.5 * h;
+    match at(z_up)
+        .map(|p| Pose::from_parts(Vector3::new(p.x, p.y, z_up), UnitQuaternion::identity()))
+    {
+        Some(Ok(stand)) => match physics.settle(&stand) {
+            Ok(s) if RestKind::of(&s.pose) == RestKind::UprightTopUp => {
+                out.extend(spun(&s.pose, Vector3::z_axis(), rolls));
+            }
+            Ok(s) => notes.push(format!(
+                "upright: a can stood at the silhouette came to rest {:?}",
+                RestKind::of(&s.pose)
+            )),
+            Err(e) => notes.push(format!("upright: {e}")),
+        },
+        _ => notes.push("upright: the silhouette's ray does not meet the can's height".into()),
+    }
+    // Leaning on each wall within reach.
+    let z_lean = cfg.bin.floor_top + 0.5 * h * 0.5f64.cos() + r * 0.5f64.sin();
+    let Some(p) = at(z_lean) else {
+        return out;
+    };
+    let reach = |phi: f64| 0.5 * h * phi.sin() + r * phi.cos();
+    let walls = [
+        (Vector3::x(), cfg.bin.inner_half_x - p.x),
+        (-Vector3::x(), cfg.bin.inner_half_x + p.x),
+        (Vector3::y(), cfg.bin.inner_half_y - p.y),
+        (-Vector3::y(), cfg.bin.inner_half_y + p.y),
+    ];
+    for (n, d) in walls {
+        if d > reach(LEAN_RANGE[1]) + LEAN_REACH_SLACK {
+            continue;
+        }
+        // The tilt that puts the centre where the silhouette is, else steeper ones: physics
+        // says which lean is stable (a can too upright stands up).
+        let first = lean_for(d, &reach);
+        let mut why = String::new();
+        let mut phi = first;
+        let leaning = loop {
+            match lean_on(
+                n,
+                phi,
+                Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
+                physics,
+            ) {
+                Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
+                Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
+                Err(e) => why = e.to_string(),
+            }
+            phi += LEAN_STEP;
+            if phi > LEAN_RANGE[1] {
+                break None;
+            }
+        };
+        match leaning {
+            Some(s) => out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls)),
+            None => notes.push(format!(
+                "leaning: a can leant on the wall towards [{:.0}, {:.0}] at tilts from {first:.2} \
+                 rad {why}",
+                n.x, n.y
+            )),
+        }
+    }
+    out
+}
+
+/// The can leaning at tilt `phi` towards the wall of outward normal `n`, its centre at `xy`
+/// (horizontally) and its lower rim just above the floor, settled.
+fn lean_on(
+    n: Vector3<f64>,
+    phi: f64,
+    xy: Vector3<f64>,
+    physics: &Physics,
+) -> softpose_core::Result<Pose> {
+    let cfg = physics.config();
+    let (r, h) = (cfg.object.radius, cfg.object.height);
+    let axis = Unit::new_normalize(phi.cos() * Vector3::z() + phi.sin() * n);
+    let q = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
+        .unwrap_or_else(UnitQuaternion::identity);
+    let z = cfg.bin.floor_top + 0.5 * h * phi.cos() + r * phi.sin() + 0.002;
+    let start = Pose::from_parts(Vector3::new(xy.x, xy.y, z), q)?;
+    Ok(physics.settle(&start)?.pose)
+}
+
+/// The tilt in [`LEAN_RANGE`] at which a leaning can's centre lies `d` from the wall (`reach`
+/// gives that distance for a tilt, increasing over the range); the nearer end when out of it.
+fn lean_for(d: f64, reach: &dyn Fn(f64) -> f64) -> f64 {
+    let (mut lo, mut hi) = (LEAN_RANGE[0], LEAN_RANGE[1]);
+    if d <= reach(lo) {
+        return lo;
+    }
+    if d >= reach(hi) {
+        return hi;
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if reach(mid) < d {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// `settled` at both ends and `rolls` turns about `axis` (through its centre), already settled:
+/// the cylinder occupies the same space in each.
+fn spun(settled: &Pose, axis: Unit<Vector3<f64>>, rolls: usize) -> Vec<Candidate> {
+    let t = settled.translation();
+    // Any horizontal line across the axis swaps the ends in place.
+    let across = Unit::try_new(axis.cross(&Vector3::z()), 1e-9).unwrap_or(Vector3::x_axis());
+    let mut out = vec![];
+    for flipped in [false, true] {
+        let end = if flipped {
+            UnitQuaternion::from_axis_angle(&across, std::f64::consts::PI)
+        } else {
+            UnitQuaternion::identity()
+        };
+        for k in 0..rolls {
+            let roll = std::f64::consts::TAU * k as f64 / rolls as f64;
+            let q = UnitQuaternion::from_axis_angle(&axis, roll) * end * settled.rotation();
+            if let Ok(pose) = Pose::from_parts(t, q) {
+                out.push(Candidate {
+                    source: Source::Silhouette,
+                    flipped,
+                    roll,
+                    pose,
+                    settled: Some(pose),
+                    mean_l1: f64::INFINITY,
+                });
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softpose_core::SceneConfig;
+    use softpose_core::config::SpawnOrientation;
+
+    fn full_physics() -> Physics {
+        let mut cfg = SceneConfig::default();
+        cfg.spawn.orientation = SpawnOrientation::Full;
+        Physics::new(&cfg).unwrap()
+    }
+
+    /// A silhouette whose centroid is the image of `p` (its region's other fields made up).
+    fn silhouette_at(
+        camera: &Camera,
+        p: Vector3<f64>,
+        yaw: f64,
+        cfg: &SceneConfig,
+    ) -> SilhouetteStart {
+        let (u, v, _) = camera.project(&nalgebra::Point3::from(p)).unwrap();
+        SilhouetteStart {
+            pose: Pose::lying(p.x, p.y, cfg.resting_height(), yaw).unwrap(),
+            pixels: 500,
+            elongation: 1.5,
+            upright: false,
+            centroid: [u, v],
+            lying_yaw: yaw,
+        }
+    }
+
+    #[test]
+    fn every_rest_state_gets_candidates_that_stay_at_rest() {
+        let ph = full_physics();
+        let cfg = ph.config().clone();
+        let camera = cfg.camera().unwrap();
+        // Near the +x wall: side, upright and leaning candidates; 12 rolls x 2 ends each.
+        let near_wall = Vector3::new(cfg.bin.inner_half_x - 0.05, 0.03, 0.07);
+        let sil = silhouette_at(&camera, near_wall, 1.0, &cfg);
+        let mut notes = vec![];
+        let c = rest_candidates(&sil, &camera, &ph, 12, &mut notes);
+        let kinds = |c: &[Candidate], k: RestKind| {
+            c.iter()
+                .filter(|c| RestKind::of(&c.settled.unwrap_or(c.pose)) == k)
+                .count()
+        };
+        eprintln!("notes: {notes:?}");
+        assert_eq!(kinds(&c, RestKind::Side), 24);
+        assert_eq!(kinds(&c, RestKind::UprightTopUp), 12);
+        assert_eq!(kinds(&c, RestKind::UprightTopDown), 12);
+        assert_eq!(kinds(&c, RestKind::Leaning), 24, "{notes:?}");
+        // The leaning ones touch the +x wall, and physics keeps each of them where it is.
+        for cand in c
+            .iter()
+            .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
+        {
+            assert!(cand.pose.axis().x.abs() > 0.1);
+            let s = ph.settle(&cand.pose).unwrap().pose;
+            assert!((s.translation() - cand.pose.translation()).norm() < 0.005);
+            assert!(s.axis().dot(&cand.pose.axis()) > 0.99);
+        }
+        // Every pair of upright or leaning candidates is a different rotation.
+        let spun: Vec<&Candidate> = c.iter().filter(|c| c.settled.is_some()).collect();
+        for i in 0..spun.len() {
+            for j in 0..i {
+                let a = spun[i].pose.rotation().angle_to(&spun[j].pose.rotation());
+                assert!(a > 0.4, "{i} {j}: {a}");
+            }
+        }
+        // In the middle of the bin no wall is within reach.
+        let sil = silhouette_at(&camera, Vector3::new(0.0, 0.0, 0.07), 1.0, &cfg);
+        let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
+        assert_eq!(kinds(&c, RestKind::Leaning), 0);
+        assert_eq!(c.len(), 48);
+    }
+
+    #[test]
+    fn lean_solves_the_wall_distance_within_its_range() {
+        let reach = |phi: f64| 0.05 * phi.sin() + 0.034 * phi.cos();
+        let phi = lean_for(reach(0.5), &reach);
+        assert!((phi - 0.5).abs() < 1e-9);
+        assert_eq!(lean_for(0.0, &reach), LEAN_RANGE[0]);
+        assert_eq!(lean_for(1.0, &reach), LEAN_RANGE[1]);
+    }
+}

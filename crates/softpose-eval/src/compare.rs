@@ -212,7 +212,7 @@ pub fn run(
                 (&start, &truth),
                 &r,
                 &cost,
-                cfg.refine.coordinates,
+                r.coordinates,
                 &mut rows,
             );
             on_run(&run);
@@ -330,7 +330,7 @@ pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
 /// z there).
 pub fn yaw_coordinate(c: Coordinates) -> usize {
     match c {
-        Coordinates::Full => 5,
+        Coordinates::Full | Coordinates::Auto => 5,
         Coordinates::Lying | Coordinates::Planar => 2,
     }
 }

@@ -84,10 +84,11 @@ pub const DEFAULT_TAU: f64 = 0.03;
 /// (docs/RESULTS.md, "Full 6-DoF").
 pub const DEFAULT_TAU_FULL: f64 = 0.01;
 
-/// The default temperature for coordinates `c`.
+/// The default temperature for coordinates `c` (`Auto`: lying's; see
+/// [`RefineSettings::for_start`]).
 pub fn default_tau(c: Coordinates) -> f64 {
     match c {
-        Coordinates::Lying | Coordinates::Planar => DEFAULT_TAU,
+        Coordinates::Lying | Coordinates::Planar | Coordinates::Auto => DEFAULT_TAU,
         Coordinates::Full => DEFAULT_TAU_FULL,
     }
 }
@@ -123,7 +124,7 @@ fn local_scale(coords: Coordinates) -> Vec<f64> {
     match coords {
         Coordinates::Planar => vec![0.003, 0.003, 0.1],
         Coordinates::Lying => vec![0.003, 0.003, 0.1, 0.1],
-        Coordinates::Full => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
+        Coordinates::Full | Coordinates::Auto => vec![0.003, 0.003, 0.003, 0.1, 0.1, 0.1],
     }
 }
 
@@ -142,7 +143,7 @@ pub fn base_kernel(kind: SamplerKind, leapfrog: usize, coords: Coordinates) -> B
             mh.blocks.push((vec![3], yaw_step));
             Box::new(mh)
         }
-        (SamplerKind::Mh, Coordinates::Full) => Box::new(Mh {
+        (SamplerKind::Mh, Coordinates::Full | Coordinates::Auto) => Box::new(Mh {
             blocks: vec![
                 (vec![0, 1, 2], vec![FULL_MH_STEP_M; 3]),
                 (vec![3, 4, 5], vec![FULL_MH_STEP_RAD; 3]),
@@ -208,6 +209,25 @@ impl Default for RefineSettings {
 }
 
 impl RefineSettings {
+    /// The settings for chains from `start`: [`Coordinates::Auto`] resolved (see
+    /// [`Coordinates::for_start`]), and when that gives full coordinates `tau` scaled by
+    /// [`DEFAULT_TAU_FULL`] / [`DEFAULT_TAU`], the defaults' ratio (`tau` is lying's under auto).
+    pub fn for_start(&self, start: &Pose) -> RefineSettings {
+        if self.coordinates != Coordinates::Auto {
+            return self.clone();
+        }
+        let coordinates = self.coordinates.for_start(start);
+        let tau = match coordinates {
+            Coordinates::Full => self.tau * DEFAULT_TAU_FULL / DEFAULT_TAU,
+            _ => self.tau,
+        };
+        RefineSettings {
+            coordinates,
+            tau,
+            ..self.clone()
+        }
+    }
+
     /// Checks every setting is in range: at least one step, chain and leapfrog step, at most
     /// [`MAX_ITERATIONS`], [`MAX_CHAINS`] and [`MAX_LEAPFROG`], `jump` in [0, 1] and a positive
     /// finite `tau`.
@@ -279,6 +299,8 @@ pub struct Refined {
     pub start_mean_l1: f64,
     /// Every chain's warm-up and draws.
     pub chains: Vec<Chain>,
+    /// The coordinates the chains moved.
+    pub coordinates: Coordinates,
     /// What the target did over the run.
     pub stats: TargetStats,
     /// Wall time of the sampling (s).
@@ -302,7 +324,7 @@ pub fn proposal_mixture(target: &PoseTarget, modes: &[Pose]) -> Result<Option<Ga
     let periods = match coords {
         Coordinates::Lying => vec![None, None, Some(tau), Some(tau)],
         Coordinates::Planar => vec![None, None, Some(tau)],
-        Coordinates::Full => vec![None; 6],
+        Coordinates::Full | Coordinates::Auto => vec![None; 6],
     };
     let means: Vec<Vec<f64>> = modes.iter().map(|m| target.coordinates(m)).collect();
     let mixture = GaussianMixture::new(vec![1.0; modes.len()], means, vec![stds; modes.len()])
@@ -332,6 +354,8 @@ pub fn refine(
             s.chains
         )));
     }
+    // The target's coordinates and temperature rule (`s` may say `Auto`).
+    let coords = target.coordinates_kind();
     let u0 = target.coordinates(&starts[0]);
     let mixture = if s.proposals > 0.0 {
         proposal_mixture(target, modes)?
@@ -340,7 +364,7 @@ pub fn refine(
     };
     let mut boxed: Vec<Box<dyn Kernel>> = (0..s.chains)
         .map(|_| {
-            let k = kernel(s.sampler, s.leapfrog, s.coordinates, s.jump);
+            let k = kernel(s.sampler, s.leapfrog, coords, s.jump);
             match &mixture {
                 Some(m) => Box::new(DataDriven::new(k, m.clone(), s.proposals)) as Box<dyn Kernel>,
                 None => k,
@@ -359,7 +383,7 @@ pub fn refine(
                 return target.coordinates(&starts[c]);
             }
             let mut u = u0.clone();
-            if s.coordinates != Coordinates::Full {
+            if coords != Coordinates::Full {
                 u[2] += std::f64::consts::TAU * c as f64 / s.chains as f64;
             }
             u
@@ -383,7 +407,7 @@ pub fn refine(
         )));
     }
     let start_lp = softpose_sampler::Density::log_density(target, &u0);
-    let tau = s.tau;
+    let tau = target.tau();
     // Best-so-far trace over iterations, all chains together.
     let iterations = chains
         .iter()
@@ -428,8 +452,40 @@ pub fn refine(
         answer_mean_l1: -best_lp * tau,
         start_mean_l1: -start_lp * tau,
         chains,
+        coordinates: coords,
         stats: target.stats,
         seconds,
         trace,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn auto_coordinates_follow_the_start_and_scale_tau_for_full() {
+        let side = Pose::lying(0.0, 0.0, 0.049, 0.3).unwrap();
+        let upright =
+            Pose::from_parts(Vector3::new(0.0, 0.0, 0.066), UnitQuaternion::identity()).unwrap();
+        let auto = RefineSettings {
+            coordinates: Coordinates::Auto,
+            tau: DEFAULT_TAU,
+            ..RefineSettings::default()
+        };
+        let s = auto.for_start(&side);
+        assert_eq!((s.coordinates, s.tau), (Coordinates::Lying, DEFAULT_TAU));
+        let s = auto.for_start(&upright);
+        assert_eq!(s.coordinates, Coordinates::Full);
+        assert!((s.tau - DEFAULT_TAU_FULL).abs() < 1e-15);
+        // Concrete coordinates are kept as they are, whatever the start.
+        let full = RefineSettings {
+            coordinates: Coordinates::Full,
+            tau: 0.05,
+            ..RefineSettings::default()
+        };
+        let s = full.for_start(&side);
+        assert_eq!((s.coordinates, s.tau), (Coordinates::Full, 0.05));
+    }
 }

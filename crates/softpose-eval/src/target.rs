@@ -27,6 +27,28 @@ pub enum Coordinates {
     Planar,
     /// (dt, omega) about a reference pose: translation plus rotation exp(omega) R.
     Full,
+    /// Chosen per start ([`Coordinates::for_start`]): lying when the first start lies on its
+    /// side, full otherwise. A target is built with the choice, never with `Auto`.
+    Auto,
+}
+
+impl Coordinates {
+    /// `Auto` resolved for `start`: [`Coordinates::Lying`] when it lies on its side (its axis
+    /// within 10 degrees of horizontal), else [`Coordinates::Full`]; the others as they are.
+    pub fn for_start(self, start: &Pose) -> Coordinates {
+        match self {
+            Coordinates::Auto => {
+                if softpose_physics::scene::RestKind::of(start)
+                    == softpose_physics::scene::RestKind::Side
+                {
+                    Coordinates::Lying
+                } else {
+                    Coordinates::Full
+                }
+            }
+            c => c,
+        }
+    }
 }
 
 /// Counters of what the target has done.
@@ -145,6 +167,13 @@ impl PoseTarget {
                 "tau must be a positive number, got {tau}"
             )));
         }
+        if coords == Coordinates::Auto {
+            return Err(Error::Config(
+                "a pose target needs concrete coordinates: resolve Coordinates::Auto with \
+                 Coordinates::for_start first"
+                    .into(),
+            ));
+        }
         Ok(PoseTarget {
             physics,
             renderer: renderer.into(),
@@ -182,7 +211,7 @@ impl PoseTarget {
                 Pose::lying_rolled(u[0], u[1], z, u[2], u[3])
             }
             Coordinates::Planar => Pose::lying(u[0], u[1], self.drop_z(), u[2]),
-            Coordinates::Full => {
+            Coordinates::Full | Coordinates::Auto => {
                 let p = self.reference.perturbed(
                     Vector3::new(u[0], u[1], u[2]),
                     Vector3::new(u[3], u[4], u[5]),
@@ -197,9 +226,14 @@ impl PoseTarget {
         self.physics.config().resting_height() + self.physics.config().spawn.drop_height
     }
 
-    /// Which coordinates the chains move.
+    /// Which coordinates the chains move (never `Auto`).
     pub fn coordinates_kind(&self) -> Coordinates {
         self.coords
+    }
+
+    /// The likelihood temperature: log p = -meanL1 / tau.
+    pub fn tau(&self) -> f64 {
+        self.tau
     }
 
     /// Coordinates of a pose (lying: its x, y, yaw and roll; planar: x, y and yaw).
@@ -208,7 +242,7 @@ impl PoseTarget {
         match self.coords {
             Coordinates::Lying => vec![t.x, t.y, p.yaw(), p.roll()],
             Coordinates::Planar => vec![t.x, t.y, p.yaw()],
-            Coordinates::Full => {
+            Coordinates::Full | Coordinates::Auto => {
                 let dt = p.translation() - self.reference.translation();
                 let w = (p.rotation() * self.reference.rotation().inverse()).scaled_axis();
                 vec![dt.x, dt.y, dt.z, w.x, w.y, w.z]
@@ -232,7 +266,7 @@ impl PoseTarget {
                     .to_vec()
             }
             Coordinates::Planar => g.lying().map(|v| -v / self.tau).to_vec(),
-            Coordinates::Full => g.grad.map(|v| -v / self.tau).to_vec(),
+            Coordinates::Full | Coordinates::Auto => g.grad.map(|v| -v / self.tau).to_vec(),
         };
         Eval {
             log_p: -g.loss / self.tau,
@@ -324,7 +358,7 @@ impl Density for PoseTarget {
         match self.coords {
             Coordinates::Lying => 4,
             Coordinates::Planar => 3,
-            Coordinates::Full => 6,
+            Coordinates::Full | Coordinates::Auto => 6,
         }
     }
     fn log_density(&mut self, x: &[f64]) -> f64 {

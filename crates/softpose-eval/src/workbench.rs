@@ -290,6 +290,7 @@ impl Workbench {
             self.soft = Some(soft);
             return Err(e.into());
         }
+        let s = &s.for_start(&starts[0]);
         let mut target = PoseTarget::new(
             self.physics.clone(),
             Likelihood::Soft(soft),

@@ -70,7 +70,9 @@ pub struct TrialArgs {
     #[arg(long)]
     pub checkpoint: Option<std::path::PathBuf>,
     /// What the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at roll 0: the
-    /// write-up's, for --roll fixed) or full (translation and a rotation tangent: 6-DoF, for --poses full).
+    /// write-up's, for --roll fixed), full (translation and a rotation tangent: 6-DoF, for
+    /// --poses full) or auto (per trial: lying when the best start lies on its side, else full;
+    /// --tau is lying's, full runs at a third of it).
     #[arg(long, value_enum, default_value_t = softpose_eval::Coordinates::Lying)]
     pub coordinates: softpose_eval::Coordinates,
 }

@@ -44,7 +44,10 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = RenderKind::Soft)]
     pub render: RenderKind,
     /// Pose coordinates the chains move: lying (x, y, yaw, roll), planar (x, y, yaw at the
-    /// start's roll: the write-up's) or full (translation and a rotation tangent about the start).
+    /// start's roll: the write-up's), full (translation and a rotation tangent about the start;
+    /// the start search then tries every rest state: side, upright, leaning) or auto (that
+    /// search, then lying chains when the best start lies on its side and full ones otherwise;
+    /// --tau is lying's, full runs at a third of it).
     #[arg(long, value_enum, default_value_t = Coordinates::Lying)]
     pub coordinates: Coordinates,
     /// HMC leapfrog steps per iteration.
@@ -325,7 +328,7 @@ fn coordinate_names(coordinates: Coordinates) -> &'static [&'static str] {
     match coordinates {
         Coordinates::Lying => &["x", "y", "yaw", "roll"],
         Coordinates::Planar => &["x", "y", "yaw"],
-        Coordinates::Full => &["x", "y", "z", "wx", "wy", "wz"],
+        Coordinates::Full | Coordinates::Auto => &["x", "y", "z", "wx", "wy", "wz"],
     }
 }
 
@@ -375,7 +378,6 @@ fn report_errors(
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
     let settings = settings(a)?;
-    let (tau, coords) = (settings.tau, settings.coordinates);
     // Checked before any work.
     let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
@@ -408,6 +410,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .settle(&init)
         .with_context(|| format!("--init {init} cannot be settled"))?;
     let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
+    // --coordinates auto: lying chains for a start on its side, full ones otherwise.
+    let settings = settings.for_start(&init);
+    let (tau, coords) = (settings.tau, settings.coordinates);
+    if a.coordinates == Coordinates::Auto {
+        say!("coordinates: {coords:?} (auto, from the start)");
+    }
 
     let mut hard = ctx.hard_renderer()?;
     let likelihood = match a.render {
@@ -443,7 +451,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
             a.min_explained,
         )?,
     };
-    let names = coordinate_names(a.coordinates);
+    let names = coordinate_names(coords);
     let (ess, rhat) = diagnostics(chains, names.len());
     print_run(a, tau, &refined, names, &ess, &rhat);
     let mut report = json!({
@@ -483,14 +491,14 @@ fn search_settings(a: &Args) -> SearchSettings {
         light_at: a.search_light_at.max(1),
         profile_lights: a.search_profile_lights,
         cull_back_faces: !a.search_back_faces,
-        lying_only: a.coordinates != Coordinates::Full,
+        lying_only: matches!(a.coordinates, Coordinates::Lying | Coordinates::Planar),
         ..SearchSettings::default()
     }
 }
 
 /// A note on stderr when lying coordinates start from a tilted can (they cannot represent it).
 fn warn_if_tilted(a: &Args, init: &Pose) {
-    if a.coordinates != Coordinates::Full && init.tilt() > 0.3 {
+    if matches!(a.coordinates, Coordinates::Lying | Coordinates::Planar) && init.tilt() > 0.3 {
         eprintln!(
             "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
              the can on its side; use --coordinates full for upright or leaning cans",

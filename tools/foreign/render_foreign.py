@@ -12,6 +12,9 @@ light set-up, and per image `NNN.png` plus one line of `index.jsonl`:
 
 Poses are drawn from a seeded generator: the can lies on its side at a uniform yaw and a uniform
 roll about its own axis, placed so that the lowest point of its visual mesh touches the floor.
+With --upright N, N more images per camera stand it on an end (alternating) at a uniform turn
+about the vertical; with --leaning N, N more overhead images lean it on a long wall (+-y) at a
+tilt of 0.35-0.7 rad from the vertical, its visual mesh touching the floor and the wall.
 """
 
 import argparse
@@ -40,6 +43,8 @@ from pydrake.all import (
 )
 
 FLOOR_TOP = 0.015
+# The bin's inner long walls are at y = +-BIN_HALF_Y (softpose's `bin.inner_half_y`).
+BIN_HALF_Y = 0.265
 W, H = 320, 240
 
 # Light set-ups: Drake's VTK light parameters. "headlight" is Drake's default (no lights given).
@@ -231,6 +236,12 @@ def main():
     ap.add_argument("--shadowed", type=int, default=4,
                     help="further images per camera lit by 'sun_shadows' (cast shadows)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--upright", type=int, default=0,
+                    help="further images per camera of the can standing on an end")
+    ap.add_argument("--leaning", type=int, default=0,
+                    help="further overhead images of the can leaning on a long wall")
+    ap.add_argument("--lying", type=int, default=None,
+                    help="images per camera lying on its side (default: --per-camera + --shadowed)")
     a = ap.parse_args()
     ycb = os.path.abspath(a.ycb)
     os.makedirs(a.out, exist_ok=True)
@@ -252,16 +263,38 @@ def main():
         for light in LIGHTS:
             sg, sgc = build(ycb, LIGHTS[light]["lights"], LIGHTS[light]["shadows"])
             save_rgba(os.path.join(cam_dir, f"empty_{light}.png"), render(sg, sgc, cam))
-        for i in range(a.per_camera + a.shadowed):
+        n_lying = a.per_camera + a.shadowed if a.lying is None else a.lying
+        n_upright = a.upright
+        n_leaning = a.leaning if cam_name == "overhead" else 0
+        for i in range(n_lying + n_upright + n_leaning):
             yaw = rng.uniform(-math.pi, math.pi)
             roll = rng.uniform(-math.pi, math.pi)
             x, y = rng.uniform(*cam["x_range"]), rng.uniform(-0.19, 0.19)
-            q_WO = lying_rotation(yaw, roll)
+            rest = "side" if i < n_lying else "upright" if i < n_lying + n_upright else "leaning"
+            wall = None
+            if rest == "side":
+                q_WO = lying_rotation(yaw, roll)
+            elif rest == "upright":
+                end = axis_quat([1, 0, 0], math.pi) if i % 2 else np.array([1.0, 0, 0, 0])
+                q_WO = quat_mul(axis_quat([0, 0, 1], yaw), end)
+            else:
+                side = 1.0 if i % 2 == 0 else -1.0
+                tilt = rng.uniform(0.35, 0.7)
+                # Tilted about x towards the wall at y = side * BIN_HALF_Y, turned about its axis.
+                lean = axis_quat([1, 0, 0], -side * tilt)
+                end = axis_quat([1, 0, 0], math.pi) if i % 4 >= 2 else np.array([1.0, 0, 0, 0])
+                q_WO = quat_mul(quat_mul(lean, end), axis_quat([0, 0, 1], roll))
+                wall = side
             q_WB = quat_mul(q_WO, q_O_B)
             R_WB = RotationMatrix(_quat(q_WB))
-            z = FLOOR_TOP - (R_WB.matrix() @ verts_B.T)[2].min()
+            v_W = (R_WB.matrix() @ verts_B.T)
+            z = FLOOR_TOP - v_W[2].min()
+            if wall is not None:
+                # The mesh touches the wall (0.5 mm gap).
+                y = wall * (BIN_HALF_Y - 0.0005) - (v_W[1].max() if wall > 0 else v_W[1].min())
             X_WB = RigidTransform(R_WB, [x, y, z])
-            light = light_names[i % len(light_names)] if i < a.per_camera else "sun_shadows"
+            shadowed = rest == "side" and a.lying is None and i >= a.per_camera
+            light = "sun_shadows" if shadowed else light_names[i % len(light_names)]
             effects = effect_sets[i % len(effect_sets)]
             sg, sgc = build(ycb, LIGHTS[light]["lights"], LIGHTS[light]["shadows"], X_WB)
             rgb = degrade(render(sg, sgc, cam), effects, rng)
@@ -272,6 +305,7 @@ def main():
                 "image": f"{cam_name}/{name}", "background": f"{cam_name}/empty_{light}.png",
                 "camera": f"{cam_name}/camera.json", "truth": [round(float(v), 7) for v in truth],
                 "lights": light, "shadows": LIGHTS[light]["shadows"], "effects": effects, "yaw": yaw, "roll": roll,
+                "rest": rest,
             }) + "\n")
             k += 1
             print(f"{cam_name}/{name}: {light} {effects}", flush=True)

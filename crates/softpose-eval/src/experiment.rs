@@ -15,6 +15,41 @@ use crate::{Result, stats};
 pub const FAR_START_M: f64 = 0.1;
 const CHAIN_SALT: u64 = 0x4348_4149_4e00_0000;
 
+/// Which scenes an experiment keeps, by how the can came to rest (see
+/// `softpose_physics::scene::RestKind`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum RestFilter {
+    /// Every scene (the default).
+    Any,
+    /// On its side.
+    Side,
+    /// Standing on either end.
+    Upright,
+    /// Leaning on a wall, at rest: a scene's can still falling when the simulated time ran out
+    /// is tilted too, but it leans on nothing.
+    Leaning,
+}
+
+impl RestFilter {
+    /// Whether a scene whose can settled as `settled` is kept.
+    pub fn keeps(self, settled: &softpose_physics::Settled) -> bool {
+        use softpose_physics::scene::RestKind;
+        match (self, RestKind::of(&settled.pose)) {
+            (RestFilter::Any, _) => true,
+            (RestFilter::Side, k) => k == RestKind::Side,
+            (RestFilter::Upright, k) => {
+                k == RestKind::UprightTopUp || k == RestKind::UprightTopDown
+            }
+            (RestFilter::Leaning, k) => k == RestKind::Leaning && settled.asleep,
+        }
+    }
+}
+
+/// Scenes looked at per trial asked for before a rest filter gives up.
+pub const REST_SCAN_PER_TRIAL: usize = 200;
+
 /// Settings of the experiment. The default is the write-up's: 50 trials, every sampler,
 /// network-position starts, seed 0, default refinement.
 #[derive(Clone, Debug, Serialize)]
@@ -27,6 +62,9 @@ pub struct ExperimentConfig {
     pub seed: u64,
     /// Where the chains start (default [`InitMode::NetworkPosition`], the write-up's).
     pub init: InitMode,
+    /// Which scenes are trials (default every scene: trial i is scene i); otherwise the first
+    /// `trials` scenes of the seed that the filter keeps, each trial numbered by its scene.
+    pub rest: RestFilter,
     /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
     #[serde(flatten)]
     pub refine: RefineSettings,
@@ -39,6 +77,7 @@ impl Default for ExperimentConfig {
             samplers: SamplerKind::ALL.to_vec(),
             seed: 0,
             init: InitMode::NetworkPosition,
+            rest: RestFilter::Any,
             refine: RefineSettings::default(),
         }
     }
@@ -120,6 +159,41 @@ pub struct TrialImages {
     pub refined: RgbaImage,
 }
 
+/// The scene indices of the trials: 0..trials, or with a rest filter the first `trials` scenes
+/// it keeps (an error after [`REST_SCAN_PER_TRIAL`] scenes per trial without enough).
+pub fn scene_indices(
+    cfg: &ExperimentConfig,
+    physics: &softpose_physics::Physics,
+) -> Result<Vec<usize>> {
+    if cfg.rest == RestFilter::Any {
+        return Ok((0..cfg.trials).collect());
+    }
+    let mut kept = vec![];
+    let scan = cfg.trials.saturating_mul(REST_SCAN_PER_TRIAL);
+    for i in 0..scan {
+        if kept.len() == cfg.trials {
+            break;
+        }
+        if cfg
+            .rest
+            .keeps(&physics.generate(cfg.seed, i as u64)?.settled)
+        {
+            kept.push(i);
+        }
+    }
+    if kept.len() < cfg.trials {
+        return Err(crate::Error::Settings(format!(
+            "only {} of the first {scan} scenes of seed {} rest {:?}, fewer than the {} trials \
+             asked for (scenes drop the can lying unless --poses full)",
+            kept.len(),
+            cfg.seed,
+            cfg.rest,
+            cfg.trials
+        )));
+    }
+    Ok(kept)
+}
+
 /// Runs every trial for every sampler; `on_record` sees each record as it is made, with the
 /// images of the first three trials.
 pub fn run(
@@ -128,7 +202,7 @@ pub fn run(
     mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>),
 ) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
-    for trial in 0..cfg.trials {
+    for trial in scene_indices(cfg, &bench.physics)? {
         let Trial {
             truth,
             observed,

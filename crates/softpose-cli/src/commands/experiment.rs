@@ -20,6 +20,10 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub force: bool,
+    /// Which scenes are trials: any (scene i is trial i), or the first --trials scenes whose can
+    /// rests on its side, upright (either end) or leaning on a wall (with --poses full).
+    #[arg(long, value_enum, default_value_t = softpose_eval::experiment::RestFilter::Any)]
+    pub rest: softpose_eval::experiment::RestFilter,
     #[command(flatten)]
     pub trial: super::TrialArgs,
     #[command(flatten)]
@@ -37,6 +41,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         samplers,
         seed: a.trial.seed,
         init: a.trial.init()?,
+        rest: a.rest,
     };
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;

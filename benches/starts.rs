@@ -1,11 +1,13 @@
-//! The start search and its nuisance fits, on a foreign image of the YCB can (tests/data/foreign,
+//! The start search and its nuisance fits (lying candidates, as `refine` runs by default; and
+//! every rest state, as full and auto coordinates search), on a foreign image of the YCB can (tests/data/foreign,
 //! rendered by Drake) when ../shared/ycb is present, else on the default can's own render: the
 //! whole search with the shipped network's candidates too (48: both ends x 12 rolls from the
 //! silhouette and from the network; exposure; every candidate scored at the coarse size with its
 //! own appearance fit; 15 lights ranked at 3 candidates in one submission; the pool rendered at
 //! full soft size under the best 3 lights with its own appearance each), the same without that
 //! full-size profile (`profile_lights: 0`: the nuisance's cost), at full size only (`coarse: 1`,
-//! the baseline), with the config's light only, and its parts.
+//! the baseline), with the config's light only, with every back face rendered (`cull_back_faces:
+//! false`), that and every roll in the first scoring (session 8's search), and its parts.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -61,7 +63,11 @@ fn starts(c: &mut Criterion) {
     let physics = Physics::new(&cfg).unwrap();
     let camera = cfg.camera().unwrap();
     let mut soft = SoftRenderer::new(gpu, &cfg, &mesh, &background).unwrap();
-    let settings = SearchSettings::default();
+    // As `refine` runs by default: lying coordinates, lying candidates.
+    let settings = SearchSettings {
+        lying_only: true,
+        ..SearchSettings::default()
+    };
     let mut coarse = coarse_renderer(&soft, &settings).unwrap().unwrap();
     let checkpoint =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/posenet/posenet.json");
@@ -105,6 +111,21 @@ fn starts(c: &mut Criterion) {
                 ..settings.clone()
             },
         ),
+        (
+            "_back_faces",
+            SearchSettings {
+                cull_back_faces: false,
+                ..settings.clone()
+            },
+        ),
+        (
+            "_back_faces_every_roll_first",
+            SearchSettings {
+                cull_back_faces: false,
+                first_stride: 1,
+                ..settings.clone()
+            },
+        ),
     ];
     for (suffix, s) in &variants {
         group.bench_function(format!("search_{n}_candidates{suffix}"), |b| {
@@ -124,6 +145,41 @@ fn starts(c: &mut Criterion) {
             })
         });
     }
+    // Full or auto coordinates: every rest state from the silhouette (no wall within reach of
+    // this can: side and upright), and the network's.
+    let rest = SearchSettings {
+        lying_only: false,
+        ..settings.clone()
+    };
+    let everywhere = propose(
+        &matched,
+        Some(&background),
+        &camera,
+        &physics,
+        Some(&estimator),
+        &rest,
+    );
+    group.bench_function(
+        format!(
+            "search_{}_candidates_every_rest_state",
+            everywhere.candidates.len()
+        ),
+        |b| {
+            b.iter(|| {
+                search(
+                    &mut soft,
+                    Some(&mut coarse),
+                    &physics,
+                    &observed,
+                    &background,
+                    everywhere.candidates.clone(),
+                    2,
+                    &rest,
+                )
+                .unwrap()
+            })
+        },
+    );
     group.bench_function("propose_silhouette_and_network", |b| {
         b.iter(|| {
             propose(

@@ -1,0 +1,63 @@
+#!/usr/bin/env python3
+"""Per-rest-kind rows of an `experiment`'s trials.json (RESULTS, "Any orientation").
+
+    python3 tools/rest_table.py RUN/trials.json LABEL [--header]
+
+Groups the trials by how the true can rests (side: axis within 10 degrees of horizontal;
+upright: within 10 degrees of vertical, either end; leaning: between) and prints one markdown
+row per kind and one for all: trials, mean and median geodesic rotation error (rad), mean axis
+error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
+per trial and median start-search seconds. Standard library only.
+"""
+
+import json
+import math
+import sys
+
+
+def kind(q):
+    _, x, y, _ = q
+    az = 1 - 2 * (x * x + y * y)
+    ten = math.radians(10)
+    if abs(az) <= math.sin(ten):
+        return "side"
+    if abs(az) >= math.cos(ten):
+        return "upright"
+    return "leaning"
+
+
+def median(v):
+    v = sorted(v)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def main():
+    path, label = sys.argv[1], sys.argv[2]
+    if "--header" in sys.argv:
+        print("| run | rest | n | mean rotation (rad) | median rotation (rad) | mean axis (rad) "
+              "| mean position (mm) | mean ADD-S (mm) | rotation < 0.5 rad | median s/trial "
+              "| median search (s) |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+    trials = json.load(open(path))["trials"]
+    groups = {}
+    for t in trials:
+        groups.setdefault(kind(t["truth"][3:7]), []).append(t)
+    everything = [t for k in ("side", "upright", "leaning") for t in groups.get(k, [])]
+    for k in ("side", "upright", "leaning", "all"):
+        v = everything if k == "all" else groups.get(k, [])
+        if not v or (k == "all" and len(groups) == 1):
+            continue
+        n = len(v)
+        rot = [t["refined_errors"]["rotation"] for t in v]
+        axis = [t["refined_errors"]["axis"] for t in v]
+        pos = [t["refined_errors"]["position"] for t in v]
+        adds = [t["refined_add_s"] for t in v]
+        print(f"| {label} | {k} | {n} | {sum(rot) / n:.3f} | {median(rot):.3f} | "
+              f"{sum(axis) / n:.3f} | {1e3 * sum(pos) / n:.1f} | {1e3 * sum(adds) / n:.1f} | "
+              f"{sum(r < 0.5 for r in rot)}/{n} | {median([t['seconds'] for t in v]):.1f} | "
+              f"{median([t.get('search_seconds') or 0 for t in v]):.2f} |")
+
+
+if __name__ == "__main__":
+    main()

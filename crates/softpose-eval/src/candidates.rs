@@ -719,47 +719,16 @@ pub fn search(
     };
     let (observed, exposure) = crate::appearance::match_background(observed, background)?;
     let observed = &observed;
-    // The first scoring uses the config's light, whatever an earlier search chose.
-    let l = &physics.config().lights;
-    soft.set_lighting(l.ambient, l.directional, l.direction)?;
-    soft.set_observation(observed)?;
-    soft.set_back_face_culling(s.cull_back_faces);
-    if let Some(c) = coarse.as_deref_mut() {
-        c.set_lighting(l.ambient, l.directional, l.direction)?;
-        c.set_observation(observed)?;
-        c.set_back_face_culling(s.cull_back_faces);
-    }
+    reset(soft, coarse.as_deref_mut(), physics, observed, s)?;
     split(&mut timings.exposure);
-    // Candidates that come settled (rest states spun about their axis) are not settled again.
-    for c in candidates.iter_mut().filter(|c| c.settled.is_none()) {
-        c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
-    }
+    settle_all(&mut candidates, physics)?;
     split(&mut timings.settle);
     let is_coarse = coarse.is_some();
     let first: &mut SoftRenderer = match coarse {
         Some(c) => c,
         None => &mut *soft,
     };
-    if candidates.iter().all(|c| c.settled.is_none()) {
-        let why = physics
-            .settle(&candidates[0].pose)
-            .err()
-            .map_or_else(String::new, |e| format!(" (the first: {e})"));
-        return Err(Error::NoStart(format!(
-            "no candidate start stays in the bin when settled{why}"
-        )));
-    }
-    // The first scoring picks where the lights are ranked; with a coarse renderer, which scores
-    // every candidate again under the chosen light, every `first_stride`-th candidate does.
-    let stride = if is_coarse { s.first_stride.max(1) } else { 1 };
-    let mut sampled: Vec<Candidate> = candidates.iter().step_by(stride).cloned().collect();
-    if !sampled.iter().any(|c| c.settled.is_some()) {
-        sampled = candidates.clone();
-    }
-    score(&mut sampled, first)?;
-    if stride == 1 {
-        candidates = sampled.clone();
-    }
+    let sampled = first_scoring(first, &mut candidates, is_coarse, s)?;
     split(&mut timings.score);
     // The lights ranked by how well they explain one of the best few candidates.
     let (obs_soft, bg_soft) = {
@@ -802,22 +771,13 @@ pub fn search(
         (light, appearance, corrected, None)
     };
     split(&mut timings.profile);
+    // The chains' target: every triangle, the chosen light, the corrected observation.
     soft.set_back_face_culling(false);
     soft.set_lighting(light.ambient, light.directional, light.direction)?;
     soft.set_observation(&corrected)?;
     rank_pool(soft, &mut pool, chosen, &corrected)?;
     split(&mut timings.rescore);
-    let rest: Vec<Candidate> = candidates
-        .into_iter()
-        .filter(|c| !pool.iter().any(|p| same_candidate(p, c)))
-        .collect();
-    let n = pool.len();
-    let candidates: Vec<Candidate> = pool.into_iter().chain(rest).collect();
-    let starts = if candidates.len() == 1 {
-        candidates.clone()
-    } else {
-        distinct_best(&candidates[..n], chains, s)?
-    };
+    let (starts, candidates) = starts_from(pool, candidates, chains, s)?;
     Ok(Found {
         starts,
         candidates,
@@ -829,6 +789,86 @@ pub fn search(
         seconds: t0.elapsed().as_secs_f64(),
         timings,
     })
+}
+
+/// The renderers as the search starts them: the config's light (whatever an earlier search
+/// chose), the exposure-matched observation, back faces culled as `s` says.
+fn reset(
+    soft: &mut SoftRenderer,
+    coarse: Option<&mut SoftRenderer>,
+    physics: &Physics,
+    observed: &RgbaImage,
+    s: &SearchSettings,
+) -> Result<()> {
+    let l = &physics.config().lights;
+    for r in std::iter::once(soft).chain(coarse) {
+        r.set_lighting(l.ambient, l.directional, l.direction)?;
+        r.set_observation(observed)?;
+        r.set_back_face_culling(s.cull_back_faces);
+    }
+    Ok(())
+}
+
+/// Settles every candidate that does not come settled (rest states spun about their axis do);
+/// an error when none stays in the bin.
+fn settle_all(candidates: &mut [Candidate], physics: &Physics) -> Result<()> {
+    for c in candidates.iter_mut().filter(|c| c.settled.is_none()) {
+        c.settled = physics.settle(&c.pose).ok().map(|s| s.pose);
+    }
+    if candidates.iter().all(|c| c.settled.is_none()) {
+        let why = physics
+            .settle(&candidates[0].pose)
+            .err()
+            .map_or_else(String::new, |e| format!(" (the first: {e})"));
+        return Err(Error::NoStart(format!(
+            "no candidate start stays in the bin when settled{why}"
+        )));
+    }
+    Ok(())
+}
+
+/// The first scoring, which picks where the lights are ranked: with a coarse renderer (which
+/// scores every candidate again under the chosen light) every `s.first_stride`-th candidate,
+/// else all of them (and `candidates` are left in its order). Returns the scored candidates,
+/// best first.
+fn first_scoring(
+    first: &mut SoftRenderer,
+    candidates: &mut Vec<Candidate>,
+    is_coarse: bool,
+    s: &SearchSettings,
+) -> Result<Vec<Candidate>> {
+    let stride = if is_coarse { s.first_stride.max(1) } else { 1 };
+    let mut sampled: Vec<Candidate> = candidates.iter().step_by(stride).cloned().collect();
+    if !sampled.iter().any(|c| c.settled.is_some()) {
+        sampled = candidates.clone();
+    }
+    score(&mut sampled, first)?;
+    if stride == 1 {
+        *candidates = sampled.clone();
+    }
+    Ok(sampled)
+}
+
+/// The chains' starts (the best `chains` distinct candidates of the ranked `pool`, or the only
+/// candidate) and every candidate, the pool first.
+fn starts_from(
+    pool: Vec<Candidate>,
+    candidates: Vec<Candidate>,
+    chains: usize,
+    s: &SearchSettings,
+) -> Result<(Vec<Candidate>, Vec<Candidate>)> {
+    let rest: Vec<Candidate> = candidates
+        .into_iter()
+        .filter(|c| !pool.iter().any(|p| same_candidate(p, c)))
+        .collect();
+    let n = pool.len();
+    let candidates: Vec<Candidate> = pool.into_iter().chain(rest).collect();
+    let starts = if candidates.len() == 1 {
+        candidates.clone()
+    } else {
+        distinct_best(&candidates[..n], chains, s)?
+    };
+    Ok((starts, candidates))
 }
 
 #[cfg(test)]

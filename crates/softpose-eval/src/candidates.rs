@@ -114,7 +114,7 @@ pub struct SearchSettings {
     /// coarse choice). See [`search`].
     pub profile_lights: usize,
     /// The search's renders skip the back faces that clearly face away (default true; see
-    /// `softpose_render::SoftModel::cull_back_faces`): about half the triangles for an image
+    /// `softpose_render::SoftModel::cull_back_faces`): most back faces skipped, for an image
     /// that barely changes. The chains' renderer is left with every triangle.
     pub cull_back_faces: bool,
     /// Every candidate lies on its side (default false): set it when the chains move lying
@@ -698,6 +698,26 @@ fn profile(
 /// left with the chosen light and the corrected observation: the target the chains sample.
 #[allow(clippy::too_many_arguments)]
 pub fn search(
+    soft: &mut SoftRenderer,
+    coarse: Option<&mut SoftRenderer>,
+    physics: &Physics,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+    candidates: Vec<Candidate>,
+    chains: usize,
+    s: &SearchSettings,
+) -> Result<Found> {
+    let found = search_steps(
+        soft, coarse, physics, observed, background, candidates, chains, s,
+    );
+    // Every triangle again for whatever renders next, the chains above all, even after an error.
+    soft.set_back_face_culling(false);
+    found
+}
+
+/// [`search`]'s steps, which leave `soft` culling back faces when one fails.
+#[allow(clippy::too_many_arguments)]
+fn search_steps(
     soft: &mut SoftRenderer,
     mut coarse: Option<&mut SoftRenderer>,
     physics: &Physics,

@@ -131,17 +131,47 @@ fn batched_chains_equal_chains_run_alone_and_share_renders() {
     );
 }
 
-/// The lying target's roll coordinate turns the can about its own axis, and its gradient is
-/// the renderer's omega along the settled axis: it matches a central difference of the soft
-/// loss over the settled pose rolled both ways.
-#[test]
-fn lying_roll_gradient_matches_a_central_difference() {
+/// What the lying-scene tests share: the default config's physics, the default can, its camera
+/// renderer and the empty bin.
+struct Lying {
+    gpu: Arc<Gpu>,
+    cfg: SceneConfig,
+    physics: Physics,
+    mesh: softpose_assets::Mesh,
+    hard: HardRenderer,
+    bg: softpose_core::RgbaImage,
+}
+
+fn lying_scenes() -> Lying {
     let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     let cfg = SceneConfig::default();
     let physics = Physics::new(&cfg).unwrap();
     let mesh = default_can::mesh();
     let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
     let bg = hard.render(None).unwrap();
+    Lying {
+        gpu,
+        cfg,
+        physics,
+        mesh,
+        hard,
+        bg,
+    }
+}
+
+/// The lying target's roll coordinate turns the can about its own axis, and its gradient is
+/// the renderer's omega along the settled axis: it matches a central difference of the soft
+/// loss over the settled pose rolled both ways.
+#[test]
+fn lying_roll_gradient_matches_a_central_difference() {
+    let Lying {
+        gpu,
+        cfg,
+        physics,
+        mesh,
+        mut hard,
+        bg,
+    } = lying_scenes();
     let mut checked = 0;
     for i in 0..4 {
         let truth = physics.generate(21, i).unwrap().settled.pose;
@@ -196,12 +226,14 @@ fn lying_roll_gradient_matches_a_central_difference() {
 fn data_driven_proposals_move_chains_to_the_better_mode() {
     use softpose_eval::refine::{RefineSettings, SamplerKind, proposal_mixture, refine};
     use softpose_sampler::DataDriven;
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let cfg = SceneConfig::default();
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
+    let Lying {
+        gpu,
+        cfg,
+        physics,
+        mesh,
+        mut hard,
+        bg,
+    } = lying_scenes();
     let truth = physics.generate(11, 0).unwrap().settled.pose;
     let observed = hard.render(Some(&truth)).unwrap();
     let t = truth.translation();

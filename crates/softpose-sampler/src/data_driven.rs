@@ -9,7 +9,7 @@ use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use softpose_core::rng::Rng;
 
-use crate::kernels::{Kernel, Pending, State, Step};
+use crate::kernels::{Kernel, Pending, State, Step, metropolis_step};
 
 /// A mixture of axis-aligned Gaussians: component k has weight `weights[k]` (normalised on
 /// construction), mean `means[k]` and per-coordinate standard deviations `stds[k]`.
@@ -284,33 +284,16 @@ impl Kernel for DataDriven {
         if !self.proposing {
             return self.inner.advance(s, pending, log_p, grad, rng);
         }
-        let log_ratio = log_p - s.log_p + self.proposal.log_density(&s.x)
-            - self.proposal.log_density(&pending.point);
-        let accept_stat = if log_ratio.is_nan() {
-            0.0
-        } else {
-            log_ratio.min(0.0).exp()
-        };
-        let accepted = log_p.is_finite() && rng.random::<f64>() < accept_stat;
-        let grad_evals = usize::from(grad.is_some());
-        let state = if accepted {
-            State {
-                x: pending.point.clone(),
-                log_p,
-                grad,
-            }
-        } else {
-            s.clone()
-        };
-        Some(Step {
-            state,
-            accepted,
-            accept_stat,
-            divergent: false,
-            impossible: !log_p.is_finite(),
-            density_evals: 1,
-            grad_evals,
-        })
+        let log_q_ratio =
+            self.proposal.log_density(&s.x) - self.proposal.log_density(&pending.point);
+        Some(metropolis_step(
+            s,
+            &pending.point,
+            log_p,
+            grad,
+            log_q_ratio,
+            rng,
+        ))
     }
     fn adapt(&mut self, accept_stat: f64) {
         // Step sizes learn from the local moves only.

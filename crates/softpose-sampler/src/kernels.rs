@@ -149,6 +149,46 @@ fn accept(log_ratio: f64, rng: &mut Rng) -> (bool, f64) {
     (rng.random::<f64>() < stat, stat)
 }
 
+/// The one-evaluation Metropolis-Hastings step the mixed-in moves end with: `point`, where the
+/// density is `log_p` (and the field `grad`), accepted with probability
+/// min(1, exp(log_p - s.log_p + log_q_ratio)), `log_q_ratio` = log q(x | x') - log q(x' | x)
+/// (0 for a symmetric move). An impossible point is rejected without a draw.
+pub(crate) fn metropolis_step(
+    s: &State,
+    point: &[f64],
+    log_p: f64,
+    grad: Option<Vec<f64>>,
+    log_q_ratio: f64,
+    rng: &mut Rng,
+) -> Step {
+    let log_ratio = log_p - s.log_p + log_q_ratio;
+    let accept_stat = if log_ratio.is_nan() {
+        0.0
+    } else {
+        log_ratio.min(0.0).exp()
+    };
+    let accepted = log_p.is_finite() && rng.random::<f64>() < accept_stat;
+    let grad_evals = usize::from(grad.is_some());
+    let state = if accepted {
+        State {
+            x: point.to_vec(),
+            log_p,
+            grad,
+        }
+    } else {
+        s.clone()
+    };
+    Step {
+        state,
+        accepted,
+        accept_stat,
+        divergent: false,
+        impossible: !log_p.is_finite(),
+        density_evals: 1,
+        grad_evals,
+    }
+}
+
 /// Random-walk Metropolis-Hastings with block proposals: each step picks one block uniformly and
 /// adds independent normal noise to its coordinates. The write-up's kernel is two blocks over
 /// (x, y, yaw): translation (x, y) with variance 0.001 and yaw with variance pi/4.
@@ -530,28 +570,8 @@ impl Kernel for ModeJump {
         if !self.jumping {
             return self.inner.advance(s, pending, log_p, grad, rng);
         }
-        let ratio = (log_p - s.log_p).exp();
-        let accept_stat = if ratio.is_nan() { 0.0 } else { ratio.min(1.0) };
-        let accepted = log_p.is_finite() && rng.random::<f64>() < accept_stat;
-        let grad_evals = usize::from(grad.is_some());
-        let state = if accepted {
-            State {
-                x: pending.point.clone(),
-                log_p,
-                grad,
-            }
-        } else {
-            s.clone()
-        };
-        Some(Step {
-            state,
-            accepted,
-            accept_stat,
-            divergent: false,
-            impossible: !log_p.is_finite(),
-            density_evals: 1,
-            grad_evals,
-        })
+        // The jump is symmetric: no proposal-density term.
+        Some(metropolis_step(s, &pending.point, log_p, grad, 0.0, rng))
     }
     fn adapt(&mut self, accept_stat: f64) {
         // Step sizes learn from the inner kernel's own moves only.

@@ -78,7 +78,7 @@ pub struct SoftModel {
     pub light: Light,
     /// Skip triangles that clearly face away from the camera (default false; those seen nearly
     /// edge-on, which make the silhouette's rim, stay). For a closed mesh the front faces hide
-    /// them, so the image barely changes while each pose blends about half the triangles. For
+    /// them, so the image barely changes while each pose blends fewer triangles. For
     /// scoring many candidates, not for the chains' target (which keeps every triangle).
     pub cull_back_faces: bool,
     /// Object-frame vertices, unit normals, texture coordinates and triangles.

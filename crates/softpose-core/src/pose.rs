@@ -131,6 +131,50 @@ impl Pose {
         m[(1, 0)].atan2(m[(0, 0)])
     }
 
+    /// The reference rotation of [`Pose::axis_turn`] for a unit `axis`: the shortest rotation
+    /// taking local +z onto it, or, for axes pointing more than 30 degrees below the horizon,
+    /// the half turn about local x (+z onto -z) followed by the shortest rotation from -z. Two
+    /// charts because no single frame field covers the sphere: each is smooth except where
+    /// they meet, at axes 30 degrees below the horizon, where only leaning cans rest.
+    pub fn axis_frame(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
+        let a = axis.normalize();
+        if a.z > -0.5 {
+            UnitQuaternion::rotation_between(&Vector3::z(), &a)
+                .unwrap_or_else(UnitQuaternion::identity)
+        } else {
+            UnitQuaternion::rotation_between(&-Vector3::z(), &a)
+                .unwrap_or_else(UnitQuaternion::identity)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI)
+        }
+    }
+
+    /// The turn about the can's own axis, in (-pi, pi], of any orientation: the rotation is
+    /// `axis_frame(axis()) Rz(turn)` (see [`Pose::axis_frame`]). Unlike [`Pose::roll`] it is
+    /// defined for upright and leaning cans too; the network predicts it in bins.
+    pub fn axis_turn(&self) -> f64 {
+        let m = (Self::axis_frame(&self.axis()).inverse() * self.0.rotation).to_rotation_matrix();
+        let m = m.matrix();
+        m[(1, 0)].atan2(m[(0, 0)])
+    }
+
+    /// The pose with centre `translation`, symmetry axis `axis` (normalised here) and `turn`
+    /// about it, the inverse of ([`Pose::axis`], [`Pose::axis_turn`]).
+    pub fn from_axis_turn(
+        translation: Vector3<f64>,
+        axis: &Vector3<f64>,
+        turn: f64,
+    ) -> Result<Self> {
+        if !(axis.norm().is_finite() && axis.norm() > 1e-9) {
+            return Err(Error::InvalidPose(format!(
+                "axis {axis:?} has no direction"
+            )));
+        }
+        Self::from_parts(
+            translation,
+            Self::axis_frame(axis) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn),
+        )
+    }
+
     /// Angle between the can's axis and the floor plane, in radians (0 when lying).
     pub fn tilt(&self) -> f64 {
         self.axis().z.abs().clamp(0.0, 1.0).asin()
@@ -234,6 +278,43 @@ mod tests {
             assert!((p.rotation().angle_to(&q.rotation()) - roll.abs()).abs() < 1e-9);
         }
         assert!(Pose::lying(0.0, 0.0, 0.0, 1.0).unwrap().roll().abs() < 1e-12);
+    }
+
+    #[test]
+    fn axis_and_turn_round_trip_for_every_orientation() {
+        // Upright both ways, lying, leaning on both sides of the charts' seam, and arbitrary.
+        let axes = [
+            Vector3::z(),
+            -Vector3::z(),
+            Vector3::new(1.0, 0.3, 0.0),
+            Vector3::new(0.2, -1.0, 0.9),
+            Vector3::new(0.5, 0.5, -0.6),
+            Vector3::new(-0.5, 0.1, -0.5),
+            Vector3::new(0.1, 0.0, -1.0),
+        ];
+        for a in axes {
+            for k in 0..12 {
+                let turn = -3.0 + 0.5 * k as f64;
+                let t = Vector3::new(0.01, -0.02, 0.05);
+                let p = Pose::from_axis_turn(t, &a, turn).unwrap();
+                assert!((p.axis() - a.normalize()).norm() < 1e-9, "axis {a:?}");
+                assert!(
+                    angle_distance(p.axis_turn(), turn) < 1e-9,
+                    "axis {a:?} turn {turn} -> {}",
+                    p.axis_turn()
+                );
+                let q = Pose::from_axis_turn(t, &p.axis(), p.axis_turn()).unwrap();
+                assert!(p.rotation().angle_to(&q.rotation()) < 1e-9);
+            }
+            // Turning moves the pose about its own axis only.
+            let p0 = Pose::from_axis_turn(Vector3::zeros(), &a, 0.0).unwrap();
+            let p1 = Pose::from_axis_turn(Vector3::zeros(), &a, 0.7).unwrap();
+            let d = p0.rotation().inverse() * p1.rotation();
+            assert!(
+                (d.angle() - 0.7).abs() < 1e-9 && (d * Vector3::z() - Vector3::z()).norm() < 1e-9
+            );
+        }
+        assert!(Pose::from_axis_turn(Vector3::zeros(), &Vector3::zeros(), 0.0).is_err());
     }
 
     #[test]

@@ -19,7 +19,11 @@ pub const FORMAT: &str = "softpose-posenet";
 /// The checkpoint version this build writes and reads.
 pub const VERSION: u32 = 1;
 /// The network this build constructs, recorded in every checkpoint and checked on load.
-pub const ARCHITECTURE: &str = "pointwise-conv4to3+resnet18(1000)+mlp256+heads(3,4)";
+pub const ARCHITECTURE: &str =
+    "pointwise-conv4to3+resnet18(1000)+mlp256+heads(3,4)+axis(3)+turn(24)";
+/// The network without orientation heads, as checkpoints from before them record it; loaded
+/// as such (its estimates then carry no axis or turn).
+pub const ARCHITECTURE_POSE_ONLY: &str = "pointwise-conv4to3+resnet18(1000)+mlp256+heads(3,4)";
 
 /// How `NAME.bpk` stores the parameters (`"f32"` or `"f16"` in the `.json`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -150,15 +154,19 @@ impl Checkpoint {
                 ),
             ));
         }
-        if meta.architecture != ARCHITECTURE {
-            return Err(err(
-                &json,
-                format!(
-                    "architecture {:?}, this softpose builds {ARCHITECTURE:?}",
-                    meta.architecture
-                ),
-            ));
-        }
+        let orientation_heads = match meta.architecture.as_str() {
+            ARCHITECTURE => true,
+            ARCHITECTURE_POSE_ONLY => false,
+            other => {
+                return Err(err(
+                    &json,
+                    format!(
+                        "architecture {other:?}, this softpose builds {ARCHITECTURE:?} (and \
+                         reads {ARCHITECTURE_POSE_ONLY:?})"
+                    ),
+                ));
+            }
+        };
         let input = &meta.input;
         if input.width == 0 || input.height == 0 || input.width > 1024 || input.height > 1024 {
             return Err(err(
@@ -196,7 +204,7 @@ impl Checkpoint {
         })?;
         let model = {
             let _guard = crate::model::init_lock();
-            PoseNet::new(device)
+            PoseNet::new(device, orientation_heads)
                 .try_load_record(record.cast_to_module_dtype())
                 .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?
         };

@@ -6,6 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use softpose_core::{Pose, RgbaImage, dataset};
 
 use crate::input::InputSpec;
+use crate::model::{TURN_BINS, turn_bin};
 use crate::{Error, Result};
 
 /// A dataset folder held in memory: the images at the network input size and their label poses.
@@ -132,5 +133,21 @@ pub fn label_tensors(poses: &[Pose], device: &Device) -> (Tensor<2>, Tensor<2>) 
     (
         Tensor::from_data(TensorData::new(p, [poses.len(), 3]), device),
         Tensor::from_data(TensorData::new(q, [poses.len(), 4]), device),
+    )
+}
+
+/// Orientation labels: unit axes `[B, 3]` (the can's local +z in the world) and one-hot turn
+/// targets `[B, TURN_BINS]` at the bin nearest each pose's [`Pose::axis_turn`].
+pub fn orientation_labels(poses: &[Pose], device: &Device) -> (Tensor<2>, Tensor<2>) {
+    let mut axis = Vec::with_capacity(poses.len() * 3);
+    let mut turn = vec![0f32; poses.len() * TURN_BINS];
+    for (i, pose) in poses.iter().enumerate() {
+        let a = pose.axis();
+        axis.extend([a.x as f32, a.y as f32, a.z as f32]);
+        turn[i * TURN_BINS + turn_bin(pose.axis_turn())] = 1.0;
+    }
+    (
+        Tensor::from_data(TensorData::new(axis, [poses.len(), 3]), device),
+        Tensor::from_data(TensorData::new(turn, [poses.len(), TURN_BINS]), device),
     )
 }

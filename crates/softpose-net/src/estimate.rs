@@ -6,7 +6,7 @@ use burn::tensor::Device;
 use softpose_core::{Pose, RgbaImage};
 
 use crate::checkpoint::Checkpoint;
-use crate::eval::{predict_rows, row_to_pose};
+use crate::eval::{Prediction, predict};
 use crate::{Error, Result};
 
 /// A checkpoint ready to estimate poses from camera images on [`crate::inference_device`].
@@ -35,9 +35,15 @@ impl PoseEstimator {
         }
     }
 
-    /// One pose per camera image; every image must have the camera size the network was
-    /// trained on.
+    /// One pose per camera image, the position and quaternion heads'; every image must have
+    /// the camera size the network was trained on.
     pub fn estimate(&self, images: &[&RgbaImage]) -> Result<Vec<Pose>> {
+        self.predict(images)?.iter().map(Prediction::pose).collect()
+    }
+
+    /// Everything the network says about each camera image (with the axis and turn bins when
+    /// it has orientation heads); every image must have the camera size it was trained on.
+    pub fn predict(&self, images: &[&RgbaImage]) -> Result<Vec<Prediction>> {
         let meta = &self.checkpoint.meta;
         let mut small = Vec::with_capacity(images.len());
         for img in images {
@@ -56,14 +62,18 @@ impl PoseEstimator {
             small.push(meta.input.resize(img)?);
         }
         let refs: Vec<&RgbaImage> = small.iter().collect();
-        let rows = predict_rows(
+        Ok(predict(
             &self.checkpoint.model,
             &meta.input,
             (&meta.position_mean, &meta.position_std),
             &refs,
             &self.device,
-        );
-        rows.iter().map(row_to_pose).collect()
+        ))
+    }
+
+    /// [`PoseEstimator::predict`] for one image.
+    pub fn predict_one(&self, image: &RgbaImage) -> Result<Prediction> {
+        Ok(self.predict(&[image])?.remove(0))
     }
 
     /// The pose for one camera image; see [`PoseEstimator::estimate`].

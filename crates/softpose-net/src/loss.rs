@@ -1,10 +1,21 @@
 //! Loss (2) of the write-up: |p_hat - p|_1 + alpha (1 - <q_hat, q>) + max(0, -q_hat_w), averaged
-//! over the batch.
+//! over the batch, and the orientation heads' terms added to it when the network has them.
 
 use burn::tensor::Tensor;
-use burn::tensor::activation::relu;
+use burn::tensor::activation::{log_softmax, relu};
 
-use crate::model::PoseOutput;
+use crate::model::{OrientationOutput, PoseOutput};
+
+/// The weights of the loss's terms.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct LossWeights {
+    /// The quaternion term of loss (2).
+    pub alpha: f64,
+    /// The axis term of the orientation heads.
+    pub beta: f64,
+    /// The turn bins' cross-entropy.
+    pub gamma: f64,
+}
 
 /// Per-sample loss `[B]` for predictions `out` against labels (`position [B, 3]`, `quaternion
 /// [B, 4]` as w, x, y, z).
@@ -29,4 +40,26 @@ pub fn pose_loss(
     alpha: f64,
 ) -> Tensor<1> {
     pose_loss_per_sample(out, position, quaternion, alpha).mean()
+}
+
+/// Per-sample loss `[B]` of the orientation heads: `beta (1 - <a_hat, a>)` for the axis plus
+/// `gamma` times the cross-entropy of the turn bins against `turn_target` (`[B, TURN_BINS]`, one
+/// row per sample summing to 1; see [`crate::data::orientation_labels`]). A proper scoring rule,
+/// so the bins' probabilities are calibrated in expectation.
+pub fn orientation_loss_per_sample(
+    out: &OrientationOutput,
+    axis: Tensor<2>,
+    turn_target: Tensor<2>,
+    beta: f64,
+    gamma: f64,
+) -> Tensor<1> {
+    let axis_term = (out.axis.clone() * axis)
+        .sum_dim(1)
+        .neg()
+        .add_scalar(1.0)
+        .mul_scalar(beta);
+    let cross_entropy = (log_softmax(out.turn_logits.clone(), 1) * turn_target)
+        .sum_dim(1)
+        .neg();
+    (axis_term + cross_entropy.mul_scalar(gamma)).flatten(0, 1)
 }

@@ -13,10 +13,10 @@ use serde::Serialize;
 use softpose_core::{RgbaImage, rng};
 
 use crate::checkpoint::{ARCHITECTURE, Checkpoint, CheckpointMeta, FORMAT, Precision, VERSION};
-use crate::data::{PoseDataset, input_tensor, label_tensors};
+use crate::data::{PoseDataset, input_tensor, label_tensors, orientation_labels};
 use crate::eval::{EvalSummary, evaluate};
 use crate::input::InputSpec;
-use crate::loss::pose_loss;
+use crate::loss::{LossWeights, orientation_loss_per_sample, pose_loss};
 use crate::model::PoseNet;
 use crate::{Error, Result};
 
@@ -31,6 +31,11 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Weight of the quaternion term of loss (2) (default 0.1: the position term is in metres).
     pub alpha: f64,
+    /// Weight of the orientation heads' axis term `1 - <a_hat, a>` (default 0.1, as alpha).
+    pub beta: f64,
+    /// Weight of the turn bins' cross-entropy (default 0.02: ln 24 = 3.2 at the start, so the
+    /// term begins near the others' size).
+    pub gamma: f64,
     /// Network input size; the camera image is box-filtered down to it by an integer factor
     /// (default 80x60, a quarter of the 320x240 camera).
     pub width: u32,
@@ -57,6 +62,8 @@ impl Default for TrainConfig {
             batch: 10,
             lr: 1e-3,
             alpha: 0.1,
+            beta: 0.1,
+            gamma: 0.02,
             width: 80,
             height: 60,
             seed: 0,
@@ -69,6 +76,15 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The loss's weights.
+    pub fn weights(&self) -> LossWeights {
+        LossWeights {
+            alpha: self.alpha,
+            beta: self.beta,
+            gamma: self.gamma,
+        }
+    }
+
     /// Checks the settings alone (before any data is read or file written).
     pub fn validate(&self) -> Result<()> {
         if self.epochs == 0 || self.batch == 0 {
@@ -84,14 +100,15 @@ impl TrainConfig {
         }
         let lr_ok = |v: f64| v.is_finite() && v > 0.0;
         if !lr_ok(self.lr)
-            || !self.alpha.is_finite()
-            || self.alpha < 0.0
+            || [self.alpha, self.beta, self.gamma]
+                .iter()
+                .any(|w| !w.is_finite() || *w < 0.0)
             || self.lr_final.is_some_and(|v| !lr_ok(v))
         {
             return Err(Error::Training(format!(
-                "lr and lr_final must be positive and alpha non-negative, got lr {} lr_final \
-                 {:?} alpha {}",
-                self.lr, self.lr_final, self.alpha
+                "lr and lr_final must be positive and alpha, beta and gamma non-negative, got \
+                 lr {} lr_final {:?} alpha {} beta {} gamma {}",
+                self.lr, self.lr_final, self.alpha, self.beta, self.gamma
             )));
         }
         Ok(())
@@ -142,7 +159,10 @@ pub struct TrainReport {
 
 /// Header row of `train_log.csv`, one column per [`EpochRecord`] value (errors in metres and
 /// radians).
-pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best";
+/// The last five are the orientation heads' (empty for a network without them): the rotation
+/// error of axis and best turn, the axis error, the turn error where the axis is within 0.5 rad,
+/// the true bin's mean negative log-probability and the calibration error.
+pub const LOG_HEADER: &str = "epoch,train_loss,val_loss,val_position_error_m,val_rotation_error_rad,val_yaw_error_rad,val_yaw_error_symmetric_rad,seconds,best,val_orientation_rotation_error_rad,val_axis_error_rad,val_turn_error_rad,val_turn_nll,val_turn_calibration_error";
 
 /// The checkpoint `--init` names, checked against the training size.
 /// What every step of an epoch reads.
@@ -173,7 +193,11 @@ fn train_epoch<'b>(
         let x = input_tensor(ctx.spec, &images, ctx.device);
         let (p, q) = label_tensors(&poses, ctx.device);
         let output = model.forward(x, &ctx.stats.0, &ctx.stats.1);
-        let loss = pose_loss(&output, p, q, cfg.alpha);
+        let mut loss = pose_loss(&output, p, q, cfg.alpha);
+        if let Some(o) = &output.orientation {
+            let (axis, turn) = orientation_labels(&poses, ctx.device);
+            loss = loss + orientation_loss_per_sample(o, axis, turn, cfg.beta, cfg.gamma).mean();
+        }
         let value = loss.clone().into_scalar::<f32>() as f64;
         if !value.is_finite() {
             return Err(Error::Training(format!(
@@ -262,9 +286,15 @@ fn learning_rate(cfg: &TrainConfig, epoch: usize, step: usize, steps: usize) -> 
 /// One epoch's row of `train_log.csv` (see `LOG_HEADER`), flushed.
 fn log_row(log: &mut std::fs::File, r: &EpochRecord) -> std::io::Result<()> {
     let m = &r.val.mean;
+    let o = r.val.orientation.map_or(",,,,".to_string(), |o| {
+        format!(
+            "{:.6},{:.6},{:.6},{:.6},{:.6}",
+            o.rotation, o.axis, o.turn, o.turn_nll, o.turn_calibration_error
+        )
+    });
     writeln!(
         log,
-        "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.1},{}",
+        "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.1},{},{o}",
         r.epoch,
         r.train_loss,
         r.val.loss,
@@ -306,8 +336,9 @@ pub fn train(
             train.position_statistics(),
         ),
     };
+    // A checkpoint from before the orientation heads gets fresh ones.
     let mut model = match start_from {
-        Some(ck) => ck.model.train(),
+        Some(ck) => ck.model.train().with_orientation_heads(&device, cfg.seed),
         None => PoseNet::seeded(&device, cfg.seed),
     };
     let mut optim = AdamConfig::new().init();
@@ -362,7 +393,7 @@ pub fn train(
             &meta_for(epoch, &EvalSummary::default(), parameters),
             &val_images,
             &val.poses,
-            cfg.alpha,
+            &cfg.weights(),
             &device,
         )?;
         let best = val_summary.loss < best_loss;

@@ -1,12 +1,17 @@
-//! The network's contracts: shapes, unit quaternions, loss (2) by hand, checkpoint round trip and
-//! its errors, and a training run on a tiny synthetic set whose loss falls.
+//! The network's contracts: shapes, unit quaternions and axes, loss (2) and the orientation terms
+//! by hand, checkpoint round trip and its errors (and checkpoints from before the orientation
+//! heads), the orientation scores, and a training run on a tiny synthetic set whose loss falls.
 
 use burn::tensor::{Tensor, TensorData};
 use softpose_core::{Pose, RgbaImage};
-use softpose_net::checkpoint::{ARCHITECTURE, CheckpointMeta, FORMAT, VERSION};
-use softpose_net::data::{PoseDataset, input_tensor};
+use softpose_net::checkpoint::{
+    ARCHITECTURE, ARCHITECTURE_POSE_ONLY, CheckpointMeta, FORMAT, VERSION,
+};
+use softpose_net::data::{PoseDataset, input_tensor, orientation_labels};
+use softpose_net::eval::{OrientationPrediction, Prediction, orientation_summary};
 use softpose_net::input::InputSpec;
-use softpose_net::loss::pose_loss_per_sample;
+use softpose_net::loss::{orientation_loss_per_sample, pose_loss_per_sample};
+use softpose_net::model::{OrientationOutput, TURN_BINS, turn_bin, turn_bin_centre};
 use softpose_net::{Checkpoint, PoseNet, PoseOutput, Precision, TrainConfig};
 
 const W: u32 = 32;
@@ -93,8 +98,14 @@ fn outputs_have_the_right_shapes_and_unit_quaternions() {
     );
     assert_eq!(out.position.dims(), [3, 3]);
     assert_eq!(out.quaternion.dims(), [3, 4]);
+    let o = out
+        .orientation
+        .expect("a fresh network has orientation heads");
+    assert_eq!(o.axis.dims(), [3, 3]);
+    assert_eq!(o.turn_logits.dims(), [3, TURN_BINS]);
     let q = out.quaternion.into_data().try_to_vec::<f32>().unwrap();
-    for row in q.chunks(4) {
+    let a = o.axis.into_data().try_to_vec::<f32>().unwrap();
+    for row in q.chunks(4).chain(a.chunks(3)) {
         let n: f32 = row.iter().map(|x| x * x).sum::<f32>().sqrt();
         assert!((n - 1.0).abs() < 1e-5, "norm {n}");
     }
@@ -109,6 +120,7 @@ fn loss_matches_hand_computed_values() {
     let out = PoseOutput {
         position: tensor2(&[&[0.11, -0.02, 0.06], &[0.0, 0.0, 0.034]]),
         quaternion: tensor2(&[&[1.0, 0.0, 0.0, 0.0], &[-s, s, 0.0, 0.0]]),
+        orientation: None,
     };
     let p = tensor2(&[&[0.10, 0.0, 0.03], &[0.0, 0.0, 0.034]]);
     let q = tensor2(&[&[1.0, 0.0, 0.0, 0.0], &[1.0, 0.0, 0.0, 0.0]]);
@@ -118,6 +130,146 @@ fn loss_matches_hand_computed_values() {
     for (a, b) in l.iter().zip(expected) {
         assert!((a - b).abs() < 1e-6, "{l:?} vs {expected:?}");
     }
+}
+
+#[test]
+fn orientation_terms_match_hand_computed_values() {
+    // Sample 1: axis right, turn logits uniform -> beta 0 + gamma ln 24.
+    // Sample 2: axis at right angles -> beta; logit 2 on the true bin, 0 elsewhere ->
+    // gamma (ln(e^2 + 23) - 2).
+    let poses = [
+        Pose::lying_rolled(0.0, 0.0, 0.05, 0.3, 0.0).unwrap(),
+        Pose::from_axis_turn(nalgebra::Vector3::zeros(), &nalgebra::Vector3::z(), 1.0).unwrap(),
+    ];
+    let (axis, turn) = orientation_labels(&poses, &device());
+    let true_bin = turn_bin(1.0);
+    assert_eq!(true_bin, 4, "1 rad is nearest bin 4 (60 degrees)");
+    let a0 = poses[0].axis();
+    let mut logits = vec![0f32; 2 * TURN_BINS];
+    logits[TURN_BINS + true_bin] = 2.0;
+    let out = OrientationOutput {
+        axis: tensor2(&[&[a0.x as f32, a0.y as f32, a0.z as f32], &[1.0, 0.0, 0.0]]),
+        turn_logits: Tensor::from_data(TensorData::new(logits, [2, TURN_BINS]), &device()),
+    };
+    let (beta, gamma) = (0.3, 0.05);
+    let l = values(orientation_loss_per_sample(&out, axis, turn, beta, gamma));
+    let expected = [
+        (gamma * (TURN_BINS as f64).ln()) as f32,
+        (beta + gamma * ((2f64.exp() + 23.0).ln() - 2.0)) as f32,
+    ];
+    for (a, b) in l.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-5, "{l:?} vs {expected:?}");
+    }
+}
+
+#[test]
+fn orientation_scores_follow_the_predictions() {
+    let truth: Vec<Pose> = (0..8)
+        .map(|k| {
+            let axis = nalgebra::Vector3::new(0.3 * k as f64 - 1.0, 0.5, 0.2 * k as f64 - 0.7);
+            Pose::from_axis_turn(nalgebra::Vector3::zeros(), &axis, turn_bin_centre(3 * k)).unwrap()
+        })
+        .collect();
+    // Certain and right: no error, no calibration error, top-3 always.
+    let sure = |t: &Pose, bin: usize, conf: f32| {
+        let a = t.axis();
+        let mut p = [0f32; TURN_BINS];
+        p[bin] = conf;
+        p[(bin + 1) % TURN_BINS] = 0.5 * (1.0 - conf);
+        p[(bin + TURN_BINS - 1) % TURN_BINS] = 0.5 * (1.0 - conf);
+        Prediction {
+            row: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            orientation: Some(OrientationPrediction {
+                axis: [a.x as f32, a.y as f32, a.z as f32],
+                turn_probabilities: p,
+            }),
+        }
+    };
+    let right: Vec<Prediction> = truth
+        .iter()
+        .map(|t| sure(t, turn_bin(t.axis_turn()), 1.0))
+        .collect();
+    let s = orientation_summary(&right, &truth).unwrap();
+    assert!(s.rotation < 1e-5 && s.axis < 1e-5 && s.turn < 1e-5, "{s:?}");
+    assert_eq!((s.axis_within_0_5, s.turn_top3), (1.0, 1.0));
+    assert!(
+        s.turn_calibration_error < 1e-6 && s.turn_nll < 1e-6,
+        "{s:?}"
+    );
+    // Confident (0.9) and wrong by half a turn: error pi in turn and rotation, calibration
+    // error 0.9.
+    let wrong: Vec<Prediction> = truth
+        .iter()
+        .map(|t| {
+            sure(
+                t,
+                (turn_bin(t.axis_turn()) + TURN_BINS / 2) % TURN_BINS,
+                0.9,
+            )
+        })
+        .collect();
+    let s = orientation_summary(&wrong, &truth).unwrap();
+    assert!((s.turn - std::f64::consts::PI).abs() < 1e-4, "{s:?}");
+    assert!((s.rotation - std::f64::consts::PI).abs() < 1e-4, "{s:?}");
+    assert_eq!(s.turn_top3, 0.0);
+    assert!((s.turn_calibration_error - 0.9).abs() < 1e-6, "{s:?}");
+    // Without orientation heads there is nothing to score.
+    let none: Vec<Prediction> = right
+        .into_iter()
+        .map(|p| Prediction {
+            orientation: None,
+            ..p
+        })
+        .collect();
+    assert!(orientation_summary(&none, &truth).is_none());
+}
+
+#[test]
+fn checkpoints_from_before_the_orientation_heads_load_and_fine_tune_with_fresh_ones() {
+    let d = device();
+    let dir = tempfile::tempdir().unwrap();
+    // A pose-only network: the same layers without the orientation heads.
+    let pose_only = PoseNet::new(&d, false);
+    assert!(!pose_only.has_orientation_heads());
+    let mut m = meta(&pose_only, Precision::F32);
+    m.architecture = ARCHITECTURE_POSE_ONLY.into();
+    let json = Checkpoint {
+        meta: m,
+        model: pose_only,
+    }
+    .save(&dir.path().join("old"))
+    .unwrap();
+    let loaded = Checkpoint::load(&json, &d).unwrap();
+    assert!(!loaded.model.has_orientation_heads());
+    let ds = synthetic(2, 5);
+    let refs: Vec<&RgbaImage> = ds.images.iter().collect();
+    let x = || input_tensor(&InputSpec::new(W, H), &refs, &d);
+    assert!(
+        loaded
+            .model
+            .forward(x(), &[0.0; 3], &[1.0; 3])
+            .orientation
+            .is_none()
+    );
+    let tuned = loaded.model.with_orientation_heads(&d, 1);
+    assert!(
+        tuned
+            .forward(x(), &[0.0; 3], &[1.0; 3])
+            .orientation
+            .is_some()
+    );
+    // An architecture this build does not know is refused by name.
+    let text = std::fs::read_to_string(&json).unwrap();
+    std::fs::write(
+        dir.path().join("odd.json"),
+        text.replace(ARCHITECTURE_POSE_ONLY, "resnet50"),
+    )
+    .unwrap();
+    std::fs::copy(dir.path().join("old.bpk"), dir.path().join("odd.bpk")).unwrap();
+    let e = Checkpoint::load(&dir.path().join("odd.json"), &d)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("resnet50") && e.contains(ARCHITECTURE), "{e}");
 }
 
 #[test]

@@ -23,6 +23,12 @@ pub struct Args {
     /// Weight of the quaternion term of the loss.
     #[arg(long, default_value_t = 0.1)]
     pub alpha: f64,
+    /// Weight of the orientation heads' axis term (1 - cosine of the axis error).
+    #[arg(long, default_value_t = 0.1)]
+    pub beta: f64,
+    /// Weight of the turn bins' cross-entropy.
+    #[arg(long, default_value_t = 0.02)]
+    pub gamma: f64,
     /// Network input WIDTHxHEIGHT; camera images are box-filtered down to it by an integer factor.
     #[arg(long, default_value = "80x60")]
     pub size: String,
@@ -68,6 +74,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         batch: args.batch,
         lr: args.lr,
         alpha: args.alpha,
+        beta: args.beta,
+        gamma: args.gamma,
         width,
         height,
         seed: args.seed,
@@ -81,7 +89,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         init: args.init.clone(),
     };
     cfg.validate()
-        .context("check --epochs, --batch, --lr, --lr-final and --alpha")?;
+        .context("check --epochs, --batch, --lr, --lr-final, --alpha, --beta and --gamma")?;
     let _out = super::prepare_output(&args.out, args.force)?;
     let load = |dir: &PathBuf, what: &str| -> anyhow::Result<PoseDataset> {
         let bar = super::progress(0, what);
@@ -132,6 +140,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 r.seconds,
                 if r.best { "  [saved]" } else { "" }
             );
+            if let Some(o) = &r.val.orientation {
+                say!(
+                    "          axis and turn heads: rotation {:.3} rad  axis {:.3} rad ({:.0} % within 0.5)  turn {:.3} rad  top-3 {:.0} %  nll {:.2}  calibration error {:.3}",
+                    o.rotation,
+                    o.axis,
+                    100.0 * o.axis_within_0_5,
+                    o.turn,
+                    100.0 * o.turn_top3,
+                    o.turn_nll,
+                    o.turn_calibration_error
+                );
+            }
         }
     })
     .map_err(|e| match e {

@@ -60,14 +60,7 @@ fn main() -> anyhow::Result<()> {
             coarse: 1,
             ..SearchSettings::default()
         };
-        let given = vec![Candidate {
-            source: Source::Given,
-            flipped: false,
-            roll: 0.0,
-            pose: truth,
-            settled: None,
-            mean_l1: f64::INFINITY,
-        }];
+        let given = vec![Candidate::new(Source::Given, false, 0.0, truth)];
         let found = candidates::search(
             &mut soft,
             None,

@@ -7,6 +7,8 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use softpose_core::{Camera, Pose, RgbaImage, SceneConfig};
 use softpose_net::PoseEstimator;
+use softpose_net::eval::Prediction;
+use softpose_net::model::{TURN_BINS, turn_bin_centre};
 use softpose_physics::Physics;
 use softpose_physics::scene::RestKind;
 use softpose_render::{SoftImage, SoftRenderer};
@@ -54,9 +56,26 @@ pub struct Candidate {
     /// meanL1 of the settled pose's soft render against the observation (infinite when the
     /// candidate left the bin).
     pub mean_l1: f64,
+    /// The network's probability for this candidate's turn about its axis (its turn bins within
+    /// one candidate spacing, see [`network_candidates`]); 0 for other sources and for networks
+    /// without orientation heads.
+    pub prior: f64,
 }
 
 impl Candidate {
+    /// A candidate from `source` at `pose`, unsettled and unscored, without a prior.
+    pub fn new(source: Source, flipped: bool, roll: f64, pose: Pose) -> Self {
+        Candidate {
+            source,
+            flipped,
+            roll,
+            pose,
+            settled: None,
+            mean_l1: f64::INFINITY,
+            prior: 0.0,
+        }
+    }
+
     /// "silhouette, other end, roll +1.57" (with the rest state when it is not on its side:
     /// "silhouette, upright top down, roll +0.52").
     pub fn describe(&self) -> String {
@@ -176,14 +195,7 @@ pub fn around(base: &Pose, source: Source, rolls: usize, config: &SceneConfig) -
                 Pose::lying_rolled(t.x, t.y, z, yaw, base_roll + roll)
             };
             if let Ok(pose) = pose {
-                out.push(Candidate {
-                    source,
-                    flipped,
-                    roll,
-                    pose,
-                    settled: None,
-                    mean_l1: f64::INFINITY,
-                });
+                out.push(Candidate::new(source, flipped, roll, pose));
             }
         }
     }
@@ -239,19 +251,80 @@ pub fn propose(
         }
     }
     if let Some(est) = estimator {
-        match est.estimate_one(observed) {
-            Ok(pose) if s.lying_only && is_upright(&pose) => p.notes.push(
-                "network: its estimate stands the can upright, which lying coordinates cannot \
-                 represent; its candidates are left out"
-                    .into(),
-            ),
-            Ok(pose) => p
-                .candidates
-                .extend(around(&pose, Source::Network, s.rolls, config)),
+        match est.predict_one(observed) {
+            Ok(prediction) => {
+                match network_candidates(&prediction, s.rolls, config, s.lying_only) {
+                    Ok(c) => p.candidates.extend(c),
+                    Err(note) => p.notes.push(format!("network: {note}")),
+                }
+            }
             Err(e) => p.notes.push(format!("network: {e}")),
         }
     }
     p
+}
+
+/// The network's candidates: at both ends of its axis and `rolls` turns about it, as
+/// [`around`] places them (upright cans stood up, others laid flat) or, with orientation heads
+/// whose axis leans (between 0.3 rad and 1.07 rad, 60 degrees, from the floor) and without
+/// `lying_only`, at the network's tilt for physics to settle. With orientation heads the turns
+/// start at its best turn and each candidate at its end carries a prior: the turn bins'
+/// probability weighted by a triangle one candidate spacing wide, so the priors of the
+/// candidates at one end sum to 1. The error is the note to print when it proposes nothing.
+pub fn network_candidates(
+    prediction: &Prediction,
+    rolls: usize,
+    config: &SceneConfig,
+    lying_only: bool,
+) -> std::result::Result<Vec<Candidate>, String> {
+    let base = match prediction.orientation_pose() {
+        Some(p) => p,
+        None => prediction.pose(),
+    }
+    .map_err(|e| e.to_string())?;
+    if lying_only && is_upright(&base) {
+        return Err(
+            "its estimate stands the can upright, which lying coordinates cannot \
+                    represent; its candidates are left out"
+                .into(),
+        );
+    }
+    let Some(o) = &prediction.orientation else {
+        return Ok(around(&base, Source::Network, rolls, config));
+    };
+    let tilt = base.tilt();
+    let mut out = if !lying_only && (0.3..1.07).contains(&tilt) {
+        let a = base.axis();
+        let turn = base.axis_turn();
+        let mut c = Vec::with_capacity(2 * rolls);
+        for flipped in [false, true] {
+            let end = if flipped { -a } else { a };
+            for k in 0..rolls {
+                let roll = std::f64::consts::TAU * k as f64 / rolls as f64;
+                if let Ok(pose) = Pose::from_axis_turn(base.translation(), &end, turn + roll) {
+                    c.push(Candidate::new(Source::Network, flipped, roll, pose));
+                }
+            }
+        }
+        c
+    } else {
+        around(&base, Source::Network, rolls, config)
+    };
+    let spacing = std::f64::consts::TAU / rolls.max(1) as f64;
+    let net_axis = base.axis();
+    for c in out
+        .iter_mut()
+        .filter(|c| c.pose.axis().dot(&net_axis) > 0.0)
+    {
+        let turn = c.pose.axis_turn();
+        c.prior = (0..TURN_BINS)
+            .map(|b| {
+                let d = softpose_core::pose::angle_distance(turn_bin_centre(b), turn);
+                o.turn_probabilities[b] as f64 * (1.0 - d / spacing).max(0.0)
+            })
+            .sum();
+    }
+    Ok(out)
 }
 
 /// The indices and settled poses of the candidates that stayed in the bin.
@@ -563,15 +636,44 @@ pub fn fitted_renders(
         .collect()
 }
 
+/// A mode of the data-driven proposal: a pose (before settling) and its mixture weight.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Mode {
+    /// Where the mixture component sits.
+    pub pose: Pose,
+    /// Its weight (relative to the other modes').
+    pub weight: f64,
+}
+
+/// Network candidates with at least this prior become modes of their own (see
+/// [`Found::modes`]).
+pub const MIN_PRIOR: f64 = 0.05;
+
 impl Found {
-    /// The poses (before settling) of the best `k` candidates that differ from each other (see
-    /// [`SearchSettings`]'s default distinctness), best first: the modes a data-driven
-    /// proposal mixes.
-    pub fn modes(&self, k: usize) -> Vec<Pose> {
-        distinct(&self.candidates, k, &SearchSettings::default())
+    /// The modes a data-driven proposal mixes: the poses (before settling) of the best `k`
+    /// candidates that differ from each other (see [`SearchSettings`]'s default distinctness),
+    /// best first, weight 1 each; and the network's three candidates of highest prior (at
+    /// least [`MIN_PRIOR`]) that stayed in the bin, weight `k` times their prior, so the
+    /// network's turn distribution holds up to half the mixture.
+    pub fn modes(&self, k: usize) -> Vec<Mode> {
+        let mut out: Vec<Mode> = distinct(&self.candidates, k, &SearchSettings::default())
             .into_iter()
-            .map(|c| c.pose)
-            .collect()
+            .map(|c| Mode {
+                pose: c.pose,
+                weight: 1.0,
+            })
+            .collect();
+        let mut net: Vec<&Candidate> = self
+            .candidates
+            .iter()
+            .filter(|c| c.prior >= MIN_PRIOR && c.mean_l1.is_finite())
+            .collect();
+        net.sort_by(|a, b| b.prior.total_cmp(&a.prior));
+        out.extend(net.into_iter().take(3).map(|c| Mode {
+            pose: c.pose,
+            weight: k as f64 * c.prior,
+        }));
+        out
     }
 }
 
@@ -895,6 +997,104 @@ fn starts_from(
 mod tests {
     use super::*;
     use softpose_core::pose::angle_distance;
+
+    /// A prediction with orientation heads: `axis`, turn probability 0.7 at `bin` and 0.15 at
+    /// each neighbour.
+    fn oriented(axis: [f32; 3], bin: usize) -> Prediction {
+        let mut p = [0f32; TURN_BINS];
+        p[bin] = 0.7;
+        p[(bin + 1) % TURN_BINS] = 0.15;
+        p[(bin + TURN_BINS - 1) % TURN_BINS] = 0.15;
+        Prediction {
+            row: [0.02, -0.03, 0.06, 1.0, 0.0, 0.0, 0.0],
+            orientation: Some(softpose_net::eval::OrientationPrediction {
+                axis,
+                turn_probabilities: p,
+            }),
+        }
+    }
+
+    #[test]
+    fn network_candidates_carry_the_turn_bins_as_priors() {
+        let cfg = SceneConfig::default();
+        let n = 0.5f32.sqrt();
+        // Leaning (45 degrees): kept at the network's tilt, both ends, 12 turns.
+        let lean = network_candidates(&oriented([n, 0.0, n], 6), 12, &cfg, false).unwrap();
+        assert_eq!(lean.len(), 24);
+        let best = lean
+            .iter()
+            .max_by(|a, b| a.prior.total_cmp(&b.prior))
+            .unwrap();
+        assert!(!best.flipped && best.roll == 0.0, "{:?}", best.describe());
+        assert!(angle_distance(best.pose.axis_turn(), turn_bin_centre(6)) < 0.05);
+        let ours: f64 = lean.iter().filter(|c| !c.flipped).map(|c| c.prior).sum();
+        let other: f64 = lean.iter().filter(|c| c.flipped).map(|c| c.prior).sum();
+        assert!((ours - 1.0).abs() < 1e-6 && other == 0.0, "{ours} {other}");
+        for c in &lean {
+            assert!((c.pose.tilt() - std::f64::consts::FRAC_PI_4).abs() < 1e-5);
+        }
+        // Upright: stood up as `around` does; lying coordinates refuse it with a note.
+        let up = network_candidates(&oriented([0.0, 0.0, 1.0], 0), 12, &cfg, false).unwrap();
+        assert!(up.iter().all(|c| is_upright(&c.pose)));
+        assert!(network_candidates(&oriented([0.0, 0.0, 1.0], 0), 12, &cfg, true).is_err());
+        // Leaning, lying coordinates: laid flat.
+        let flat = network_candidates(&oriented([n, 0.0, n], 6), 12, &cfg, true).unwrap();
+        assert!(flat.iter().all(|c| c.pose.tilt() < 1e-9));
+        // Without orientation heads: the quaternion's candidates, no priors.
+        let plain = Prediction {
+            orientation: None,
+            ..oriented([1.0, 0.0, 0.0], 0)
+        };
+        let c = network_candidates(&plain, 12, &cfg, false).unwrap();
+        assert_eq!(c.len(), 24);
+        assert!(c.iter().all(|c| c.prior == 0.0));
+    }
+
+    #[test]
+    fn modes_mix_distinct_candidates_with_the_network_s_likeliest_turns() {
+        let cfg = SceneConfig::default();
+        let mut candidates = network_candidates(&oriented([1.0, 0.0, 0.0], 4), 12, &cfg, false)
+            .unwrap()
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| Candidate {
+                settled: Some(c.pose),
+                mean_l1: 1.0 + 0.01 * i as f64,
+                ..c
+            })
+            .collect::<Vec<_>>();
+        // The likeliest turn left the bin: it is no mode.
+        let likeliest = (0..candidates.len())
+            .max_by(|&a, &b| candidates[a].prior.total_cmp(&candidates[b].prior))
+            .unwrap();
+        let gone_prior = candidates[likeliest].prior;
+        candidates[likeliest].mean_l1 = f64::INFINITY;
+        let found = Found {
+            starts: candidates[..1].to_vec(),
+            candidates,
+            exposure: Appearance::IDENTITY,
+            light: Light {
+                ambient: 0.5,
+                directional: 0.5,
+                direction: [0.0, 0.0, 1.0],
+            },
+            appearance: Appearance::IDENTITY,
+            corrected: RgbaImage::filled(2, 2, [0, 0, 0, 255]),
+            notes: vec![],
+            seconds: 0.0,
+            timings: SearchTimings::default(),
+        };
+        let modes = found.modes(4);
+        let (search, net): (Vec<&Mode>, Vec<&Mode>) = modes.iter().partition(|m| m.weight == 1.0);
+        assert_eq!(search.len(), 4, "{modes:?}");
+        assert!(!net.is_empty() && net.len() <= 3, "{modes:?}");
+        for m in &net {
+            let c = found.candidates.iter().find(|c| c.pose == m.pose).unwrap();
+            assert!(c.mean_l1.is_finite() && c.prior >= MIN_PRIOR);
+            assert!((m.weight - 4.0 * c.prior).abs() < 1e-12);
+            assert!(c.prior <= gone_prior);
+        }
+    }
 
     #[test]
     fn candidates_cover_both_ends_and_every_roll() {

@@ -6,6 +6,7 @@ use softpose_sampler::{
     Chain, DataDriven, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until,
 };
 
+use crate::candidates::Mode;
 use crate::target::{Coordinates, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
@@ -310,11 +311,11 @@ pub struct Refined {
     pub trace: Vec<TracePoint>,
 }
 
-/// The data-driven proposal of a chain on `target`: an equal-weight mixture of Gaussians at the
-/// coordinates of each pose of `modes` (the start search's best distinct candidates), with
-/// 1.5 times the local kernels' scales (see [`base_kernel`]); yaw and roll wrap. `None` without
-/// modes.
-pub fn proposal_mixture(target: &PoseTarget, modes: &[Pose]) -> Result<Option<GaussianMixture>> {
+/// The data-driven proposal of a chain on `target`: a mixture of Gaussians at the coordinates
+/// of each pose of `modes` (the start search's best distinct candidates and the network's most
+/// probable turns, see [`crate::candidates::Found::modes`]) with their weights, with 1.5 times
+/// the local kernels' scales (see [`base_kernel`]); yaw and roll wrap. `None` without modes.
+pub fn proposal_mixture(target: &PoseTarget, modes: &[Mode]) -> Result<Option<GaussianMixture>> {
     if modes.is_empty() {
         return Ok(None);
     }
@@ -326,8 +327,9 @@ pub fn proposal_mixture(target: &PoseTarget, modes: &[Pose]) -> Result<Option<Ga
         Coordinates::Planar => vec![None, None, Some(tau)],
         Coordinates::Full | Coordinates::Auto => vec![None; 6],
     };
-    let means: Vec<Vec<f64>> = modes.iter().map(|m| target.coordinates(m)).collect();
-    let mixture = GaussianMixture::new(vec![1.0; modes.len()], means, vec![stds; modes.len()])
+    let means: Vec<Vec<f64>> = modes.iter().map(|m| target.coordinates(&m.pose)).collect();
+    let weights = modes.iter().map(|m| m.weight).collect();
+    let mixture = GaussianMixture::new(weights, means, vec![stds; modes.len()])
         .and_then(|m| m.with_periods(periods))
         .map_err(|e| Error::Settings(e.to_string()))?;
     Ok(Some(mixture))
@@ -341,7 +343,7 @@ pub fn proposal_mixture(target: &PoseTarget, modes: &[Pose]) -> Result<Option<Ga
 pub fn refine(
     target: &mut PoseTarget,
     starts: &[Pose],
-    modes: &[Pose],
+    modes: &[Mode],
     s: &RefineSettings,
     seed: u64,
     stop: &mut dyn FnMut(&[Chain]) -> bool,

@@ -169,12 +169,8 @@ fn spun(settled: &Pose, axis: Unit<Vector3<f64>>, rolls: usize) -> Vec<Candidate
             let q = UnitQuaternion::from_axis_angle(&axis, roll) * end * settled.rotation();
             if let Ok(pose) = Pose::from_parts(t, q) {
                 out.push(Candidate {
-                    source: Source::Silhouette,
-                    flipped,
-                    roll,
-                    pose,
                     settled: Some(pose),
-                    mean_l1: f64::INFINITY,
+                    ..Candidate::new(Source::Silhouette, flipped, roll, pose)
                 });
             }
         }

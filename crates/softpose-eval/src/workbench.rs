@@ -92,7 +92,8 @@ pub struct Trial {
     pub truth: Pose,
     /// The camera's image of the scene.
     pub observed: RgbaImage,
-    /// The network's estimate from `observed`.
+    /// The network's estimate from `observed` (its axis and best turn when it has orientation
+    /// heads, see `Prediction::best_pose`).
     pub network: Pose,
     /// The first chain's start.
     pub start: Pose,
@@ -103,9 +104,10 @@ pub struct Trial {
     pub chain_observation: RgbaImage,
     /// What the start search found (scored starts only).
     pub search: Option<crate::candidates::Found>,
-    /// The search's best distinct candidates (up to `refine::PROPOSAL_MODES`; none without a
-    /// search): the data-driven proposals' modes.
-    pub modes: Vec<Pose>,
+    /// The data-driven proposals' modes: the search's best distinct candidates (up to
+    /// `refine::PROPOSAL_MODES`) and the network's most probable turns (see
+    /// [`crate::candidates::Found::modes`]); none without a search.
+    pub modes: Vec<crate::candidates::Mode>,
 }
 
 /// Everything one trial needs (see the module docs), built once and reused over trials and
@@ -172,7 +174,7 @@ impl Workbench {
         chains: usize,
     ) -> Result<Trial> {
         let (scene, observed) = self.scene(seed, index as u64)?;
-        let network = self.estimator.estimate_one(&observed)?;
+        let network = self.estimator.predict_one(&observed)?.best_pose()?;
         if init == InitMode::Scored {
             let found = self.search(&observed, chains)?;
             let starts: Vec<Pose> = found.starts.iter().map(|c| c.pose).collect();
@@ -277,7 +279,7 @@ impl Workbench {
         &mut self,
         observed: &RgbaImage,
         starts: &[Pose],
-        modes: &[Pose],
+        modes: &[crate::candidates::Mode],
         s: &RefineSettings,
         seed: u64,
         stop: &mut dyn FnMut(&[Chain]) -> bool,

@@ -75,6 +75,12 @@ impl Prediction {
         row_to_pose(&self.row)
     }
 
+    /// [`Prediction::orientation_pose`] when the network has orientation heads, else
+    /// [`Prediction::pose`]: its best guess at the whole pose.
+    pub fn best_pose(&self) -> Result<Pose> {
+        self.orientation_pose().unwrap_or_else(|| self.pose())
+    }
+
     /// The pose of the position head with the orientation heads' axis and best turn, when the
     /// network has them.
     pub fn orientation_pose(&self) -> Option<Result<Pose>> {

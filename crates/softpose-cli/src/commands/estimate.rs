@@ -193,14 +193,7 @@ pub fn candidates_for(
     observed: &RgbaImage,
     background: &RgbaImage,
 ) -> anyhow::Result<Vec<Candidate>> {
-    let one = |source, pose| Candidate {
-        source,
-        flipped: false,
-        roll: 0.0,
-        pose,
-        settled: None,
-        mean_l1: f64::INFINITY,
-    };
+    let one = |source, pose| Candidate::new(source, false, 0.0, pose);
     match init {
         "auto" | "silhouette" => {
             let estimator = match init {
@@ -227,7 +220,10 @@ pub fn candidates_for(
         }
         "network" => {
             let e = load_estimator(obs.checkpoint.as_ref())?;
-            Ok(vec![one(Source::Network, e.estimate_one(observed)?)])
+            Ok(vec![one(
+                Source::Network,
+                e.predict_one(observed)?.best_pose()?,
+            )])
         }
         pose => Ok(vec![one(
             Source::Given,

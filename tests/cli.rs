@@ -765,7 +765,7 @@ fn compare_cuts_every_sampler_at_the_same_budget() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error"
+        "sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error,rotation_error"
     );
     let runs = json(&out.join("runs.json"));
     let cost = runs["cost"]["gradient_cost"].as_f64().unwrap();
@@ -800,8 +800,12 @@ fn compare_cuts_every_sampler_at_the_same_budget() {
     for sampler in ["mh", "mala", "hmc"] {
         assert!(summary.contains(&format!("| {sampler} | 2 |")), "{summary}");
     }
+    assert!(
+        summary.contains("runs reaching the right mode"),
+        "{summary}"
+    );
     let png = softpose_core::RgbaImage::load_png(&out.join("convergence.png")).unwrap();
-    assert_eq!((png.width, png.height), (1120, 760));
+    assert_eq!((png.width, png.height), (1120, 1140));
     let e = fails(&[
         "compare",
         "--budget",
@@ -810,6 +814,46 @@ fn compare_cuts_every_sampler_at_the_same_budget() {
         s(&dir.path().join("d")),
     ]);
     assert!(e.contains("--budget"), "{e}");
+    // With and without the data-driven proposals: only the +data runs use --proposals.
+    let data = dir.path().join("data");
+    ok(&[
+        "compare",
+        "--samplers",
+        "mala,mala+data",
+        "--proposals",
+        "0.5",
+        "--trials",
+        "1",
+        "--budget",
+        "40",
+        "--warmup",
+        "3",
+        "--out",
+        s(&data),
+    ]);
+    let runs = json(&data.join("runs.json"));
+    let names: Vec<&str> = runs["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["sampler"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["mala", "mala+data"]);
+    for (args, want) in [
+        (
+            vec!["--samplers", "mala", "--proposals", "0.2"],
+            "NAME+data",
+        ),
+        (vec!["--samplers", "mala+data"], "--proposals P"),
+        (vec!["--samplers", "mala+dat"], "+data"),
+    ] {
+        let mut all = vec!["compare", "--trials", "1", "--out"];
+        let o = dir.path().join("e");
+        all.push(s(&o));
+        all.extend(args);
+        let e = fails(&all);
+        assert!(e.contains(want), "{e}");
+    }
 }
 
 #[test]

@@ -19,6 +19,65 @@ use crate::{Error, Result, stats};
 pub const YAW_TOLERANCE: f64 = 0.1;
 /// Position error (m) a run must get under, with [`YAW_TOLERANCE`], to count as converged: 3 mm.
 pub const POSITION_TOLERANCE: f64 = 0.003;
+/// Rotation error (rad) under which a run has found the right mode (the can's end and turn):
+/// the "within 0.5 rad" of the full-orientation tables.
+pub const MODE_TOLERANCE: f64 = 0.5;
+
+/// A sampler as a comparison runs it: a kernel alone, or mixed with the data-driven proposals
+/// (`mala+data`; see `softpose_sampler::DataDriven`) at the settings' `proposals` probability.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Variant {
+    /// The local kernel.
+    pub sampler: SamplerKind,
+    /// Whether the data-driven proposals are mixed in.
+    pub data_driven: bool,
+}
+
+impl Variant {
+    /// "mala", or "mala+data" with the data-driven proposals.
+    pub fn name(&self) -> String {
+        let base = self.sampler.name();
+        if self.data_driven {
+            format!("{base}+data")
+        } else {
+            base.to_string()
+        }
+    }
+
+    /// A list like "mh,mala,hmc", "all" or "mala,mala+data".
+    pub fn parse_list(s: &str) -> Result<Vec<Variant>> {
+        if s.trim() == "all" {
+            return Ok(SamplerKind::ALL
+                .iter()
+                .map(|&sampler| Variant {
+                    sampler,
+                    data_driven: false,
+                })
+                .collect());
+        }
+        s.split(',')
+            .map(|item| {
+                let item = item.trim();
+                let (name, data_driven) = match item.strip_suffix("+data") {
+                    Some(n) => (n, true),
+                    None => (item, false),
+                };
+                Ok(Variant {
+                    sampler: SamplerKind::parse(name).map_err(|e| {
+                        Error::Usage(format!("{e} (add +data for the data-driven proposals)"))
+                    })?,
+                    data_driven,
+                })
+            })
+            .collect()
+    }
+}
+
+impl Serialize for Variant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.name())
+    }
+}
 const CHAIN_SALT: u64 = 0x434f_4d50_4152_4500;
 
 /// Where every run of a comparison is cut, checked after each iteration (so a run may end up to one
@@ -57,7 +116,8 @@ impl Budget {
 #[derive(Clone, Debug, Serialize)]
 pub struct CompareConfig {
     /// Samplers compared, each on every trial; the first is the reference of [`time_to_reference`].
-    pub samplers: Vec<SamplerKind>,
+    /// Only the `+data` ones use `refine.proposals`.
+    pub samplers: Vec<Variant>,
     /// Trials: trial i is scene i of `seed`, with the same start for every sampler.
     pub trials: usize,
     /// Budget of every run.
@@ -66,6 +126,8 @@ pub struct CompareConfig {
     pub seed: u64,
     /// Where the chains start.
     pub init: InitMode,
+    /// Which scenes are trials (see [`crate::experiment::scene_indices`]).
+    pub rest: crate::experiment::RestFilter,
     /// How every run refines; its `sampler` is replaced by each of `samplers` in turn and its
     /// `steps` is the hard cap on iterations per run (the budget usually ends a run first).
     #[serde(flatten)]
@@ -87,7 +149,7 @@ pub struct CostModel {
 #[derive(Clone, Debug, Serialize)]
 pub struct TraceRow {
     /// The run's sampler.
-    pub sampler: SamplerKind,
+    pub sampler: Variant,
     /// Trial index (scene `trial` of the seed).
     pub trial: usize,
     /// Iterations done, warm-up included (0: the start, before any).
@@ -102,15 +164,19 @@ pub struct TraceRow {
     pub position_error: f64,
     /// Yaw error (rad, [0, pi]) of the best state's settled pose.
     pub yaw_error: f64,
+    /// Geodesic rotation error (rad, [0, pi]) of the best state's settled pose.
+    pub rotation_error: f64,
 }
 
 /// One run (one sampler on one trial): its errors, what it spent and when it converged.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunSummary {
     /// The run's sampler.
-    pub sampler: SamplerKind,
-    /// Trial index (scene `trial` of the seed).
+    pub sampler: Variant,
+    /// Trial index, from 0.
     pub trial: usize,
+    /// The trial's scene index in the seed (the trial index unless a rest filter is set).
+    pub scene: usize,
     /// Errors of the start against the truth.
     pub start: PoseErrors,
     /// Errors of the best state at the end of the run.
@@ -124,6 +190,11 @@ pub struct RunSummary {
     pub converged_renders: Option<f64>,
     /// Wall time (s) when the best state first met the tolerances; `None` if it never did.
     pub converged_seconds: Option<f64>,
+    /// Render equivalents spent when the best state's rotation error first fell under
+    /// [`MODE_TOLERANCE`] (0 when the start was already there); `None` if it never did.
+    pub mode_renders: Option<f64>,
+    /// Wall time (s) of the same moment.
+    pub mode_seconds: Option<f64>,
     /// Acceptance rate of the draws after warm-up, mean over chains.
     pub acceptance: f64,
     /// Bulk ESS of the [`yaw_coordinate`], summed over chains, per second of the run (NaN when a
@@ -159,8 +230,24 @@ pub fn run(
             "compare needs at least one trial and one sampler".into(),
         ));
     }
+    let data_driven = cfg.samplers.iter().any(|v| v.data_driven);
+    if data_driven && cfg.refine.proposals <= 0.0 {
+        return Err(Error::Settings(
+            "a +data sampler needs the data-driven proposals' probability: give --proposals P \
+             above 0 (e.g. 0.2)"
+                .into(),
+        ));
+    }
+    if !data_driven && cfg.refine.proposals > 0.0 {
+        return Err(Error::Settings(
+            "--proposals applies to the samplers written NAME+data: list them, e.g. --samplers \
+             mala,mala+data, to compare with and without"
+                .into(),
+        ));
+    }
+    let scenes = crate::experiment::scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)?;
     // Cost of a gradient, measured on the first scene.
-    let (scene, observed) = bench.scene(cfg.seed, 0)?;
+    let (scene, observed) = bench.scene(cfg.seed, scenes[0] as u64)?;
     let (fwd, grad) = bench.measure_costs(&observed, &scene.settled.pose, 15)?;
     let cost = CostModel {
         forward_seconds: fwd,
@@ -169,7 +256,7 @@ pub fn run(
     };
     let mut rows = Vec::new();
     let mut runs = Vec::new();
-    for trial in 0..cfg.trials {
+    for (trial, &scene_index) in scenes.iter().enumerate() {
         let Trial {
             truth,
             start,
@@ -177,10 +264,15 @@ pub fn run(
             modes,
             chain_observation,
             ..
-        } = bench.trial(cfg.seed, trial, cfg.init, cfg.refine.chains)?;
-        for &sampler in &cfg.samplers {
+        } = bench.trial(cfg.seed, scene_index, cfg.init, cfg.refine.chains)?;
+        for &variant in &cfg.samplers {
             let settings = RefineSettings {
-                sampler,
+                sampler: variant.sampler,
+                proposals: if variant.data_driven {
+                    cfg.refine.proposals
+                } else {
+                    0.0
+                },
                 ..cfg.refine.clone()
             };
             let budget = cfg.budget;
@@ -203,11 +295,11 @@ pub fn run(
                 &starts,
                 &modes,
                 &settings,
-                cfg.seed ^ CHAIN_SALT ^ trial as u64,
+                cfg.seed ^ CHAIN_SALT ^ scene_index as u64,
                 &mut stop,
             )?;
-            let run = summarise(
-                sampler,
+            let mut run = summarise(
+                variant,
                 trial,
                 (&start, &truth),
                 &r,
@@ -215,6 +307,7 @@ pub fn run(
                 r.coordinates,
                 &mut rows,
             );
+            run.scene = scene_index;
             on_run(&run);
             runs.push(run);
         }
@@ -225,7 +318,7 @@ pub fn run(
 /// One run's trace rows (appended to `rows`) and summary: errors of the best state so far
 /// against the truth, when it first met the tolerances, yaw ESS per second.
 fn summarise(
-    sampler: SamplerKind,
+    sampler: Variant,
     trial: usize,
     start_truth: (&Pose, &Pose),
     r: &Refined,
@@ -244,8 +337,14 @@ fn summarise(
         best_l1: r.start_mean_l1,
         position_error: start_err.position,
         yaw_error: start_err.yaw,
+        rotation_error: start_err.rotation,
     });
     let (mut conv_r, mut conv_s) = (None, None);
+    let (mut mode_r, mut mode_s) = if start_err.rotation < MODE_TOLERANCE {
+        (Some(0.0), Some(0.0))
+    } else {
+        (None, None)
+    };
     let mut last = start_err;
     for t in &r.trace {
         let e = PoseErrors::between(&t.best, truth);
@@ -253,6 +352,10 @@ fn summarise(
         if conv_r.is_none() && e.yaw < YAW_TOLERANCE && e.position < POSITION_TOLERANCE {
             conv_r = Some(renders);
             conv_s = Some(t.seconds);
+        }
+        if mode_r.is_none() && e.rotation < MODE_TOLERANCE {
+            mode_r = Some(renders);
+            mode_s = Some(t.seconds);
         }
         rows.push(TraceRow {
             sampler,
@@ -263,6 +366,7 @@ fn summarise(
             best_l1: t.best_mean_l1,
             position_error: e.position,
             yaw_error: e.yaw,
+            rotation_error: e.rotation,
         });
         last = e;
     }
@@ -291,6 +395,7 @@ fn summarise(
     RunSummary {
         sampler,
         trial,
+        scene: trial,
         start: start_err,
         last,
         renders: end.map_or(0.0, |t| {
@@ -299,6 +404,8 @@ fn summarise(
         seconds: r.seconds,
         converged_renders: conv_r,
         converged_seconds: conv_s,
+        mode_renders: mode_r,
+        mode_seconds: mode_s,
         acceptance,
         ess_per_second: ess / r.seconds.max(1e-9),
     }
@@ -306,11 +413,12 @@ fn summarise(
 
 /// Writes `rows` to `path` as traces.csv: a header, then one line per row.
 pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
-    let mut s =
-        String::from("sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error\n");
+    let mut s = String::from(
+        "sampler,trial,step,renders,seconds,best_l1,position_error,yaw_error,rotation_error\n",
+    );
     for r in rows {
         s += &format!(
-            "{},{},{},{:.3},{:.4},{:.6},{:.6},{:.6}\n",
+            "{},{},{},{:.3},{:.4},{:.6},{:.6},{:.6},{:.6}\n",
             r.sampler.name(),
             r.trial,
             r.step,
@@ -318,7 +426,8 @@ pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<()> {
             r.seconds,
             r.best_l1,
             r.position_error,
-            r.yaw_error
+            r.yaw_error,
+            r.rotation_error
         );
     }
     std::fs::write(path, s)
@@ -432,7 +541,8 @@ pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
     let max_s = rows.iter().map(|r| r.seconds).fold(0.0, f64::max);
     type Field = fn(&TraceRow) -> f64;
     let (rx, sx): (Field, Field) = (|r| r.renders, |r| r.seconds);
-    let (yaw, l1): (Field, Field) = (|r| r.yaw_error, |r| r.best_l1);
+    let (yaw, l1, rot): (Field, Field, Field) =
+        (|r| r.yaw_error, |r| r.best_l1, |r| r.rotation_error);
     let panel = |title: &str, xl: &str, yl: &str, b| Panel {
         title: title.into(),
         x_label: xl.into(),
@@ -463,6 +573,18 @@ pub fn plot(path: &Path, cfg: &CompareConfig, rows: &[TraceRow]) -> Result<()> {
             "seconds",
             "meanL1 (0-255)",
             bands(cfg, rows, sx, l1, max_s),
+        ),
+        panel(
+            "rotation error of the best state",
+            "renders (gradient at its measured cost)",
+            "rotation error (rad)",
+            bands(cfg, rows, rx, rot, max_r),
+        ),
+        panel(
+            "rotation error of the best state",
+            "seconds",
+            "rotation error (rad)",
+            bands(cfg, rows, sx, rot, max_s),
         ),
     ];
     save_panels(path, &panels, 2, (560, 380))
@@ -514,6 +636,49 @@ pub fn time_to_reference(cfg: &CompareConfig, rows: &[TraceRow], runs: &[RunSumm
             s.name(),
             fmt_num(stats::median(&secs), 2),
             fmt_num(stats::median(&rend), 0)
+        );
+    }
+    t
+}
+
+/// How often and how fast each sampler's best state reaches the right mode (rotation error under
+/// [`MODE_TOLERANCE`]): runs reaching it, and median renders and seconds to it over the trials
+/// that every sampler reached and whose start was not there already (like with like).
+pub fn time_to_mode(cfg: &CompareConfig, runs: &[RunSummary]) -> String {
+    let shared: Vec<usize> = (0..cfg.trials)
+        .filter(|&t| {
+            let mine: Vec<&RunSummary> = runs.iter().filter(|r| r.trial == t).collect();
+            !mine.is_empty()
+                && mine
+                    .iter()
+                    .all(|r| r.mode_renders.is_some() && r.start.rotation >= MODE_TOLERANCE)
+        })
+        .collect();
+    let mut t = format!(
+        "| sampler | runs reaching the right mode (rotation < {MODE_TOLERANCE} rad) | of them, started outside it | median renders to it ({} trials every sampler reached from outside) | median seconds to it |\n|---|---|---|---|---|\n",
+        shared.len()
+    );
+    for v in &cfg.samplers {
+        let mine: Vec<&RunSummary> = runs.iter().filter(|r| r.sampler == *v).collect();
+        let reached = mine.iter().filter(|r| r.mode_renders.is_some()).count();
+        let from_outside = mine
+            .iter()
+            .filter(|r| r.mode_renders.is_some() && r.start.rotation >= MODE_TOLERANCE)
+            .count();
+        let outside = mine
+            .iter()
+            .filter(|r| r.start.rotation >= MODE_TOLERANCE)
+            .count();
+        let on_shared: Vec<&&RunSummary> =
+            mine.iter().filter(|r| shared.contains(&r.trial)).collect();
+        let rend: Vec<f64> = on_shared.iter().filter_map(|r| r.mode_renders).collect();
+        let secs: Vec<f64> = on_shared.iter().filter_map(|r| r.mode_seconds).collect();
+        t += &format!(
+            "| {} | {reached}/{} | {from_outside}/{outside} | {} | {} |\n",
+            v.name(),
+            mine.len(),
+            fmt_num(stats::median(&rend), 0),
+            fmt_num(stats::median(&secs), 2)
         );
     }
     t

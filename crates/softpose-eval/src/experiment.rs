@@ -162,33 +162,32 @@ pub struct TrialImages {
 /// The scene indices of the trials: 0..trials, or with a rest filter the first `trials` scenes
 /// it keeps (an error after [`REST_SCAN_PER_TRIAL`] scenes per trial without enough).
 pub fn scene_indices(
-    cfg: &ExperimentConfig,
+    seed: u64,
+    trials: usize,
+    rest: RestFilter,
     physics: &softpose_physics::Physics,
 ) -> Result<Vec<usize>> {
-    if cfg.rest == RestFilter::Any {
-        return Ok((0..cfg.trials).collect());
+    if rest == RestFilter::Any {
+        return Ok((0..trials).collect());
     }
     let mut kept = vec![];
-    let scan = cfg.trials.saturating_mul(REST_SCAN_PER_TRIAL);
+    let scan = trials.saturating_mul(REST_SCAN_PER_TRIAL);
     for i in 0..scan {
-        if kept.len() == cfg.trials {
+        if kept.len() == trials {
             break;
         }
-        if cfg
-            .rest
-            .keeps(&physics.generate(cfg.seed, i as u64)?.settled)
-        {
+        if rest.keeps(&physics.generate(seed, i as u64)?.settled) {
             kept.push(i);
         }
     }
-    if kept.len() < cfg.trials {
+    if kept.len() < trials {
         return Err(crate::Error::Settings(format!(
             "only {} of the first {scan} scenes of seed {} rest {:?}, fewer than the {} trials \
              asked for (scenes drop the can lying unless --poses full)",
             kept.len(),
-            cfg.seed,
-            cfg.rest,
-            cfg.trials
+            seed,
+            rest,
+            trials
         )));
     }
     Ok(kept)
@@ -202,7 +201,7 @@ pub fn run(
     mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>),
 ) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
-    for trial in scene_indices(cfg, &bench.physics)? {
+    for trial in scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)? {
         let Trial {
             truth,
             observed,

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use softpose_assets::default_can;
 use softpose_core::SceneConfig;
 use softpose_core::config::SpawnOrientation;
-use softpose_eval::experiment::{ExperimentConfig, RestFilter, scene_indices};
+use softpose_eval::experiment::{RestFilter, scene_indices};
 use softpose_eval::{InitMode, Workbench};
 use softpose_net::PoseEstimator;
 use softpose_physics::scene::RestKind;
@@ -27,13 +27,7 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
     let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
     for (rest, n) in [(RestFilter::Upright, 2), (RestFilter::Leaning, 1)] {
-        let e = ExperimentConfig {
-            trials: n,
-            seed: 7,
-            rest,
-            ..ExperimentConfig::default()
-        };
-        for i in scene_indices(&e, &bench.physics).unwrap() {
+        for i in scene_indices(7, n, rest, &bench.physics).unwrap() {
             let trial = bench.trial(7, i, InitMode::Scored, 2).unwrap();
             let found = trial.search.as_ref().unwrap();
             let best = found.starts[0].settled.unwrap();
@@ -70,11 +64,8 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
         PoseEstimator::load(&ck).unwrap(),
     )
     .unwrap();
-    let e = ExperimentConfig {
-        trials: 1,
-        rest: RestFilter::Upright,
-        ..ExperimentConfig::default()
-    };
-    let err = scene_indices(&e, &lying.physics).unwrap_err().to_string();
+    let err = scene_indices(0, 1, RestFilter::Upright, &lying.physics)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("--poses full"), "{err}");
 }

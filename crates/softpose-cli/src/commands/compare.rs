@@ -2,15 +2,16 @@ use anyhow::Context as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use softpose_eval::compare::{self, Budget, CompareConfig};
-use softpose_eval::{SamplerKind, Workbench};
+use softpose_eval::Workbench;
+use softpose_eval::compare::{self, Budget, CompareConfig, Variant};
 use softpose_render::Gpu;
 
 use crate::{Context, SceneArgs};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Comma-separated samplers.
+    /// Comma-separated samplers; NAME+data mixes in the data-driven proposals at --proposals
+    /// (e.g. mala,mala+data to compare with and without).
     #[arg(long, default_value = "mh,mala,hmc")]
     pub samplers: String,
     #[arg(long, default_value_t = 10)]
@@ -23,6 +24,10 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub force: bool,
+    /// Which scenes are trials: any (scene i is trial i), or the first --trials scenes whose can
+    /// rests on its side, upright (either end) or leaning on a wall (with --poses full).
+    #[arg(long, value_enum, default_value_t = softpose_eval::experiment::RestFilter::Any)]
+    pub rest: softpose_eval::experiment::RestFilter,
     #[command(flatten)]
     pub trial: super::TrialArgs,
     #[command(flatten)]
@@ -30,14 +35,15 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
-    let samplers = SamplerKind::parse_list(&a.samplers)?;
+    let samplers = Variant::parse_list(&a.samplers)?;
     let cfg = CompareConfig {
         trials: a.trials,
         budget: Budget::parse(&a.budget).context("--budget")?,
         seed: a.trial.seed,
         init: a.trial.init()?,
+        rest: a.rest,
         // The budget ends a run; this only caps it.
-        refine: a.trial.settings(samplers[0], 100_000)?,
+        refine: a.trial.settings(samplers[0].sampler, 100_000)?,
         samplers,
     };
     if cfg.trials == 0 {
@@ -60,9 +66,10 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let c = result.cost;
     let table = format!(
-        "{}\n{}\nCost model: forward render {:.2} ms, loss + gradient {:.2} ms: a gradient counts as {:.2} renders.\n",
+        "{}\n{}\n{}\nCost model: forward render {:.2} ms, loss + gradient {:.2} ms: a gradient counts as {:.2} renders.\n",
         compare::table(&cfg, &result.runs),
         compare::time_to_reference(&cfg, &result.rows, &result.runs),
+        compare::time_to_mode(&cfg, &result.runs),
         c.forward_seconds * 1e3,
         c.gradient_seconds * 1e3,
         c.gradient_cost

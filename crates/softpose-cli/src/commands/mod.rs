@@ -58,9 +58,10 @@ pub struct TrialArgs {
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_JUMP)]
     pub jump: f64,
     /// Probability per iteration of a data-driven proposal: a draw from a mixture of Gaussians
-    /// around the start search's best distinct candidates (up to 8), accepted with the
-    /// proposal's density at both ends so the chains keep the same target; 0, the default, gives
-    /// the plain kernels. Needs scored starts.
+    /// around the start search's best distinct candidates (up to 8) and the network's likeliest
+    /// turns (with orientation heads), accepted with the proposal's density at both ends so the
+    /// chains keep the same target; 0, the default, gives the plain kernels. Needs scored
+    /// starts. In `compare` it applies to the samplers written NAME+data only.
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_PROPOSALS)]
     pub proposals: f64,
     /// Chains per refinement, started spread evenly in yaw (two: half a turn apart).

@@ -14,7 +14,8 @@ Poses are drawn from a seeded generator: the can lies on its side at a uniform y
 roll about its own axis, placed so that the lowest point of its visual mesh touches the floor.
 With --upright N, N more images per camera stand it on an end (alternating) at a uniform turn
 about the vertical; with --leaning N, N more overhead images lean it on a long wall (+-y) at a
-tilt of 0.35-0.7 rad from the vertical, its visual mesh touching the floor and the wall.
+tilt of 0.65-1.0 rad from the vertical (beyond the balance tilt of 0.59 rad, where a leaning
+can is at rest), its visual mesh touching the floor and the wall.
 """
 
 import argparse
@@ -279,7 +280,9 @@ def main():
                 q_WO = quat_mul(axis_quat([0, 0, 1], yaw), end)
             else:
                 side = 1.0 if i % 2 == 0 else -1.0
-                tilt = rng.uniform(0.35, 0.7)
+                # At rest only beyond the balance tilt, atan(radius / half height) = 0.59 rad for
+                # the YCB can: below it the centre is over the base and the can stands back up.
+                tilt = rng.uniform(0.65, 1.0)
                 # Tilted about x towards the wall at y = side * BIN_HALF_Y, turned about its axis.
                 lean = axis_quat([1, 0, 0], -side * tilt)
                 end = axis_quat([1, 0, 0], math.pi) if i % 4 >= 2 else np.array([1.0, 0, 0, 0])

@@ -14,6 +14,9 @@ use crate::{Error, Result};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose(pub Isometry3<f64>);
 
+/// Axes within this angle (rad) of the vertical use the poles' chart of [`Pose::axis_frame`].
+pub const POLE_CHART: f64 = 0.3;
+
 /// Quaternions whose norm differs from 1 by more than this are rejected rather than normalised.
 const QUAT_NORM_TOLERANCE: f64 = 1e-3;
 
@@ -131,20 +134,31 @@ impl Pose {
         m[(1, 0)].atan2(m[(0, 0)])
     }
 
-    /// The reference rotation of [`Pose::axis_turn`] for a unit `axis`: the shortest rotation
-    /// taking local +z onto it, or, for axes pointing more than 30 degrees below the horizon,
-    /// the half turn about local x (+z onto -z) followed by the shortest rotation from -z. Two
-    /// charts because no single frame field covers the sphere: each is smooth except where
-    /// they meet, at axes 30 degrees below the horizon, where only leaning cans rest.
+    /// The reference rotation of [`Pose::axis_turn`] for a unit `axis`. Axes within 0.3 rad of
+    /// the vertical (upright cans) take the shortest rotation from the nearer pole (local +z onto
+    /// the axis, or the half turn about local x and then -z onto it), so the turn is the turn
+    /// about the vertical. Every other axis takes [`Pose::lying_rotation`] at the axis's heading,
+    /// tipped up to its elevation (`Rz(heading) Rx(pi/2 - elevation)`), so on a lying can the
+    /// turn is [`Pose::roll`]: which side of the label faces up, whatever the yaw. Two charts
+    /// because no single frame field covers the sphere; they meet 0.3 rad from the vertical, where
+    /// no can rests (leaning ones rest beyond 0.59 rad).
     pub fn axis_frame(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
         let a = axis.normalize();
-        if a.z > -0.5 {
-            UnitQuaternion::rotation_between(&Vector3::z(), &a)
-                .unwrap_or_else(UnitQuaternion::identity)
+        if a.z.abs() > POLE_CHART.cos() {
+            let (pole, end) = if a.z > 0.0 {
+                (Vector3::z(), UnitQuaternion::identity())
+            } else {
+                (
+                    -Vector3::z(),
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI),
+                )
+            };
+            UnitQuaternion::rotation_between(&pole, &a).unwrap_or_else(UnitQuaternion::identity)
+                * end
         } else {
-            UnitQuaternion::rotation_between(&-Vector3::z(), &a)
-                .unwrap_or_else(UnitQuaternion::identity)
-                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI)
+            let elevation = a.z.clamp(-1.0, 1.0).asin();
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a.x.atan2(-a.y))
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2 - elevation)
         }
     }
 
@@ -315,6 +329,15 @@ mod tests {
             );
         }
         assert!(Pose::from_axis_turn(Vector3::zeros(), &Vector3::zeros(), 0.0).is_err());
+        // On a lying can the turn is the roll, whatever the yaw.
+        for k in 0..20 {
+            let (yaw, roll) = (-3.0 + 0.3 * k as f64, 2.9 - 0.29 * k as f64);
+            let p = Pose::lying_rolled(0.0, 0.0, 0.05, yaw, roll).unwrap();
+            assert!(
+                angle_distance(p.axis_turn(), roll) < 1e-9,
+                "yaw {yaw} roll {roll}"
+            );
+        }
     }
 
     #[test]

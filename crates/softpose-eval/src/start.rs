@@ -281,7 +281,7 @@ pub fn estimate_start(
                      or a network trained with this camera"
                 ))),
                 (_, None, Some(e)) => Ok(Start {
-                    pose: e.estimate_one(observed)?,
+                    pose: e.predict_one(observed)?.best_pose()?,
                     method: StartMethod::Network,
                     note: None,
                     silhouette: None,

@@ -111,6 +111,10 @@ pub struct SearchSettings {
     pub rescore: usize,
     /// See `rescore`.
     pub rescore_fitted: usize,
+    /// With a coarse renderer, the best `rescore_per_rest` of each rest state (on its side,
+    /// upright on either end, leaning) join the full-size pool too (default 2): from above, a
+    /// leaning can's coarse render loses to lying ones that its full-size render beats.
+    pub rescore_per_rest: usize,
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
     pub fit_light: bool,
@@ -150,6 +154,7 @@ impl Default for SearchSettings {
             distinct_rad: 0.5,
             rescore: 8,
             rescore_fitted: 4,
+            rescore_per_rest: 2,
             fit_light: true,
             coarse: 2,
             light_at: 3,
@@ -594,6 +599,28 @@ fn pool_under(
             }
         }
     }
+    // The best few of each rest state (on its side, upright, leaning), so a state that a coarse
+    // render ranks badly (a leaning can looks like a lying one from above) is still judged at
+    // full size.
+    if s.rescore_per_rest > 0 {
+        for kind in [
+            RestKind::Side,
+            RestKind::UprightTopUp,
+            RestKind::UprightTopDown,
+            RestKind::Leaning,
+        ] {
+            let best = candidates
+                .iter()
+                .filter(|c| c.mean_l1.is_finite())
+                .filter(|c| c.settled.is_some_and(|p| RestKind::of(&p) == kind))
+                .take(s.rescore_per_rest);
+            for c in best.cloned().collect::<Vec<_>>() {
+                if !pool.iter().any(|p| same_candidate(p, &c)) {
+                    pool.push(c);
+                }
+            }
+        }
+    }
     Ok(pool)
 }
 
@@ -701,9 +728,11 @@ fn rank_lights(
     Ok(per_light)
 }
 
-/// The same candidate of the same source (its settled pose may differ between scorings).
+/// The same candidate (copies of one: its settled pose may differ between scorings). The pose
+/// decides, not (source, end, roll): every rest state of the silhouette has the same ends and
+/// rolls, and so do leaning candidates at several tilts.
 fn same_candidate(a: &Candidate, b: &Candidate) -> bool {
-    a.source == b.source && a.flipped == b.flipped && a.roll == b.roll
+    a.source == b.source && a.flipped == b.flipped && a.roll == b.roll && a.pose == b.pose
 }
 
 /// Ranks the pool against `corrected` under `soft`'s light: from the profile's renders under that

@@ -20,6 +20,9 @@ const LEAN_RANGE: [f64; 2] = [0.17, 0.98];
 const LEAN_REACH_SLACK: f64 = 0.025;
 /// Tilts tried after the first, this much steeper each (radians).
 const LEAN_STEP: f64 = 0.1;
+/// Leaning candidates start at the tilt the silhouette's centroid gives and this much either
+/// side of it (radians).
+const LEAN_SPREAD: f64 = 0.15;
 
 /// Candidates for every rest state from the silhouette `sil` (seen by `camera`): on its side along
 /// the silhouette's axis, upright on both ends, and leaning on each wall within reach, each at
@@ -79,34 +82,52 @@ pub fn rest_candidates(
         if d > reach(LEAN_RANGE[1]) + LEAN_REACH_SLACK {
             continue;
         }
-        // The tilt that puts the centre where the silhouette is, else steeper ones: physics
-        // says which lean is stable (a can too upright stands up).
+        // The tilt that puts the centre where the silhouette is, and tilts LEAN_SPREAD either
+        // side of it: the silhouette's centroid is not the centre's image on a tilted can seen
+        // obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off). From each,
+        // steeper ones until physics holds it leaning (a can too upright stands up).
         let first = lean_for(d, &reach);
         let mut why = String::new();
-        let mut phi = first;
-        let leaning = loop {
-            match lean_on(
-                n,
-                phi,
-                Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
-                physics,
-            ) {
-                Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
-                Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
-                Err(e) => why = e.to_string(),
+        let mut kept: Vec<Pose> = vec![];
+        for start in [first - LEAN_SPREAD, first, first + LEAN_SPREAD] {
+            let mut phi = start.clamp(LEAN_RANGE[0], LEAN_RANGE[1]);
+            let leaning = loop {
+                match lean_on(
+                    n,
+                    phi,
+                    Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
+                    physics,
+                ) {
+                    Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
+                    Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
+                    Err(e) => why = e.to_string(),
+                }
+                phi += LEAN_STEP;
+                if phi > LEAN_RANGE[1] {
+                    break None;
+                }
+            };
+            // Starts that settle to the same lean give it once.
+            if let Some(s) = leaning.filter(|s| {
+                kept.iter().all(|k| {
+                    k.axis().angle(&s.axis()) > 0.5 * LEAN_SPREAD
+                        || (k.translation() - s.translation()).norm() > 0.01
+                })
+            }) {
+                kept.push(s);
             }
-            phi += LEAN_STEP;
-            if phi > LEAN_RANGE[1] {
-                break None;
-            }
-        };
-        match leaning {
-            Some(s) => out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls)),
-            None => notes.push(format!(
-                "leaning: a can leant on the wall towards [{:.0}, {:.0}] at tilts from {first:.2} \
+        }
+        if kept.is_empty() {
+            notes.push(format!(
+                "leaning: a can leant on the wall towards [{:.0}, {:.0}] at tilts from {:.2} \
                  rad {why}",
-                n.x, n.y
-            )),
+                n.x,
+                n.y,
+                first - LEAN_SPREAD
+            ));
+        }
+        for s in kept {
+            out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls));
         }
     }
     out

@@ -178,6 +178,8 @@ pub struct OrientationSummary {
     pub rotation: f64,
     /// Mean angle between predicted and true axes (rad).
     pub axis: f64,
+    /// Mean angle between the predicted and true axes as lines, ends ignored (rad, [0, pi/2]).
+    pub axis_line: f64,
     /// Share of images whose axis is within 0.5 rad of the truth's.
     pub axis_within_0_5: f64,
     /// Mean turn error (rad, [0, pi]) over the images whose axis is within 0.5 rad.
@@ -208,6 +210,7 @@ pub fn orientation_summary(
         let a = Vector3::new(o.axis[0] as f64, o.axis[1] as f64, o.axis[2] as f64);
         let axis_err = a.angle(&t.axis());
         s.axis += axis_err;
+        s.axis_line += axis_err.min(std::f64::consts::PI - axis_err);
         let true_bin = turn_bin(t.axis_turn());
         s.turn_nll -= (o.turn_probabilities[true_bin] as f64).max(1e-12).ln();
         let best = o.best_bin();
@@ -235,6 +238,7 @@ pub fn orientation_summary(
         .sum();
     s.rotation /= nf;
     s.axis /= nf;
+    s.axis_line /= nf;
     s.turn_nll /= nf;
     s.axis_within_0_5 = near as f64 / nf;
     let m = near.max(1) as f64;

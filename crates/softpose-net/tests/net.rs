@@ -213,6 +213,22 @@ fn orientation_scores_follow_the_predictions() {
     assert!((s.rotation - std::f64::consts::PI).abs() < 1e-4, "{s:?}");
     assert_eq!(s.turn_top3, 0.0);
     assert!((s.turn_calibration_error - 0.9).abs() < 1e-6, "{s:?}");
+    // The other end: the axis is pi off, the line it lies on is right.
+    let other_end: Vec<Prediction> = right
+        .iter()
+        .map(|p| {
+            let mut p = p.clone();
+            let o = p.orientation.as_mut().unwrap();
+            o.axis = o.axis.map(|v| -v);
+            p
+        })
+        .collect();
+    let s = orientation_summary(&other_end, &truth).unwrap();
+    assert!(
+        (s.axis - std::f64::consts::PI).abs() < 1e-3 && s.axis_line < 1e-3,
+        "{s:?}"
+    );
+    assert_eq!(s.axis_within_0_5, 0.0);
     // Without orientation heads there is nothing to score.
     let none: Vec<Prediction> = right
         .into_iter()

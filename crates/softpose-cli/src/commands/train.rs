@@ -142,9 +142,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             );
             if let Some(o) = &r.val.orientation {
                 say!(
-                    "          axis and turn heads: rotation {:.3} rad  axis {:.3} rad ({:.0} % within 0.5)  turn {:.3} rad  top-3 {:.0} %  nll {:.2}  calibration error {:.3}",
+                    "          axis and turn heads: rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  turn {:.3} rad  top-3 {:.0} %  nll {:.2}  calibration error {:.3}",
                     o.rotation,
                     o.axis,
+                    o.axis_line,
                     100.0 * o.axis_within_0_5,
                     o.turn,
                     100.0 * o.turn_top3,

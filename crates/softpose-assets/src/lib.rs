@@ -6,6 +6,7 @@ pub mod default_can;
 mod gltf_load;
 mod mesh;
 mod obj_load;
+pub mod sdf;
 pub mod simplify;
 pub mod ycb;
 

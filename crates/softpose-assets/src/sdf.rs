@@ -10,21 +10,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use softpose_core::{Error, Result};
 
-/// A collision shape, centred on its own frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Shape {
-    /// A box with these full side lengths (m) along its frame's x, y and z.
-    Box([f64; 3]),
-    /// A cylinder along its frame's z: radius and full length (m).
-    Cylinder {
-        /// Radius (m).
-        radius: f64,
-        /// Full length (m).
-        length: f64,
-    },
-    /// A sphere of this radius (m).
-    Sphere(f64),
-}
+pub use softpose_core::shape::Shape;
 
 /// One collision element: a shape at a pose in the link frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -220,11 +206,15 @@ impl SdfModel {
     /// The collision shapes that matter for contact: Drake's YCB models add spheres of 1e-7 m
     /// at the box corners for its own contact model; shapes under 1 mm are left out.
     pub fn contact_shapes(&self) -> impl Iterator<Item = &Collision> {
-        self.collisions.iter().filter(|c| match c.shape {
-            Shape::Box(s) => s.iter().all(|v| *v >= 1e-3),
-            Shape::Cylinder { radius, length } => radius >= 1e-3 && length >= 1e-3,
-            Shape::Sphere(r) => r >= 1e-3,
-        })
+        self.collisions.iter().filter(|c| c.shape.at_least(1e-3))
+    }
+
+    /// [`SdfModel::contact_shapes`] placed in an object frame: `object_from_link` puts the link
+    /// frame there.
+    pub fn shapes_in(&self, object_from_link: &Isometry3<f64>) -> Vec<(Isometry3<f64>, Shape)> {
+        self.contact_shapes()
+            .map(|c| (object_from_link * c.pose, c.shape))
+            .collect()
     }
 }
 

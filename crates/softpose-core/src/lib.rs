@@ -12,6 +12,7 @@ pub mod image;
 pub mod metrics;
 pub mod pose;
 pub mod rng;
+pub mod shape;
 
 pub use camera::{Camera, Intrinsics};
 pub use camera_file::CameraFile;

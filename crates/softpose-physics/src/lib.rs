@@ -1,9 +1,13 @@
-//! Physics settling with rapier3d: a static bin (floor and four walls) and one dynamic can.
+//! Physics settling with rapier3d: a static bin (floor and four walls) and one dynamic can, or
+//! several objects together ([`bodies`]).
 //!
 //! `settle` builds a fresh world for every call, so it is a pure function of its input: the same
 //! pose gives a bit-identical result.
 
+pub mod bodies;
 pub mod scene;
+
+pub use bodies::Body;
 
 use std::f32::consts::FRAC_PI_2;
 

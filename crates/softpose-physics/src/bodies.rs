@@ -1,0 +1,311 @@
+//! Several objects dropped into the bin together: each a rigid body of one or more collision
+//! shapes, settled jointly so they come to rest in contact (stacked, leaning, touching).
+
+use nalgebra::{Isometry3, Quaternion, Unit, Vector3};
+use rapier3d::prelude::*;
+use softpose_core::config::ObjectConfig;
+use softpose_core::shape::Shape;
+use softpose_core::{Error, Pose, Result};
+
+use crate::{Physics, Settled};
+
+/// A rigid object physics can drop: collision shapes placed in its object frame, its mass and
+/// its contact.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Body {
+    /// Object-from-shape poses and the shapes; the mass is spread over them by volume.
+    pub shapes: Vec<(Isometry3<f64>, Shape)>,
+    /// Mass (kg).
+    pub mass: f64,
+    /// Coulomb friction.
+    pub friction: f64,
+    /// Restitution in [0, 1].
+    pub restitution: f64,
+}
+
+impl Body {
+    /// A body after checking it: at least one shape, every dimension at least 1 mm, a positive
+    /// mass, friction at least 0 and restitution in [0, 1].
+    pub fn new(
+        shapes: Vec<(Isometry3<f64>, Shape)>,
+        mass: f64,
+        friction: f64,
+        restitution: f64,
+    ) -> Result<Body> {
+        if shapes.is_empty() {
+            return Err(Error::Config(
+                "a body needs at least one collision shape".into(),
+            ));
+        }
+        if let Some((_, s)) = shapes.iter().find(|(_, s)| !s.at_least(1e-3)) {
+            return Err(Error::Config(format!(
+                "collision shape {s:?} is under 1 mm or not finite"
+            )));
+        }
+        if !(mass.is_finite() && mass > 0.0) {
+            return Err(Error::Config(format!("body mass {mass} must be > 0")));
+        }
+        if !(friction.is_finite() && friction >= 0.0 && (0.0..=1.0).contains(&restitution)) {
+            return Err(Error::Config(format!(
+                "friction {friction} must be >= 0 and restitution {restitution} in [0, 1]"
+            )));
+        }
+        Ok(Body {
+            shapes,
+            mass,
+            friction,
+            restitution,
+        })
+    }
+
+    /// The scene configuration's object: a cylinder along local z, as [`Physics::settle`]
+    /// simulates it.
+    pub fn can(o: &ObjectConfig) -> Body {
+        Body {
+            shapes: vec![(
+                Isometry3::identity(),
+                Shape::Cylinder {
+                    radius: o.radius,
+                    length: o.height,
+                },
+            )],
+            mass: o.mass,
+            friction: o.friction,
+            restitution: o.restitution,
+        }
+    }
+}
+
+fn collider(place: &Isometry3<f64>, shape: &Shape) -> ColliderBuilder {
+    let b = match *shape {
+        Shape::Box([x, y, z]) => {
+            ColliderBuilder::cuboid(0.5 * x as f32, 0.5 * y as f32, 0.5 * z as f32)
+        }
+        // rapier's cylinders run along local y; ours along local z.
+        Shape::Cylinder { radius, length } => {
+            let along_z = Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2);
+            return ColliderBuilder::cylinder(0.5 * length as f32, radius as f32)
+                .position(to_rapier(&(place * along_z)));
+        }
+        Shape::Sphere(r) => ColliderBuilder::ball(r as f32),
+    };
+    b.position(to_rapier(place))
+}
+
+fn to_rapier(p: &Isometry3<f64>) -> rapier3d::math::Pose {
+    let (t, q) = (p.translation.vector, p.rotation);
+    rapier3d::math::Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+impl Physics {
+    /// Drops every body of `bodies` at its pose in `starts` (the same length) at once,
+    /// simulates `physics.duration` seconds (stopping early once all sleep, if so configured) and
+    /// returns each one's resting pose, in order. Bodies push each other: one that lands on
+    /// another may move it.
+    ///
+    /// Errors: lengths that differ, a non-finite start or one whose centre is outside the bin, a
+    /// result whose centre left the bin ([`Error::OutOfBin`], naming the body).
+    pub fn settle_together(&self, bodies: &[Body], starts: &[Pose]) -> Result<Vec<Settled>> {
+        if bodies.len() != starts.len() || bodies.is_empty() {
+            return Err(Error::Usage(format!(
+                "{} bodies and {} start poses: give one pose per body, at least one",
+                bodies.len(),
+                starts.len()
+            )));
+        }
+        for (i, s) in starts.iter().enumerate() {
+            s.check_finite()?;
+            if !self.cfg.inside_bin(&s.translation()) {
+                return Err(Error::InvalidPose(format!(
+                    "body {i}'s start centre {:?} m is outside the bin",
+                    s.translation().as_slice()
+                )));
+            }
+        }
+        let p = &self.cfg.physics;
+        let mut world = PhysicsWorld {
+            gravity: Vector::new(0.0, 0.0, -(p.gravity as f32)),
+            ..Default::default()
+        };
+        world.integration_parameters.dt = p.dt as f32;
+        world.integration_parameters.num_solver_iterations = p.solver_iterations;
+        self.add_bin(&mut world);
+        let mut handles = Vec::with_capacity(bodies.len());
+        for (body, start) in bodies.iter().zip(starts) {
+            let rb = RigidBodyBuilder::dynamic()
+                .pose(to_rapier(&start.0))
+                .ccd_enabled(p.ccd)
+                .angular_damping(p.angular_damping as f32)
+                .can_sleep(true);
+            let h = world.insert_body(rb);
+            let volume: f64 = body.shapes.iter().map(|(_, s)| s.volume()).sum();
+            for (place, shape) in &body.shapes {
+                let c = collider(place, shape)
+                    .mass((body.mass * shape.volume() / volume) as f32)
+                    .friction(body.friction as f32)
+                    .restitution(body.restitution as f32);
+                world.insert_collider(c, Some(h));
+            }
+            handles.push(h);
+        }
+        let max_steps = (p.duration / p.dt).round().max(1.0) as usize;
+        let (mut steps, mut asleep) = (0, false);
+        while steps < max_steps {
+            world.step();
+            steps += 1;
+            asleep = handles.iter().all(|&h| world.bodies[h].is_sleeping());
+            if asleep && p.stop_when_asleep {
+                break;
+            }
+        }
+        handles
+            .iter()
+            .enumerate()
+            .map(|(i, &h)| {
+                let b = &world.bodies[h];
+                let (tr, rot) = (b.translation(), *b.rotation());
+                let pose = Pose::from_parts(
+                    Vector3::new(tr.x as f64, tr.y as f64, tr.z as f64),
+                    Unit::new_normalize(Quaternion::new(
+                        rot.w as f64,
+                        rot.x as f64,
+                        rot.y as f64,
+                        rot.z as f64,
+                    )),
+                )
+                .map_err(|e| Error::Physics(format!("the simulation diverged: {e}")))?;
+                if !self.cfg.inside_bin(&pose.translation()) {
+                    return Err(Error::OutOfBin(format!(
+                        "body {i} settled at {:?} m",
+                        pose.translation().as_slice()
+                    )));
+                }
+                Ok(Settled {
+                    pose,
+                    steps,
+                    asleep: b.is_sleeping(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()
+            .map(|mut v| {
+                for s in &mut v {
+                    s.asleep = s.asleep && asleep;
+                }
+                v
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softpose_core::SceneConfig;
+
+    fn physics() -> Physics {
+        Physics::new(&SceneConfig::default()).unwrap()
+    }
+
+    fn crate_box() -> Body {
+        Body::new(
+            vec![(Isometry3::identity(), Shape::Box([0.16, 0.21, 0.066]))],
+            0.411,
+            0.6,
+            0.0,
+        )
+        .unwrap()
+    }
+
+    /// The lowest point of a box body at `pose` (m).
+    fn lowest_of_box(pose: &Pose, size: [f64; 3]) -> f64 {
+        let mut z = f64::INFINITY;
+        for c in 0..8 {
+            let corner = Vector3::new(
+                if c & 1 == 0 { -0.5 } else { 0.5 } * size[0],
+                if c & 2 == 0 { -0.5 } else { 0.5 } * size[1],
+                if c & 4 == 0 { -0.5 } else { 0.5 } * size[2],
+            );
+            z = z.min((pose.0 * nalgebra::Point3::from(corner)).z);
+        }
+        z
+    }
+
+    #[test]
+    fn a_box_dropped_on_a_can_rests_on_it_and_both_stay_in_the_bin() {
+        let ph = physics();
+        let cfg = ph.config().clone();
+        let can = Body::can(&cfg.object);
+        let can_start = Pose::lying(0.0, 0.0, cfg.resting_height() + 0.005, 0.3).unwrap();
+        // The box flat, 8 cm above the can, over it.
+        let box_start = Pose::from_parts(
+            Vector3::new(0.01, 0.0, 0.17),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+        )
+        .unwrap();
+        let bodies = [can.clone(), crate_box()];
+        let starts = [can_start, box_start];
+        let a = ph.settle_together(&bodies, &starts).unwrap();
+        let b = ph.settle_together(&bodies, &starts).unwrap();
+        assert_eq!(a, b, "bit-identical");
+        let (can_end, box_end) = (a[0].pose, a[1].pose);
+        // The box does not fall through the can nor the floor: its lowest corner is above the
+        // floor, and it came to rest higher than it would on the floor alone, or beside the can.
+        let floor = cfg.bin.floor_top;
+        let low = lowest_of_box(&box_end, [0.16, 0.21, 0.066]);
+        assert!(
+            low > floor - 0.002,
+            "box corner {low} below the floor {floor}"
+        );
+        let on_can = box_end.translation().z > floor + 0.033 + 0.01;
+        let beside = (box_end.translation().xy() - can_end.translation().xy()).norm() > 0.08;
+        assert!(on_can || beside, "box {box_end} can {can_end}");
+        // The can was pushed, not passed through: it still lies on the floor.
+        assert!((can_end.translation().z - cfg.resting_height()).abs() < 0.004);
+        // Alone, the can would not have moved at all (it starts 5 mm above rest, clear of walls).
+        let alone = ph.settle_together(&[can], &[can_start]).unwrap()[0].pose;
+        assert!((alone.translation().xy() - can_start.translation().xy()).norm() < 0.005);
+        // (Neither sleeps within the default second: a pushed can rolls on, rapier having no
+        // rolling resistance.)
+    }
+
+    #[test]
+    fn one_can_alone_settles_as_settle_does() {
+        let ph = physics();
+        let cfg = ph.config().clone();
+        let start = Pose::lying(0.05, -0.1, 0.12, 1.0).unwrap();
+        let one = ph.settle(&start).unwrap().pose;
+        let together = ph
+            .settle_together(&[Body::can(&cfg.object)], &[start])
+            .unwrap()[0]
+            .pose;
+        assert!((one.translation() - together.translation()).norm() < 1e-4);
+        assert!(one.rotation().angle_to(&together.rotation()) < 1e-3);
+    }
+
+    #[test]
+    fn bad_bodies_and_starts_say_what_is_wrong() {
+        let ph = physics();
+        let e = Body::new(vec![], 1.0, 0.5, 0.0).unwrap_err().to_string();
+        assert!(e.contains("at least one"), "{e}");
+        let tiny = vec![(Isometry3::identity(), Shape::Sphere(1e-7))];
+        assert!(
+            Body::new(tiny, 1.0, 0.5, 0.0)
+                .unwrap_err()
+                .to_string()
+                .contains("1 mm")
+        );
+        let e = ph
+            .settle_together(&[crate_box()], &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("one pose per body"), "{e}");
+        let out = Pose::lying(0.5, 0.0, 0.1, 0.0).unwrap();
+        let e = ph
+            .settle_together(&[crate_box()], &[out])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("body 0") && e.contains("outside the bin"), "{e}");
+    }
+}

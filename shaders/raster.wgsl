@@ -1,13 +1,14 @@
 // The "real camera": a textured, lit triangle raster with a depth test.
 // Lighting is Lambertian and per vertex (Gouraud), the same model as the soft renderer:
 // colour = texture * base_color * interpolated(ambient + directional * max(n.l, 0)), clamped to 1.
+// With light.z set it draws base_color flat instead: an object id per pixel.
 
 struct Draw {
     clip_from_object: mat4x4<f32>,
     world_from_object: mat4x4<f32>,
     // xyz: unit world direction towards the light.
     light_dir: vec4<f32>,
-    // x: ambient intensity, y: directional intensity.
+    // x: ambient intensity, y: directional intensity, z: 1 draws base_color flat (object ids).
     light: vec4<f32>,
     base_color: vec4<f32>,
 }
@@ -40,6 +41,9 @@ fn vs_main(v: VertexIn) -> VertexOut {
 
 @fragment
 fn fs_main(f: VertexOut) -> @location(0) vec4<f32> {
+    if draw.light.z > 0.5 {
+        return draw.base_color;
+    }
     let texel = textureSample(albedo, albedo_sampler, f.uv) * draw.base_color;
     return vec4<f32>(min(texel.rgb * f.shade, vec3<f32>(1.0)), 1.0);
 }

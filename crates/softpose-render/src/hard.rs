@@ -1,5 +1,7 @@
 //! The camera: a raster pipeline (depth test, mip-mapped texture sampling, ambient + one
-//! directional light) drawing the bin and, optionally, the object, into an RGBA8 image.
+//! directional light) drawing the bin and, optionally, the object (or several objects, each with
+//! its own mesh), into an RGBA8 image; and, with the same depth test, which object each pixel
+//! shows, for their masks and visibility.
 
 use std::sync::Arc;
 
@@ -59,7 +61,7 @@ pub struct HardRenderer {
     gpu: Arc<Gpu>,
     pipeline: wgpu::RenderPipeline,
     bin: GpuMesh,
-    object: GpuMesh,
+    objects: Vec<GpuMesh>,
     camera: Camera,
     near: f64,
     far: f64,
@@ -157,10 +159,23 @@ impl HardRenderer {
     /// Checks `scene` and `object` and uploads the bin (built from `scene.bin`) and the object;
     /// the camera and lights come from `scene`.
     pub fn new(gpu: Arc<Gpu>, scene: &SceneConfig, object: &Mesh) -> Result<Self> {
+        Self::with_objects(gpu, scene, std::slice::from_ref(object))
+    }
+
+    /// Like [`HardRenderer::new`] for a scene of several objects, `objects[i]` the mesh of object
+    /// `i` (the same mesh twice for two of a kind).
+    pub fn with_objects(gpu: Arc<Gpu>, scene: &SceneConfig, objects: &[Mesh]) -> Result<Self> {
         scene.validate()?;
-        object
-            .validate()
-            .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", object.name)))?;
+        if objects.is_empty() {
+            return Err(Error::Usage(
+                "a renderer needs at least one object mesh".into(),
+            ));
+        }
+        for object in objects {
+            object
+                .validate()
+                .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", object.name)))?;
+        }
         let (bgl, pipeline) = raster_pipeline(&gpu)?;
         let device = &gpu.device;
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
@@ -174,7 +189,7 @@ impl HardRenderer {
         });
         let upload = |mesh: &Mesh| upload_mesh(&gpu, &bgl, &sampler, mesh);
         let bin = upload(&bin_mesh(&scene.bin))?;
-        let object = upload(object)?;
+        let objects = objects.iter().map(upload).collect::<Result<Vec<_>>>()?;
         let camera = scene.camera()?;
         let l = &scene.lights;
         let d = Vector3::from(l.direction)
@@ -185,7 +200,7 @@ impl HardRenderer {
         Ok(HardRenderer {
             pipeline,
             bin,
-            object,
+            objects,
             camera,
             near: scene.camera.near,
             far: scene.camera.far,
@@ -209,30 +224,102 @@ impl HardRenderer {
 
     /// The scene with the object at `pose`, or the empty bin for `None`.
     pub fn render(&mut self, pose: Option<&Pose>) -> Result<RgbaImage> {
-        if let Some(p) = pose {
+        let draws: Vec<(usize, Pose)> = pose.map(|p| (0, *p)).into_iter().collect();
+        self.draw(&draws, false)
+    }
+
+    /// Objects in the scene (the meshes it was made with).
+    pub fn object_count(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// The scene with object `i` at `poses[i]`, every object given a pose.
+    pub fn render_objects(&mut self, poses: &[Pose]) -> Result<RgbaImage> {
+        let draws = self.every_object(poses)?;
+        self.draw(&draws, false)
+    }
+
+    /// Which object each pixel shows, row-major: `i + 1` for object `i` at `poses[i]`, 0 for the
+    /// bin and the background (the same depth test as [`HardRenderer::render_objects`]).
+    pub fn object_ids(&mut self, poses: &[Pose]) -> Result<Vec<u8>> {
+        let draws = self.every_object(poses)?;
+        Ok(self
+            .draw(&draws, true)?
+            .data
+            .chunks_exact(4)
+            .map(|p| p[0])
+            .collect())
+    }
+
+    /// Per object, its pixels in view and its pixels were it alone in the bin: the visible
+    /// fraction is their ratio (BOP's `visib_fract`; 0 of 0 for an object out of view).
+    pub fn visibility(&mut self, poses: &[Pose]) -> Result<Vec<(usize, usize)>> {
+        let all = self.object_ids(poses)?;
+        (0..poses.len())
+            .map(|i| {
+                let id = (i + 1) as u8;
+                let alone = self.draw(&[(i, poses[i])], true)?;
+                let total = alone.data.chunks_exact(4).filter(|p| p[0] == id).count();
+                let seen = all.iter().filter(|&&v| v == id).count();
+                Ok((seen, total))
+            })
+            .collect()
+    }
+
+    fn every_object(&self, poses: &[Pose]) -> Result<Vec<(usize, Pose)>> {
+        if poses.len() != self.objects.len() {
+            return Err(Error::Usage(format!(
+                "{} poses for a scene of {} objects: give one pose per object",
+                poses.len(),
+                self.objects.len()
+            )));
+        }
+        Ok(poses.iter().copied().enumerate().collect())
+    }
+
+    /// Draws the bin and each (object, pose) of `draws`; with `ids` every mesh is drawn flat in
+    /// the colour (object + 1, 0, 0) and the bin black.
+    fn draw(&mut self, draws: &[(usize, Pose)], ids: bool) -> Result<RgbaImage> {
+        for (_, p) in draws {
             p.check_finite()?;
+        }
+        if draws.len() > 254 {
+            return Err(Error::Usage(format!(
+                "{} objects: at most 254 in one scene",
+                draws.len()
+            )));
         }
         let (w, h) = (self.camera.intrinsics.width, self.camera.intrinsics.height);
         if (self.targets.width, self.targets.height) != (w, h) {
             self.targets = Targets::new(&self.gpu, w, h);
         }
         let clip_from_world = self.camera.clip_from_world(self.near, self.far);
-        let write = |m: &GpuMesh, world_from_object: Matrix4<f64>| {
+        let flat = if ids { 1.0 } else { 0.0 };
+        let write = |m: &GpuMesh, world_from_object: Matrix4<f64>, id: usize| {
             let u = DrawUniform {
                 clip_from_object: to_cols(&(clip_from_world * world_from_object)),
                 world_from_object: to_cols(&world_from_object),
                 light_dir: self.light_dir,
-                light: self.light,
-                base_color: m.base_color,
+                light: [self.light[0], self.light[1], flat, 0.0],
+                base_color: if ids {
+                    [id as f32 / 255.0, 0.0, 0.0, 1.0]
+                } else {
+                    m.base_color
+                },
             };
             self.gpu
                 .queue
                 .write_buffer(&m.uniform, 0, bytemuck::bytes_of(&u));
         };
-        write(&self.bin, Matrix4::identity());
-        if let Some(p) = pose {
-            write(&self.object, p.0.to_homogeneous());
+        write(&self.bin, Matrix4::identity(), 0);
+        for (i, p) in draws {
+            write(&self.objects[*i], p.0.to_homogeneous(), i + 1);
         }
+        let background = if ids {
+            wgpu::Color::BLACK
+        } else {
+            self.background
+        };
         let t = &self.targets;
         let color_view = t.color.create_view(&Default::default());
         let mut enc = self.gpu.device.create_command_encoder(&Default::default());
@@ -244,7 +331,7 @@ impl HardRenderer {
                     depth_slice: None,
                     resolve_target: None,
                     ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(self.background),
+                        load: wgpu::LoadOp::Clear(background),
                         store: wgpu::StoreOp::Store,
                     },
                 })],
@@ -261,11 +348,8 @@ impl HardRenderer {
                 multiview_mask: None,
             });
             pass.set_pipeline(&self.pipeline);
-            let meshes: &[&GpuMesh] = if pose.is_some() {
-                &[&self.bin, &self.object]
-            } else {
-                &[&self.bin]
-            };
+            let meshes =
+                std::iter::once(&self.bin).chain(draws.iter().map(|(i, _)| &self.objects[*i]));
             for m in meshes {
                 pass.set_bind_group(0, &m.bind_group, &[]);
                 pass.set_vertex_buffer(0, m.vertices.slice(..));

@@ -172,3 +172,46 @@ fn ycb_mesh_loads_and_renders_where_the_pose_says() {
         "centroid ({cu}, {cv}) vs ({pu}, {pv})"
     );
 }
+
+#[test]
+fn several_objects_occlude_by_depth_and_report_what_is_visible() {
+    let cfg = SceneConfig::default();
+    let mesh = default_can::mesh();
+    let mut one = HardRenderer::new(gpu(), &cfg, &mesh).unwrap();
+    let mut two = HardRenderer::with_objects(gpu(), &cfg, &[mesh.clone(), mesh.clone()]).unwrap();
+    let z = cfg.resting_height();
+    let below = Pose::lying(0.0, 0.0, z, 0.0).unwrap();
+    // A second can 7 cm higher (nearer the overhead camera), shifted along x by its radius:
+    // it hides part of the first.
+    let above = Pose::lying(0.033, 0.0, z + 0.07, 1.2).unwrap();
+    // One object through either door: the same bytes.
+    let alone = one.render(Some(&below)).unwrap();
+    let mut single = HardRenderer::with_objects(gpu(), &cfg, std::slice::from_ref(&mesh)).unwrap();
+    assert_eq!(single.render_objects(&[below]).unwrap(), alone);
+    let both = two.render_objects(&[below, above]).unwrap();
+    let ids = two.object_ids(&[below, above]).unwrap();
+    assert_eq!(ids.len(), (both.width * both.height) as usize);
+    let count = |id: u8| ids.iter().filter(|&&v| v == id).count();
+    let (n1, n2) = (count(1), count(2));
+    assert!(n1 > 300 && n2 > 300, "{n1} {n2}");
+    assert_eq!(ids.iter().filter(|&&v| v > 2).count(), 0);
+    // Where the first can shows, the two-object image is the one-object image.
+    let empty = one.render(None).unwrap();
+    for (i, &id) in ids.iter().enumerate() {
+        let r = 4 * i..4 * i + 4;
+        match id {
+            1 => assert_eq!(both.data[r.clone()], alone.data[r], "pixel {i}"),
+            0 => assert_eq!(both.data[r.clone()], empty.data[r], "pixel {i}"),
+            _ => {}
+        }
+    }
+    let vis = two.visibility(&[below, above]).unwrap();
+    assert_eq!(vis[0].0, n1);
+    assert_eq!(vis[1].0, n2);
+    // The upper can is whole; the lower one partly hidden.
+    assert_eq!(vis[1].0, vis[1].1, "{vis:?}");
+    let lower = vis[0].0 as f64 / vis[0].1 as f64;
+    assert!(lower > 0.2 && lower < 0.9, "{vis:?}");
+    let e = two.render_objects(&[below]).unwrap_err().to_string();
+    assert!(e.contains("one pose per object"), "{e}");
+}

@@ -2,6 +2,7 @@
 //! and the procedural bin.
 
 pub mod bin_mesh;
+pub mod catalog;
 pub mod default_can;
 mod gltf_load;
 mod mesh;

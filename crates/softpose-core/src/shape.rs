@@ -26,6 +26,15 @@ impl Shape {
         }
     }
 
+    /// Radius (m) of the smallest sphere about its centre that holds it.
+    pub fn bounding_radius(&self) -> f64 {
+        match *self {
+            Shape::Box([x, y, z]) => 0.5 * (x * x + y * y + z * z).sqrt(),
+            Shape::Cylinder { radius, length } => radius.hypot(0.5 * length),
+            Shape::Sphere(r) => r,
+        }
+    }
+
     /// Whether every dimension is a finite number of at least `min` metres.
     pub fn at_least(&self, min: f64) -> bool {
         let ok = |v: f64| v.is_finite() && v >= min;

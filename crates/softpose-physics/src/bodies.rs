@@ -76,6 +76,35 @@ impl Body {
     }
 }
 
+/// Several bodies dropped together: where each was dropped and where it came to rest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Together {
+    /// The dataset's seed.
+    pub seed: u64,
+    /// Scene number within the dataset.
+    pub index: u64,
+    /// Each body's pose before settling, in order.
+    pub spawns: Vec<Pose>,
+    /// Each body's resting pose.
+    pub settled: Vec<Settled>,
+}
+
+/// How far above the walls a start may be (m).
+const MAX_DROP: f64 = 1.0;
+
+/// Draws tried for one scene before giving up, when bodies leave the bin.
+const TOGETHER_TRIES: u64 = 8;
+
+impl Body {
+    /// Radius (m) of a sphere about the object frame's origin that holds every shape.
+    pub fn bounding_radius(&self) -> f64 {
+        self.shapes
+            .iter()
+            .map(|(p, s)| p.translation.vector.norm() + s.bounding_radius())
+            .fold(0.0, f64::max)
+    }
+}
+
 fn collider(place: &Isometry3<f64>, shape: &Shape) -> ColliderBuilder {
     let b = match *shape {
         Shape::Box([x, y, z]) => {
@@ -116,12 +145,20 @@ impl Physics {
                 starts.len()
             )));
         }
+        // Starts may be above the walls (dropped into the bin), not beside or below it.
+        let b = &self.cfg.bin;
         for (i, s) in starts.iter().enumerate() {
             s.check_finite()?;
-            if !self.cfg.inside_bin(&s.translation()) {
+            let t = s.translation();
+            if t.x.abs() >= b.inner_half_x
+                || t.y.abs() >= b.inner_half_y
+                || t.z <= b.floor_top
+                || t.z > b.floor_top + b.wall_height + MAX_DROP
+            {
                 return Err(Error::InvalidPose(format!(
-                    "body {i}'s start centre {:?} m is outside the bin",
-                    s.translation().as_slice()
+                    "body {i}'s start centre {:?} m is outside the bin (or more than {MAX_DROP} m \
+                     above its walls)",
+                    t.as_slice()
                 )));
             }
         }
@@ -199,6 +236,56 @@ impl Physics {
     }
 }
 
+impl Physics {
+    /// Scene `index` of `seed` with these bodies: each dropped at a uniform random orientation,
+    /// at a uniform x and y where its bounding sphere clears the walls, the bodies stacked in
+    /// height so that no two overlap at the start (`spawn.drop_height` between bounding
+    /// spheres), then settled together ([`Physics::settle_together`]). A pure function of (seed,
+    /// index); a draw whose settle leaves the bin is drawn again, up to 8 times.
+    pub fn generate_together(&self, bodies: &[Body], seed: u64, index: u64) -> Result<Together> {
+        let c = &self.cfg;
+        let mut last = None;
+        for attempt in 0..TOGETHER_TRIES {
+            let mut r = softpose_core::rng::seeded(seed ^ attempt.wrapping_mul(0x9e37_79b9), index);
+            let mut z = c.bin.floor_top;
+            let mut spawns = Vec::with_capacity(bodies.len());
+            for b in bodies {
+                let rad = b.bounding_radius();
+                let (hx, hy) = (
+                    (c.bin.inner_half_x - rad).max(0.0),
+                    (c.bin.inner_half_y - rad).max(0.0),
+                );
+                use rand::Rng as _;
+                let x = r.random_range(-hx..=hx);
+                let y = r.random_range(-hy..=hy);
+                let rot = crate::scene::uniform_rotation(&mut r);
+                z += c.spawn.drop_height + rad;
+                spawns.push(Pose::from_parts(Vector3::new(x, y, z), rot)?);
+                z += rad;
+            }
+            if z > c.bin.floor_top + c.bin.wall_height + MAX_DROP {
+                return Err(Error::Config(format!(
+                    "{} bodies stacked for the drop reach {z:.2} m: too many for this bin",
+                    bodies.len()
+                )));
+            }
+            match self.settle_together(bodies, &spawns) {
+                Ok(settled) => {
+                    return Ok(Together {
+                        seed,
+                        index,
+                        spawns,
+                        settled,
+                    });
+                }
+                Err(e @ Error::OutOfBin(_)) => last = Some(e),
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last.expect("at least one attempt"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -268,6 +355,34 @@ mod tests {
         assert!((alone.translation().xy() - can_start.translation().xy()).norm() < 0.005);
         // (Neither sleeps within the default second: a pushed can rolls on, rapier having no
         // rolling resistance.)
+    }
+
+    #[test]
+    fn generated_clutter_is_reproducible_and_rests_in_the_bin() {
+        let ph = physics();
+        let cfg = ph.config().clone();
+        let bodies = [Body::can(&cfg.object), crate_box(), Body::can(&cfg.object)];
+        let a = ph.generate_together(&bodies, 3, 1).unwrap();
+        assert_eq!(a, ph.generate_together(&bodies, 3, 1).unwrap());
+        assert_ne!(
+            a.spawns,
+            ph.generate_together(&bodies, 3, 2).unwrap().spawns
+        );
+        for s in &a.settled {
+            let t = s.pose.translation();
+            assert!(cfg.inside_bin(&t), "{t}");
+            // Fell: every body ends lower than it was dropped.
+        }
+        for (sp, s) in a.spawns.iter().zip(&a.settled) {
+            assert!(s.pose.translation().z < sp.translation().z);
+        }
+        // Dropped stacked: no two bounding spheres overlap at the start.
+        for i in 0..3 {
+            for j in i + 1..3 {
+                let d = (a.spawns[i].translation() - a.spawns[j].translation()).norm();
+                assert!(d > bodies[i].bounding_radius() + bodies[j].bounding_radius());
+            }
+        }
     }
 
     #[test]

@@ -20,6 +20,19 @@ pub struct Scene {
     pub settled: Settled,
 }
 
+/// A uniform random rotation (Shoemake's method).
+pub(crate) fn uniform_rotation(rng: &mut impl Rng) -> nalgebra::UnitQuaternion<f64> {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        b * (tau * u3).cos(),
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+    ))
+}
+
 impl Physics {
     /// A random lying spawn pose from the configured ranges (x, y uniform, yaw uniform in
     /// [0, 2 pi), then roll uniform in [0, 2 pi) unless fixed; lowest point `drop_height` above
@@ -45,16 +58,7 @@ impl Physics {
     /// can clears the walls, its lowest point `drop_height` above the floor.
     fn spawn_full(&self, rng: &mut impl Rng) -> Result<Pose> {
         let c = self.config();
-        let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
-        let tau = std::f64::consts::TAU;
-        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-        let q = nalgebra::Quaternion::new(
-            b * (tau * u3).cos(),
-            a * (tau * u2).sin(),
-            a * (tau * u2).cos(),
-            b * (tau * u3).sin(),
-        );
-        let rot = nalgebra::UnitQuaternion::from_quaternion(q);
+        let rot = uniform_rotation(rng);
         let axis = rot * nalgebra::Vector3::z();
         let (r, h) = (c.object.radius, c.object.height);
         // Half-extent of the cylinder along a world axis with direction cosine `d` to its axis.

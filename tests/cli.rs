@@ -1574,3 +1574,91 @@ fn images_without_the_object_get_no_answer() {
     ]);
     assert!(e.contains("silhouette"), "{e}");
 }
+
+#[test]
+fn generate_objects_writes_cluttered_bop_scenes() {
+    let dir = tempfile::tempdir().unwrap();
+    let ycb = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/ycb");
+    let have_ycb = ycb.join("ycb/003_cracker_box.sdf").exists();
+    assert!(have_ycb || std::env::var_os("SOFTPOSE_REQUIRE_YCB").is_none());
+    let objects = if have_ycb {
+        "can,cracker_box,gelatin_box"
+    } else {
+        "can,can,can"
+    };
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        ok(&[
+            "generate",
+            "--count",
+            "3",
+            "--seed",
+            "4",
+            "--objects",
+            objects,
+            "--ycb",
+            s(&ycb),
+            "--out",
+            s(&out),
+        ]);
+        out
+    };
+    let (a, b) = (run("a"), run("b"));
+    // Same seed, same scenes.
+    for f in ["labels.jsonl", "scene_gt.json", "scene_gt_info.json"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let labels = std::fs::read_to_string(a.join("labels.jsonl")).unwrap();
+    assert_eq!(labels.lines().count(), 3);
+    let gt = json(&a.join("scene_gt.json"));
+    let info = json(&a.join("scene_gt_info.json"));
+    let want_ids: Vec<u64> = if have_ycb {
+        vec![1, 2, 8]
+    } else {
+        vec![1, 1, 1]
+    };
+    for (im, line) in labels.lines().enumerate() {
+        let l: serde_json::Value = serde_json::from_str(line).unwrap();
+        let objs = l["objects"].as_array().unwrap();
+        assert_eq!(objs.len(), 3);
+        let entries = gt[im.to_string()].as_array().unwrap();
+        let ids: Vec<u64> = entries
+            .iter()
+            .map(|e| e["obj_id"].as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, want_ids);
+        for (k, inf) in info[im.to_string()].as_array().unwrap().iter().enumerate() {
+            let (all, seen) = (
+                inf["px_count_all"].as_u64().unwrap(),
+                inf["px_count_visib"].as_u64().unwrap(),
+            );
+            let f = inf["visib_fract"].as_f64().unwrap();
+            assert!(seen <= all && all > 0, "{inf}");
+            assert!((f - seen as f64 / all as f64).abs() < 1e-12);
+            assert_eq!(objs[k]["visib_fract"].as_f64().unwrap(), f);
+            // The visible mask holds exactly the visible pixels.
+            let mask = softpose_core::RgbaImage::load_png(
+                &a.join(format!("mask_visib/{im:06}_{k:06}.png")),
+            )
+            .unwrap();
+            let on = mask.data.chunks_exact(4).filter(|p| p[0] == 255).count() as u64;
+            assert_eq!(on, seen);
+        }
+    }
+    for (args, want) in [
+        (vec!["--objects", "can,teapot"], "teapot"),
+        (vec!["--objects", "cracker_box"], "--ycb"),
+        (vec!["--objects", "can", "--randomize"], "--randomize"),
+        (vec!["--ycb", "somewhere"], "--objects"),
+    ] {
+        let out = dir.path().join("bad");
+        let mut all = vec!["generate", "--count", "1", "--out", s(&out), "--force"];
+        all.extend(args);
+        let e = fails(&all);
+        assert!(e.contains(want), "{e}");
+    }
+}

@@ -62,7 +62,8 @@ impl Context {
         })
     }
 
-    fn gpu(&self) -> anyhow::Result<Arc<Gpu>> {
+    /// The GPU, opened at first use.
+    pub fn gpu(&self) -> anyhow::Result<Arc<Gpu>> {
         if let Some(g) = self.gpu.get() {
             return Ok(g.clone());
         }

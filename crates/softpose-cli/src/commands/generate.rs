@@ -32,6 +32,16 @@ pub struct Args {
     /// camera jitter, noise, blur and JPEG (ranges in the config's `[randomize]`).
     #[arg(long)]
     pub randomize: bool,
+    /// A cluttered bin: these objects dropped together in every scene (comma-separated, repeat a
+    /// name for several: can for the embedded default, or the YCB objects cracker_box,
+    /// sugar_box, soup_can, mustard_bottle, gelatin_box, potted_meat_can from --ycb). Writes
+    /// one BOP entry per object, its visible fraction and mask.
+    #[arg(long, value_name = "NAMES")]
+    pub objects: Option<String>,
+    /// Drake's models folder for YCB objects: the folder holding ycb/*.sdf and ycb/meshes/
+    /// (e.g. ../shared/ycb).
+    #[arg(long, value_name = "DIR")]
+    pub ycb: Option<PathBuf>,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -46,6 +56,34 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         None => Shard::WHOLE,
     };
     let mut ctx = Context::new(&a.scene)?;
+    if let Some(names) = &a.objects {
+        if a.randomize || a.resume {
+            anyhow::bail!(
+                "--objects writes plain scenes from scratch: drop --randomize and --resume"
+            );
+        }
+        let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
+        let run = super::clutter::ClutterRun {
+            count,
+            seed,
+            shard,
+            out,
+            force: a.force,
+        };
+        let dir = super::clutter::generate(&run, &kinds, &ctx)?;
+        let range = shard.range(count);
+        say!(
+            "wrote scenes {}..{} of {count} (seed {seed}, {} objects each) to {}",
+            range.start,
+            range.end,
+            kinds.len(),
+            dir.display()
+        );
+        return Ok(());
+    }
+    if a.ycb.is_some() {
+        anyhow::bail!("--ycb names where YCB objects come from: give --objects too");
+    }
     if a.randomize {
         ctx.config.randomize.enabled = true;
     }

@@ -1,3 +1,4 @@
+pub mod clutter;
 pub mod compare;
 pub mod demo;
 pub mod estimate;

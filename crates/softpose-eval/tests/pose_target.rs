@@ -249,10 +249,11 @@ fn data_driven_proposals_move_chains_to_the_better_mode() {
     };
     // +1: the truth's end; -1: the other.
     let end = |p: &softpose_core::Pose| p.axis().dot(&truth.axis());
+    let modes = [twin, near].map(|pose| softpose_eval::candidates::Mode { pose, weight: 1.0 });
     let mut with_end = vec![];
     for proposals in [0.0, 0.3] {
         let mut tg = target();
-        let q = proposal_mixture(&tg, &[twin, near]).unwrap().unwrap();
+        let q = proposal_mixture(&tg, &modes).unwrap().unwrap();
         let local = Box::new(Mala::new(vec![0.003, 0.003, 0.1, 0.1], 0.3));
         let mut k = DataDriven::new(local, q, proposals);
         let mut r = rng::seeded(4, 0);
@@ -274,15 +275,7 @@ fn data_driven_proposals_move_chains_to_the_better_mode() {
         proposals: 0.3,
         ..RefineSettings::default()
     };
-    let r = refine(
-        &mut target(),
-        &[twin, twin],
-        &[twin, near],
-        &s,
-        4,
-        &mut |_| false,
-    )
-    .unwrap();
+    let r = refine(&mut target(), &[twin, twin], &modes, &s, 4, &mut |_| false).unwrap();
     assert_eq!(r.chains[0].kernel, "mala+data");
     assert!(end(&r.answer) > 0.95);
     assert!(r.answer.rotation().angle_to(&truth.rotation()) < 0.5);

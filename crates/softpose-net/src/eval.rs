@@ -95,6 +95,9 @@ fn to_rows<const K: usize>(t: Tensor<2>) -> Vec<[f32; K]> {
     v.chunks(K).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
 
+/// A batch's unit axes and turn-bin probabilities.
+type AxesAndBins = (Vec<[f32; 3]>, Vec<[f32; TURN_BINS]>);
+
 /// The network's predictions for images already at input size.
 pub fn predict(
     model: &PoseNet,
@@ -115,7 +118,7 @@ pub fn predict(
         );
         let p: Vec<[f32; 3]> = to_rows(o.position);
         let q: Vec<[f32; 4]> = to_rows(o.quaternion);
-        let orientation: Option<(Vec<[f32; 3]>, Vec<[f32; TURN_BINS]>)> = o.orientation.map(|h| {
+        let orientation: Option<AxesAndBins> = o.orientation.map(|h| {
             (
                 to_rows(h.axis),
                 to_rows(burn::tensor::activation::softmax(h.turn_logits, 1)),

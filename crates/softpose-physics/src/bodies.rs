@@ -89,6 +89,9 @@ pub struct Together {
     pub settled: Vec<Settled>,
 }
 
+/// Clutter scenes drop their bodies over a disc of this radius (m) so that they pile up.
+pub const PILE_RADIUS: f64 = 0.08;
+
 /// How far above the walls a start may be (m).
 const MAX_DROP: f64 = 1.0;
 
@@ -238,8 +241,9 @@ impl Physics {
 
 impl Physics {
     /// Scene `index` of `seed` with these bodies: each dropped at a uniform random orientation,
-    /// at a uniform x and y where its bounding sphere clears the walls, the bodies stacked in
-    /// height so that no two overlap at the start (`spawn.drop_height` between bounding
+    /// at a uniform point of a disc of [`PILE_RADIUS`] around a random centre (kept where its
+    /// bounding sphere clears the walls), the bodies stacked in height in a random order so that
+    /// no two overlap at the start (`spawn.drop_height` between bounding
     /// spheres), then settled together ([`Physics::settle_together`]). A pure function of (seed,
     /// index); a draw whose settle leaves the bin is drawn again, up to 8 times.
     pub fn generate_together(&self, bodies: &[Body], seed: u64, index: u64) -> Result<Together> {
@@ -247,20 +251,38 @@ impl Physics {
         let mut last = None;
         for attempt in 0..TOGETHER_TRIES {
             let mut r = softpose_core::rng::seeded(seed ^ attempt.wrapping_mul(0x9e37_79b9), index);
+            // The stacking order is drawn too: the first body dropped lands lowest and is the
+            // one most often covered.
+            let mut order: Vec<usize> = (0..bodies.len()).collect();
+            {
+                use rand::seq::SliceRandom as _;
+                order.shuffle(&mut r);
+            }
+            use rand::Rng as _;
+            // A pile: every body over a disc of PILE_RADIUS around a centre drawn where the disc
+            // fits, so they land on and against each other.
+            let (px, py) = (
+                (c.bin.inner_half_x - PILE_RADIUS).max(0.0),
+                (c.bin.inner_half_y - PILE_RADIUS).max(0.0),
+            );
+            let centre = (r.random_range(-px..=px), r.random_range(-py..=py));
             let mut z = c.bin.floor_top;
-            let mut spawns = Vec::with_capacity(bodies.len());
-            for b in bodies {
-                let rad = b.bounding_radius();
+            let mut spawns = vec![Pose::identity(); bodies.len()];
+            for &i in &order {
+                let rad = bodies[i].bounding_radius();
                 let (hx, hy) = (
                     (c.bin.inner_half_x - rad).max(0.0),
                     (c.bin.inner_half_y - rad).max(0.0),
                 );
-                use rand::Rng as _;
-                let x = r.random_range(-hx..=hx);
-                let y = r.random_range(-hy..=hy);
+                let (dist, angle) = (
+                    PILE_RADIUS * r.random::<f64>().sqrt(),
+                    r.random_range(0.0..std::f64::consts::TAU),
+                );
+                let x = (centre.0 + dist * angle.cos()).clamp(-hx, hx);
+                let y = (centre.1 + dist * angle.sin()).clamp(-hy, hy);
                 let rot = crate::scene::uniform_rotation(&mut r);
                 z += c.spawn.drop_height + rad;
-                spawns.push(Pose::from_parts(Vector3::new(x, y, z), rot)?);
+                spawns[i] = Pose::from_parts(Vector3::new(x, y, z), rot)?;
                 z += rad;
             }
             if z > c.bin.floor_top + c.bin.wall_height + MAX_DROP {

@@ -1649,6 +1649,19 @@ fn generate_objects_writes_cluttered_bop_scenes() {
             assert_eq!(on, seen);
         }
     }
+    // Single-object readers say what the folder is.
+    let e = fails(&[
+        "train",
+        "--data",
+        s(&a),
+        "--val",
+        s(&a),
+        "--epochs",
+        "1",
+        "--out",
+        s(&dir.path().join("t")),
+    ]);
+    assert!(e.contains("several objects"), "{e}");
     for (args, want) in [
         (vec!["--objects", "can,teapot"], "teapot"),
         (vec!["--objects", "cracker_box"], "--ycb"),

@@ -684,11 +684,17 @@ pub fn read_labels(dir: &Path) -> Result<Vec<Label>> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             serde_json::from_str(l).map_err(|e| {
-                Error::Dataset(format!(
-                    "{} line {}: malformed label ({e})",
-                    path.display(),
-                    i + 1
-                ))
+                let several = serde_json::from_str::<serde_json::Value>(l)
+                    .is_ok_and(|v| v.get("objects").is_some());
+                Error::Dataset(if several {
+                    format!(
+                        "{} holds scenes of several objects (`generate --objects`); this \
+                         command reads single-object datasets (`generate` without --objects)",
+                        dir.display()
+                    )
+                } else {
+                    format!("{} line {}: malformed label ({e})", path.display(), i + 1)
+                })
             })
         })
         .collect()

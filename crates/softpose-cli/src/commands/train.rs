@@ -129,9 +129,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 b.finish_and_clear();
             }
             say!(
-                "epoch {:>2}: train loss {:.4}  val loss {:.4}  position {:.4} m  rotation {:.3} rad  yaw {:.3} rad (mod pi {:.3})  {:.0} s{}",
+                "epoch {:>2}: train loss {}  val loss {:.4}  position {:.4} m  rotation {:.3} rad  yaw {:.3} rad (mod pi {:.3})  {:.0} s{}",
                 r.epoch,
-                r.train_loss,
+                if r.train_loss.is_finite() {
+                    format!("{:.4}", r.train_loss)
+                } else {
+                    "- (no steps)".into()
+                },
                 r.val.loss,
                 r.val.mean.position,
                 r.val.mean.rotation,

@@ -1640,13 +1640,35 @@ fn generate_objects_writes_cluttered_bop_scenes() {
             assert!(seen <= all && all > 0, "{inf}");
             assert!((f - seen as f64 / all as f64).abs() < 1e-12);
             assert_eq!(objs[k]["visib_fract"].as_f64().unwrap(), f);
-            // The visible mask holds exactly the visible pixels.
-            let mask = softpose_core::RgbaImage::load_png(
-                &a.join(format!("mask_visib/{im:06}_{k:06}.png")),
-            )
-            .unwrap();
-            let on = mask.data.chunks_exact(4).filter(|p| p[0] == 255).count() as u64;
-            assert_eq!(on, seen);
+            // The masks hold exactly the counted pixels (single-channel, as BOP's), the visible
+            // one inside the full one, and the visible box bounds the visible mask.
+            let mask = |dir: &str| {
+                image::open(a.join(format!("{dir}/{im:06}_{k:06}.png")))
+                    .unwrap()
+                    .into_luma8()
+            };
+            let (full, vis) = (mask("mask"), mask("mask_visib"));
+            let count = |m: &image::GrayImage| m.pixels().filter(|p| p.0[0] == 255).count() as u64;
+            assert_eq!((count(&full), count(&vis)), (all, seen));
+            assert!(
+                full.pixels()
+                    .zip(vis.pixels())
+                    .all(|(f, v)| f.0[0] >= v.0[0])
+            );
+            let b: Vec<i64> = inf["bbox_visib"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_i64().unwrap())
+                .collect();
+            let inside = vis.enumerate_pixels().filter(|(x, y, p)| {
+                p.0[0] == 255
+                    && (*x as i64) >= b[0]
+                    && (*x as i64) < b[0] + b[2]
+                    && (*y as i64) >= b[1]
+                    && (*y as i64) < b[1] + b[3]
+            });
+            assert_eq!(inside.count() as u64, seen, "{inf}");
         }
     }
     // Single-object readers say what the folder is.

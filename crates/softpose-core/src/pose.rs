@@ -305,6 +305,9 @@ mod tests {
             Vector3::new(0.5, 0.5, -0.6),
             Vector3::new(-0.5, 0.1, -0.5),
             Vector3::new(0.1, 0.0, -1.0),
+            // 0.29 and 0.31 rad from the vertical: either side of the charts' seam.
+            Vector3::new(0.29f64.sin(), 0.0, 0.29f64.cos()),
+            Vector3::new(0.0, 0.31f64.sin(), -(0.31f64.cos())),
         ];
         for a in axes {
             for k in 0..12 {

@@ -111,9 +111,9 @@ pub struct SearchSettings {
     pub rescore: usize,
     /// See `rescore`.
     pub rescore_fitted: usize,
-    /// With a coarse renderer, the best `rescore_per_rest` of each rest state (on its side,
-    /// upright on either end, leaning) join the full-size pool too (default 2): from above, a
-    /// leaning can's coarse render loses to lying ones that its full-size render beats.
+    /// The best `rescore_per_rest` of each rest state (on its side, upright on either end,
+    /// leaning) join the full-size pool too (default 2): from above, a leaning can's coarse
+    /// render loses to lying ones that its full-size render beats.
     pub rescore_per_rest: usize,
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
@@ -272,10 +272,11 @@ pub fn propose(
 /// The network's candidates: at both ends of its axis and `rolls` turns about it, as
 /// [`around`] places them (upright cans stood up, others laid flat) or, with orientation heads
 /// whose axis leans (between 0.3 rad and 1.07 rad, 60 degrees, from the floor) and without
-/// `lying_only`, at the network's tilt for physics to settle. With orientation heads the turns
-/// start at its best turn and each candidate at its end carries a prior: the turn bins'
-/// probability weighted by a triangle one candidate spacing wide, so the priors of the
-/// candidates at one end sum to 1. The error is the note to print when it proposes nothing.
+/// `lying_only`, at the network's tilt for physics to settle. With orientation heads the
+/// leaning and lying turns start at its best turn (upright ones at turn 0, as [`around`] stands
+/// them), and each candidate at its end carries a prior: the turn bins' probability weighted by
+/// a triangle one candidate spacing wide, the candidate's turn taken in the network axis's chart
+/// (see `Pose::axis_frame`), so the priors of the candidates at one end sum to 1. The error is the note to print when it proposes nothing.
 pub fn network_candidates(
     prediction: &Prediction,
     rolls: usize,
@@ -321,7 +322,15 @@ pub fn network_candidates(
         .iter_mut()
         .filter(|c| c.pose.axis().dot(&net_axis) > 0.0)
     {
-        let turn = c.pose.axis_turn();
+        // The turn in the network axis's chart, as its bins are: a candidate stood upright (or
+        // laid flat) from a tilted estimate has its own axis, whose chart may differ.
+        let align = UnitQuaternion::rotation_between(&c.pose.axis(), &net_axis)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let turn = Pose(nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            align * c.pose.rotation(),
+        ))
+        .axis_turn();
         c.prior = (0..TURN_BINS)
             .map(|b| {
                 let d = softpose_core::pose::angle_distance(turn_bin_centre(b), turn);
@@ -681,7 +690,7 @@ impl Found {
     /// candidates that differ from each other (see [`SearchSettings`]'s default distinctness),
     /// best first, weight 1 each; and the network's three candidates of highest prior (at
     /// least [`MIN_PRIOR`]) that stayed in the bin, weight `k` times their prior, so the
-    /// network's turn distribution holds up to half the mixture.
+    /// network's turn distribution holds at most as much weight as `k` search modes.
     pub fn modes(&self, k: usize) -> Vec<Mode> {
         let mut out: Vec<Mode> = distinct(&self.candidates, k, &SearchSettings::default())
             .into_iter()

@@ -120,10 +120,10 @@ pub fn rest_candidates(
         if kept.is_empty() {
             notes.push(format!(
                 "leaning: a can leant on the wall towards [{:.0}, {:.0}] at tilts from {:.2} \
-                 rad {why}",
+                 rad (the last: {why})",
                 n.x,
                 n.y,
-                first - LEAN_SPREAD
+                (first - LEAN_SPREAD).max(LEAN_RANGE[0])
             ));
         }
         for s in kept {

@@ -28,9 +28,14 @@ pub struct OrientationPrediction {
 impl OrientationPrediction {
     /// The most probable bin.
     pub fn best_bin(&self) -> usize {
-        (0..TURN_BINS)
-            .max_by(|&a, &b| self.turn_probabilities[a].total_cmp(&self.turn_probabilities[b]))
-            .unwrap_or(0)
+        // The first of equal maxima, as the top-3 ranking's stable sort orders them.
+        (0..TURN_BINS).fold(0, |best, b| {
+            if self.turn_probabilities[b] > self.turn_probabilities[best] {
+                b
+            } else {
+                best
+            }
+        })
     }
 
     /// The turn (radians): the circular mean of the best bin and its two neighbours, weighted
@@ -224,7 +229,15 @@ pub fn orientation_summary(
         r.2 += (best == true_bin) as usize;
         if axis_err < 0.5 {
             near += 1;
-            s.turn += softpose_core::pose::angle_distance(o.turn(), t.axis_turn());
+            // The true turn in the predicted axis's chart (the two axes may lie either side of
+            // the charts' seam).
+            let align = nalgebra::UnitQuaternion::rotation_between(&t.axis(), &a)
+                .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+            let aligned = Pose(nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::identity(),
+                align * t.rotation(),
+            ));
+            s.turn += softpose_core::pose::angle_distance(o.turn(), aligned.axis_turn());
             let mut order: Vec<usize> = (0..TURN_BINS).collect();
             order.sort_by(|&x, &y| o.turn_probabilities[y].total_cmp(&o.turn_probabilities[x]));
             s.turn_top3 += order[..3].contains(&true_bin) as usize as f64;

@@ -3,7 +3,7 @@
 //! parallel heads: position (3) and a quaternion (4) divided by its L2 norm.
 //!
 //! Beside them, the orientation heads predict what a nearly symmetric can shows: its axis (3,
-//! divided by its norm; sign-aware, +z is the can's top) and a distribution over [`TURN_BINS`]
+//! divided by its norm; sign-aware: the object frame's +z end) and a distribution over [`TURN_BINS`]
 //! bins of the turn about that axis ([`softpose_core::Pose::axis_turn`]). Checkpoints from
 //! before them load without these heads.
 

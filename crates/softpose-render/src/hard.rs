@@ -251,15 +251,33 @@ impl HardRenderer {
             .collect())
     }
 
-    /// Per object, its pixels in view and its pixels were it alone in the bin: the visible
-    /// fraction is their ratio (BOP's `visib_fract`; 0 of 0 for an object out of view).
+    /// Where object `object` at `pose` would show were it alone, with no bin either (BOP's
+    /// full mask), row-major.
+    pub fn alone_mask(&mut self, object: usize, pose: &Pose) -> Result<Vec<bool>> {
+        if object >= self.objects.len() {
+            return Err(Error::Usage(format!(
+                "object {object} of a scene of {}",
+                self.objects.len()
+            )));
+        }
+        let id = (object + 1) as u8;
+        let img = self.draw_meshes(&[(object, *pose)], true, false)?;
+        Ok(img.data.chunks_exact(4).map(|p| p[0] == id).collect())
+    }
+
+    /// Per object, its pixels in view and its pixels were it alone (no other object, no bin):
+    /// the visible fraction is their ratio (BOP's `visib_fract`; 0 of 0 for an object out of
+    /// view).
     pub fn visibility(&mut self, poses: &[Pose]) -> Result<Vec<(usize, usize)>> {
         let all = self.object_ids(poses)?;
         (0..poses.len())
             .map(|i| {
                 let id = (i + 1) as u8;
-                let alone = self.draw(&[(i, poses[i])], true)?;
-                let total = alone.data.chunks_exact(4).filter(|p| p[0] == id).count();
+                let total = self
+                    .alone_mask(i, &poses[i])?
+                    .iter()
+                    .filter(|&&m| m)
+                    .count();
                 let seen = all.iter().filter(|&&v| v == id).count();
                 Ok((seen, total))
             })
@@ -277,9 +295,13 @@ impl HardRenderer {
         Ok(poses.iter().copied().enumerate().collect())
     }
 
-    /// Draws the bin and each (object, pose) of `draws`; with `ids` every mesh is drawn flat in
-    /// the colour (object + 1, 0, 0) and the bin black.
     fn draw(&mut self, draws: &[(usize, Pose)], ids: bool) -> Result<RgbaImage> {
+        self.draw_meshes(draws, ids, true)
+    }
+
+    /// Draws the bin (with `bin`) and each (object, pose) of `draws`; with `ids` every mesh is
+    /// drawn flat in the colour (object + 1, 0, 0) and the bin black.
+    fn draw_meshes(&mut self, draws: &[(usize, Pose)], ids: bool, bin: bool) -> Result<RgbaImage> {
         for (_, p) in draws {
             p.check_finite()?;
         }
@@ -348,8 +370,9 @@ impl HardRenderer {
                 multiview_mask: None,
             });
             pass.set_pipeline(&self.pipeline);
-            let meshes =
-                std::iter::once(&self.bin).chain(draws.iter().map(|(i, _)| &self.objects[*i]));
+            let meshes = std::iter::once(&self.bin)
+                .filter(|_| bin)
+                .chain(draws.iter().map(|(i, _)| &self.objects[*i]));
             for m in meshes {
                 pass.set_bind_group(0, &m.bind_group, &[]);
                 pass.set_vertex_buffer(0, m.vertices.slice(..));

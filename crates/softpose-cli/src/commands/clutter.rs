@@ -1,6 +1,6 @@
 //! `generate --objects`: scenes of several objects dropped together, in the BOP layout with one
-//! ground-truth entry per object, each object's visible fraction (`scene_gt_info.json`) and its
-//! visible mask (`mask_visib/`).
+//! ground-truth entry per object, each object's visibility (`scene_gt_info.json`) and its masks
+//! (`mask/`: the object alone; `mask_visib/`: where it is in front), single-channel PNGs.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -8,11 +8,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use serde_json::json;
 use softpose_assets::catalog::ObjectKind;
+use softpose_core::CameraFile;
 use softpose_core::dataset::{
     self, BopCamera, BopGt, CAMERA_FILE, LABELS_FILE, META_FILE, SCENE_CAMERA_FILE, SCENE_GT_FILE,
     Shard,
 };
-use softpose_core::{CameraFile, RgbaImage};
 use softpose_physics::Body;
 use softpose_render::HardRenderer;
 
@@ -88,7 +88,7 @@ pub fn generate(run: &ClutterRun, kinds: &[ObjectKind], ctx: &Context) -> anyhow
     let mut renderer = HardRenderer::with_objects(ctx.gpu()?, cfg, &meshes)?;
     let camera = *renderer.camera();
     let _out = dataset::prepare_output_dir(run.out, run.force)?;
-    for sub in ["rgb", "mask_visib"] {
+    for sub in ["rgb", "mask", "mask_visib"] {
         std::fs::create_dir_all(run.out.join(sub))
             .with_context(|| format!("creating {}", run.out.join(sub).display()))?;
     }
@@ -140,20 +140,25 @@ pub fn generate(run: &ClutterRun, kinds: &[ObjectKind], ctx: &Context) -> anyhow
                 0.0
             };
             let id = (k + 1) as u8;
-            let mask: Vec<u8> = ids
-                .iter()
-                .flat_map(|&v| {
-                    let m = if v == id { 255 } else { 0 };
-                    [m, m, m, 255]
-                })
-                .collect();
-            RgbaImage::new(w, h, mask)?
-                .save_png(&run.out.join(format!("mask_visib/{index:06}_{k:06}.png")))?;
+            let visible: Vec<bool> = ids.iter().map(|&v| v == id).collect();
+            let full = renderer.alone_mask(k, pose)?;
+            for (dir, mask) in [("mask", &full), ("mask_visib", &visible)] {
+                save_mask(
+                    &run.out.join(format!("{dir}/{index:06}_{k:06}.png")),
+                    w,
+                    h,
+                    mask,
+                )?;
+            }
             let mut g = BopGt::new(&camera, pose);
             g.obj_id = kind.obj_id;
             im_gt.push(g);
+            // No depth is rendered, so every visible pixel counts as valid.
             im_info.push(json!({
+                "bbox_obj": bbox(&full, w),
+                "bbox_visib": bbox(&visible, w),
                 "px_count_all": all,
+                "px_count_valid": seen,
                 "px_count_visib": seen,
                 "visib_fract": fraction,
             }));
@@ -186,6 +191,32 @@ pub fn generate(run: &ClutterRun, kinds: &[ObjectKind], ctx: &Context) -> anyhow
         dataset::write_atomic(&run.out.join(file), text.as_bytes())?;
     }
     Ok(run.out.to_path_buf())
+}
+
+/// A mask as BOP writes it: a single-channel 8-bit PNG, 255 on the object.
+fn save_mask(path: &Path, w: u32, h: u32, mask: &[bool]) -> anyhow::Result<()> {
+    let data: Vec<u8> = mask.iter().map(|&m| if m { 255 } else { 0 }).collect();
+    image::GrayImage::from_raw(w, h, data)
+        .context("a mask of the camera's size")?
+        .save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// BOP's bounding box `[x, y, width, height]` of a mask (pixels), `[-1, -1, -1, -1]` when empty.
+fn bbox(mask: &[bool], w: u32) -> [i64; 4] {
+    let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, -1, -1);
+    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
+        let (x, y) = ((i as u32 % w) as i64, (i as u32 / w) as i64);
+        x0 = x0.min(x);
+        y0 = y0.min(y);
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+    }
+    if x1 < 0 {
+        [-1, -1, -1, -1]
+    } else {
+        [x0, y0, x1 - x0 + 1, y1 - y0 + 1]
+    }
 }
 
 /// BOP's file style: one image id per line.

@@ -1134,6 +1134,35 @@ mod tests {
         }
     }
 
+    /// Every rest state of the silhouette has the same ends and rolls: candidates that share
+    /// them but not their pose are different candidates, and the pool keeps both.
+    #[test]
+    fn candidates_with_the_same_end_and_roll_but_another_pose_are_kept() {
+        let lying = Pose::lying_rolled(0.01, 0.02, 0.05, 0.4, 0.3).unwrap();
+        let upright =
+            Pose::from_axis_turn(Vector3::new(0.01, 0.02, 0.066), &Vector3::z(), 0.3).unwrap();
+        let a = Candidate::new(Source::Silhouette, false, 0.3, lying);
+        let b = Candidate::new(Source::Silhouette, false, 0.3, upright);
+        assert!(same_candidate(&a, &a.clone()));
+        assert!(!same_candidate(&a, &b));
+        let scored = |c: &Candidate, l: f64| Candidate {
+            settled: Some(c.pose),
+            mean_l1: l,
+            ..c.clone()
+        };
+        let (a, b) = (scored(&a, 1.0), scored(&b, 1.1));
+        let (starts, all) = starts_from(
+            vec![a.clone()],
+            vec![a, b.clone()],
+            2,
+            &SearchSettings::default(),
+        )
+        .unwrap();
+        assert_eq!(all.len(), 2, "the upright candidate was dropped");
+        assert_eq!(all[1].pose, b.pose);
+        assert_eq!(starts.len(), 2);
+    }
+
     #[test]
     fn candidates_cover_both_ends_and_every_roll() {
         let cfg = SceneConfig::default();

@@ -696,6 +696,69 @@ fn fmt_num(v: f64, d: usize) -> String {
 mod tests {
     use super::*;
 
+    fn run(sampler: Variant, trial: usize, start_rot: f64, mode: Option<f64>) -> RunSummary {
+        let e = |rotation: f64| PoseErrors {
+            rotation,
+            ..PoseErrors::default()
+        };
+        RunSummary {
+            sampler,
+            trial,
+            scene: trial,
+            start: e(start_rot),
+            last: e(0.1),
+            renders: 240.0,
+            seconds: 1.0,
+            converged_renders: None,
+            converged_seconds: None,
+            mode_renders: mode,
+            mode_seconds: mode.map(|r| r / 100.0),
+            acceptance: 0.5,
+            ess_per_second: 1.0,
+        }
+    }
+
+    /// Renders to the mode are compared only on trials both reached from outside it.
+    #[test]
+    fn time_to_mode_compares_like_with_like() {
+        let (a, b) = (
+            Variant::parse_list("mala").unwrap()[0],
+            Variant::parse_list("mala+data").unwrap()[0],
+        );
+        let cfg = CompareConfig {
+            samplers: vec![a, b],
+            trials: 4,
+            budget: Budget::Renders(240.0),
+            seed: 0,
+            init: InitMode::Scored,
+            rest: crate::experiment::RestFilter::Any,
+            refine: RefineSettings::default(),
+        };
+        let runs = vec![
+            // Both reach it from outside: 40 and 20 renders.
+            run(a, 0, 2.0, Some(40.0)),
+            run(b, 0, 2.0, Some(20.0)),
+            // Only the mixture reaches it: counted as reached, not in the median.
+            run(a, 1, 2.0, None),
+            run(b, 1, 2.0, Some(200.0)),
+            // Both start inside it: reached at 0, not "from outside".
+            run(a, 2, 0.1, Some(0.0)),
+            run(b, 2, 0.1, Some(0.0)),
+            // Both reach it from outside: 60 and 30.
+            run(a, 3, 2.0, Some(60.0)),
+            run(b, 3, 2.0, Some(30.0)),
+        ];
+        let t = time_to_mode(&cfg, &runs);
+        assert!(
+            t.contains("(2 trials every sampler reached from outside)"),
+            "{t}"
+        );
+        assert!(t.contains("| mala | 3/4 | 2/3 | 50 | 0.50 |"), "{t}");
+        assert!(t.contains("| mala+data | 4/4 | 3/3 | 25 | 0.25 |"), "{t}");
+        assert_eq!(b.name(), "mala+data");
+        assert!(Variant::parse_list("hmc+dat").is_err());
+    }
+
     /// Full coordinates are (dx, dy, dz, wx, wy, wz): index 2 is height, not yaw.
     #[test]
     fn the_yaw_coordinate_is_not_z_in_full_coordinates() {

@@ -37,7 +37,9 @@ fn soft(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1));
     // 128x128: a square camera of that size; "default": the 320x240 camera's 160x120 likelihood.
-    let sizes: [(&str, (u32, u32), (u32, u32)); 2] = [
+    // (name, camera size, soft size)
+    type Size = (&'static str, (u32, u32), (u32, u32));
+    let sizes: [Size; 2] = [
         ("128x128", (128, 128), (128, 128)),
         ("160x120", (320, 240), (160, 120)),
     ];

@@ -1,7 +1,7 @@
 //! Several objects dropped into the bin together: each a rigid body of one or more collision
 //! shapes, settled jointly so they come to rest in contact (stacked, leaning, touching).
 
-use nalgebra::{Isometry3, Quaternion, Unit, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use rapier3d::prelude::*;
 use softpose_core::config::ObjectConfig;
 use softpose_core::shape::Shape;
@@ -117,19 +117,11 @@ fn collider(place: &Isometry3<f64>, shape: &Shape) -> ColliderBuilder {
         Shape::Cylinder { radius, length } => {
             let along_z = Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2);
             return ColliderBuilder::cylinder(0.5 * length as f32, radius as f32)
-                .position(to_rapier(&(place * along_z)));
+                .position(crate::to_rapier(&(place * along_z)));
         }
         Shape::Sphere(r) => ColliderBuilder::ball(r as f32),
     };
-    b.position(to_rapier(place))
-}
-
-fn to_rapier(p: &Isometry3<f64>) -> rapier3d::math::Pose {
-    let (t, q) = (p.translation.vector, p.rotation);
-    rapier3d::math::Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
-    )
+    b.position(crate::to_rapier(place))
 }
 
 impl Physics {
@@ -166,21 +158,10 @@ impl Physics {
             }
         }
         let p = &self.cfg.physics;
-        let mut world = PhysicsWorld {
-            gravity: Vector::new(0.0, 0.0, -(p.gravity as f32)),
-            ..Default::default()
-        };
-        world.integration_parameters.dt = p.dt as f32;
-        world.integration_parameters.num_solver_iterations = p.solver_iterations;
-        self.add_bin(&mut world);
+        let mut world = self.world();
         let mut handles = Vec::with_capacity(bodies.len());
         for (body, start) in bodies.iter().zip(starts) {
-            let rb = RigidBodyBuilder::dynamic()
-                .pose(to_rapier(&start.0))
-                .ccd_enabled(p.ccd)
-                .angular_damping(p.angular_damping as f32)
-                .can_sleep(true);
-            let h = world.insert_body(rb);
+            let h = world.insert_body(self.dynamic_body(start));
             let volume: f64 = body.shapes.iter().map(|(_, s)| s.volume()).sum();
             for (place, shape) in &body.shapes {
                 let c = collider(place, shape)
@@ -206,17 +187,7 @@ impl Physics {
             .enumerate()
             .map(|(i, &h)| {
                 let b = &world.bodies[h];
-                let (tr, rot) = (b.translation(), *b.rotation());
-                let pose = Pose::from_parts(
-                    Vector3::new(tr.x as f64, tr.y as f64, tr.z as f64),
-                    Unit::new_normalize(Quaternion::new(
-                        rot.w as f64,
-                        rot.x as f64,
-                        rot.y as f64,
-                        rot.z as f64,
-                    )),
-                )
-                .map_err(|e| Error::Physics(format!("the simulation diverged: {e}")))?;
+                let pose = crate::pose_of(b)?;
                 if !self.cfg.inside_bin(&pose.translation()) {
                     return Err(Error::OutOfBin(format!(
                         "body {i} settled at {:?} m",

@@ -78,24 +78,9 @@ impl Physics {
             });
         }
         let p = &self.cfg.physics;
-        let mut world = PhysicsWorld {
-            gravity: Vector::new(0.0, 0.0, -(p.gravity as f32)),
-            ..Default::default()
-        };
-        world.integration_parameters.dt = p.dt as f32;
-        world.integration_parameters.num_solver_iterations = p.solver_iterations;
-        self.add_bin(&mut world);
-
+        let mut world = self.world();
         let o = &self.cfg.object;
-        let q = start.rotation();
-        let body = RigidBodyBuilder::dynamic()
-            .pose(rapier3d::math::Pose::from_parts(
-                Vector::new(t.x as f32, t.y as f32, t.z as f32),
-                Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
-            ))
-            .ccd_enabled(p.ccd)
-            .angular_damping(p.angular_damping as f32)
-            .can_sleep(true);
+        let body = self.dynamic_body(start);
         // rapier's cylinders run along local y; ours along local z.
         let collider = ColliderBuilder::cylinder(0.5 * o.height as f32, o.radius as f32)
             .rotation(Vector::new(FRAC_PI_2, 0.0, 0.0))
@@ -119,18 +104,7 @@ impl Physics {
                 asleep = false;
             }
         }
-        let b = &world.bodies[handle];
-        let (tr, rot) = (b.translation(), *b.rotation());
-        let pose = Pose::from_parts(
-            Vector3::new(tr.x as f64, tr.y as f64, tr.z as f64),
-            Unit::new_normalize(Quaternion::new(
-                rot.w as f64,
-                rot.x as f64,
-                rot.y as f64,
-                rot.z as f64,
-            )),
-        )
-        .map_err(|e| Error::Physics(format!("the simulation diverged: {e}")))?;
+        let pose = pose_of(&world.bodies[handle])?;
         if !self.cfg.inside_bin(&pose.translation()) {
             return Err(Error::OutOfBin(format!(
                 "settled at ({:.4}, {:.4}, {:.4}) m",
@@ -165,6 +139,29 @@ impl Physics {
             && t.y.abs() + half(a.y) < c.bin.inner_half_y - margin
     }
 
+    /// A fresh world with the configured gravity, step and solver, and the bin in it.
+    fn world(&self) -> PhysicsWorld {
+        let p = &self.cfg.physics;
+        let mut world = PhysicsWorld {
+            gravity: Vector::new(0.0, 0.0, -(p.gravity as f32)),
+            ..Default::default()
+        };
+        world.integration_parameters.dt = p.dt as f32;
+        world.integration_parameters.num_solver_iterations = p.solver_iterations;
+        self.add_bin(&mut world);
+        world
+    }
+
+    /// A dynamic body at `start` with the configured damping and collision detection.
+    fn dynamic_body(&self, start: &Pose) -> RigidBodyBuilder {
+        let p = &self.cfg.physics;
+        RigidBodyBuilder::dynamic()
+            .pose(to_rapier(&start.0))
+            .ccd_enabled(p.ccd)
+            .angular_damping(p.angular_damping as f32)
+            .can_sleep(true)
+    }
+
     fn add_bin(&self, world: &mut PhysicsWorld) {
         let b = &self.cfg.bin;
         let (hx, hy) = (b.inner_half_x as f32, b.inner_half_y as f32);
@@ -189,6 +186,30 @@ impl Physics {
         slab(Vector::new(hx + SLAB, h, hz), Vector::new(0.0, hy + h, zc));
         slab(Vector::new(hx + SLAB, h, hz), Vector::new(0.0, -hy - h, zc));
     }
+}
+
+/// rapier's pose of an isometry (f32).
+fn to_rapier(p: &nalgebra::Isometry3<f64>) -> rapier3d::math::Pose {
+    let (t, q) = (p.translation.vector, p.rotation);
+    rapier3d::math::Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+/// A body's pose; an error if the simulation diverged.
+fn pose_of(b: &RigidBody) -> Result<Pose> {
+    let (tr, rot) = (b.translation(), *b.rotation());
+    Pose::from_parts(
+        Vector3::new(tr.x as f64, tr.y as f64, tr.z as f64),
+        Unit::new_normalize(Quaternion::new(
+            rot.w as f64,
+            rot.x as f64,
+            rot.y as f64,
+            rot.z as f64,
+        )),
+    )
+    .map_err(|e| Error::Physics(format!("the simulation diverged: {e}")))
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! A cluttered bin's costs against the number of objects: dropping and settling them together,
-//! rendering the scene, and each object's visibility. Objects: the default can and, when
+//! rendering the scene, each object's visibility, and the soft renderer's loss with the gradient
+//! by every object's pose. Objects: the default can and, when
 //! `../shared/ycb` is there, Drake's YCB boxes and bottle; without it, default cans only.
 
 use std::hint::black_box;
@@ -10,7 +11,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use softpose_assets::catalog::ObjectKind;
 use softpose_core::SceneConfig;
 use softpose_physics::{Body, Physics};
-use softpose_render::{Gpu, HardRenderer};
+use softpose_render::{Gpu, HardRenderer, SoftModel, SoftRenderer};
 
 fn kinds(cfg: &SceneConfig, n: usize) -> Vec<ObjectKind> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/ycb");
@@ -59,6 +60,32 @@ fn clutter(c: &mut Criterion) {
         });
         group.bench_function(format!("visibility_{n}_objects_320x240"), |b| {
             b.iter(|| r.visibility(black_box(&poses)).unwrap())
+        });
+        // The soft renderer at its default size and triangle budget, against the scene's image.
+        let observed = r.render_objects(&poses).unwrap();
+        let empty = r.render(None).unwrap();
+        let model = SoftModel::with_objects(&cfg, &meshes, &empty).unwrap();
+        let mut soft = SoftRenderer::from_model(gpu.clone(), model).unwrap();
+        soft.set_observation(&observed).unwrap();
+        let (w, h) = (cfg.soft.width, cfg.soft.height);
+        let moved: Vec<_> = poses
+            .iter()
+            .map(|p| {
+                p.perturbed(
+                    nalgebra::Vector3::new(0.002, -0.001, 0.0),
+                    nalgebra::Vector3::new(0.0, 0.0, 0.05),
+                )
+            })
+            .collect();
+        group.bench_function(format!("soft_loss_grad_{n}_objects_{w}x{h}"), |b| {
+            b.iter(|| {
+                soft.loss_grad_scenes(black_box(&[moved.as_slice()]))
+                    .unwrap()
+            })
+        });
+        let batch = vec![moved.as_slice(); 8];
+        group.bench_function(format!("soft_loss_grad_{n}_objects_{w}x{h}_batch_8"), |b| {
+            b.iter(|| soft.loss_grad_scenes(black_box(&batch)).unwrap())
         });
     }
     group.finish();

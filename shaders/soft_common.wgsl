@@ -30,17 +30,18 @@ struct Params {
     height: u32,
     tiles_x: u32,
     tiles_y: u32,
+    // Vertices and triangles of all objects together.
     vertices: u32,
     triangles: u32,
+    // Scenes in the batch, and objects (poses) per scene.
     poses: u32,
+    objects: u32,
     pool_capacity: u32,
-    texture_width: u32,
-    texture_height: u32,
     // 1: triangles facing away from the camera are skipped (their box is empty).
     cull_back_faces: u32,
 }
 
-// One pose of the batch.
+// One object's pose in one scene of the batch (scene b's object o is record b * objects + o).
 struct PoseRec {
     world_from_object: mat4x4<f32>,
     // The pose's light: unit world direction towards it; the shade is
@@ -48,12 +49,15 @@ struct PoseRec {
     light_dir: vec3<f32>,
     ambient: f32,
     directional: f32,
-    // The background's normalised depth relative to the object's centre (the passes work in
-    // depths relative to it; the host takes the difference in f64).
+    // The background's normalised depth relative to the scene's reference depth, the centre of
+    // its first object: the passes work in depths relative to it, and the host takes the
+    // differences in f64. Read from the scene's first record only.
     background_depth: f32,
+    // This object centre's normalised depth relative to the reference (0 for the first).
+    depth_offset: f32,
 }
 
-// Per pose and vertex, besides its value (u, v, zn - zn of the object's centre, shade): what
+// Per pose and vertex, besides its value (u, v, zn relative to the reference depth, shade): what
 // the chain rule from screen space to theta = (dt, omega) needs, in camera axes. q = the vertex's
 // offset from the object's origin, iz = 1 / camera depth, m = d shade / d omega, z = camera
 // depth (a vertex with z <= near invalidates its triangles).

@@ -19,8 +19,21 @@
 @group(0) @binding(10) var<storage, read> background: array<u32>;
 @group(0) @binding(11) var<storage, read> observed: array<u32>;
 @group(0) @binding(12) var<storage, read_write> image: array<vec4<f32>>;
-// Per pose and tile: (loss, dL/d dt), (dL/d omega, 0), in camera axes (the host turns them).
+// Per scene, tile and object: (loss, dL/d dt), (dL/d omega, 0), in camera axes (the host turns
+// them); the loss is in the first object's slot only.
 @group(0) @binding(13) var<storage, read_write> partials: array<vec4<f32>>;
+
+// Where one object's texture lies in `texture`.
+struct ObjectRec {
+    texture_offset: u32,
+    texture_width: u32,
+    texture_height: u32,
+}
+@group(0) @binding(14) var<storage, read> objects: array<ObjectRec>;
+
+// The most objects per scene: the gradient pass keeps one accumulator per object (the host's
+// `soft::gpu::MAX_OBJECTS` must agree; a test checks).
+const MAX_OBJECTS: u32 = 8u;
 
 // Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
 // px) have no inside, their barycentrics being too ill-conditioned for f32. The CPU reference
@@ -98,11 +111,11 @@ fn geometry(p: vec2<f32>, v: array<vec2<f32>, 3>) -> Geom {
     return g;
 }
 
-fn texel(x: i32, y: i32) -> vec3<f32> {
-    let w = i32(params.texture_width);
-    let h = i32(params.texture_height);
+fn texel(obj: ObjectRec, x: i32, y: i32) -> vec3<f32> {
+    let w = i32(obj.texture_width);
+    let h = i32(obj.texture_height);
     let i = clamp(y, 0, h - 1) * w + clamp(x, 0, w - 1);
-    return unpack4x8unorm(texture[u32(i)]).rgb;
+    return unpack4x8unorm(texture[obj.texture_offset + u32(i)]).rgb;
 }
 
 struct Sample {
@@ -112,16 +125,16 @@ struct Sample {
 }
 
 // Bilinear, clamp-to-edge, texel centres at (i + 0.5) / width; with its uv derivatives.
-fn sample_texture(uv: vec2<f32>) -> Sample {
-    let size = vec2<f32>(f32(params.texture_width), f32(params.texture_height));
+fn sample_texture(obj: ObjectRec, uv: vec2<f32>) -> Sample {
+    let size = vec2<f32>(f32(obj.texture_width), f32(obj.texture_height));
     let xy = uv * size - vec2<f32>(0.5);
     let f0 = floor(xy);
     let f = xy - f0;
     let i = vec2<i32>(f0);
-    let t00 = texel(i.x, i.y);
-    let t10 = texel(i.x + 1, i.y);
-    let t01 = texel(i.x, i.y + 1);
-    let t11 = texel(i.x + 1, i.y + 1);
+    let t00 = texel(obj, i.x, i.y);
+    let t10 = texel(obj, i.x + 1, i.y);
+    let t01 = texel(obj, i.x, i.y + 1);
+    let t11 = texel(obj, i.x + 1, i.y + 1);
     var s: Sample;
     s.c = mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
     s.du = size.x * ((t10 - t00) * (1.0 - f.y) + (t11 - t01) * f.y);
@@ -137,7 +150,7 @@ struct Pair {
     l: f32,
     zn: vec3<f32>,
     shade: vec3<f32>,
-    // The triangle's vertex indices and screen positions.
+    // The triangle's vertex indices and its object (w), and its screen positions.
     t: vec4<u32>,
     v: array<vec2<f32>, 3>,
 }
@@ -181,7 +194,7 @@ fn colour(q: Pair) -> Colour {
     var out: Colour;
     out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
     let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
-    out.t = sample_texture(uv);
+    out.t = sample_texture(objects[t.w], uv);
     out.s = dot(q.g.w, q.shade);
     out.c = min(out.t.c * out.s, vec3<f32>(1.0));
     return out;
@@ -207,7 +220,7 @@ struct Fwd {
 // the gradient pass applies the floor against the final m exactly as the model states.
 fn forward(b: u32, p: vec2<f32>, range: vec2<u32>, pix: u32) -> Fwd {
     var r: Fwd;
-    let bg_depth = poses[b].background_depth;
+    let bg_depth = poses[b * params.objects].background_depth;
     let gamma = params.gamma;
     r.m = bg_depth;
     r.log_p = 0.0;
@@ -279,8 +292,12 @@ fn loss_grad(
 ) {
     let px = locate(wg, lid);
     var loss = 0.0;
+    // The gradient of the current object's pose; pairs come in triangle order, so object by
+    // object, and each object's sums are moved to `acc` when the next one starts.
     var g0 = vec3<f32>(0.0);
     var g1 = vec3<f32>(0.0);
+    var cur = 0u;
+    var acc: array<vec4<f32>, 2u * MAX_OBJECTS>;
     if (px.inside) {
         let r = forward(px.b, px.p, px.range, px.pix);
         let o = unpack4x8unorm(observed[px.pix]).rgb;
@@ -298,6 +315,13 @@ fn loss_grad(
             let q = pair(px.b, pool[px.range.x + k], px.p);
             if (!q.ok) {
                 continue;
+            }
+            if (q.t.w != cur) {
+                acc[2u * cur] += vec4<f32>(g0, 0.0);
+                acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
+                g0 = vec3<f32>(0.0);
+                g1 = vec3<f32>(0.0);
+                cur = q.t.w;
             }
             let d = sigmoid(q.x);
             // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
@@ -381,31 +405,37 @@ fn loss_grad(
             }
         }
     }
-    red[li] = vec4<f32>(loss, g0);
-    red[li + TILE_PIXELS] = vec4<f32>(g1, 0.0);
-    // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group on
-    // CPU drivers, so fewer is faster than a tree.
-    workgroupBarrier();
-    if (li < TILE) {
-        var s0 = vec4<f32>(0.0);
-        var s1 = vec4<f32>(0.0);
-        for (var k = 0u; k < TILE; k++) {
-            s0 += red[li * TILE + k];
-            s1 += red[li * TILE + k + TILE_PIXELS];
+    acc[2u * cur] += vec4<f32>(g0, 0.0);
+    acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
+    for (var o = 0u; o < params.objects; o++) {
+        red[li] = vec4<f32>(select(0.0, loss, o == 0u), acc[2u * o].xyz);
+        red[li + TILE_PIXELS] = acc[2u * o + 1u];
+        // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group
+        // on CPU drivers, so fewer is faster than a tree. The next object's writes to `red` come
+        // after this one's row sums (the second barrier), and its row sums after the tile sum
+        // has read `rows` (its first barrier).
+        workgroupBarrier();
+        if (li < TILE) {
+            var s0 = vec4<f32>(0.0);
+            var s1 = vec4<f32>(0.0);
+            for (var k = 0u; k < TILE; k++) {
+                s0 += red[li * TILE + k];
+                s1 += red[li * TILE + k + TILE_PIXELS];
+            }
+            rows[li] = s0;
+            rows[li + TILE] = s1;
         }
-        rows[li] = s0;
-        rows[li + TILE] = s1;
-    }
-    workgroupBarrier();
-    if (li == 0u) {
-        var s0 = vec4<f32>(0.0);
-        var s1 = vec4<f32>(0.0);
-        for (var k = 0u; k < TILE; k++) {
-            s0 += rows[k];
-            s1 += rows[k + TILE];
+        workgroupBarrier();
+        if (li == 0u) {
+            var s0 = vec4<f32>(0.0);
+            var s1 = vec4<f32>(0.0);
+            for (var k = 0u; k < TILE; k++) {
+                s0 += rows[k];
+                s1 += rows[k + TILE];
+            }
+            let out = ((wg.y * params.tiles_x * params.tiles_y + wg.x) * params.objects + o) * 2u;
+            partials[out] = s0;
+            partials[out + 1u] = s1;
         }
-        let out = (wg.y * params.tiles_x * params.tiles_y + wg.x) * 2u;
-        partials[out] = s0;
-        partials[out + 1u] = s1;
     }
 }

@@ -3,18 +3,21 @@
 
 pub mod appearance;
 pub mod candidates;
+pub mod clutter;
 pub mod compare;
 pub mod detection;
 pub mod experiment;
 pub mod plot;
 pub mod refine;
 pub mod rest;
+pub mod scene_target;
 pub mod start;
 pub mod stats;
 pub mod target;
 pub mod workbench;
 
 pub use refine::{RefineSettings, Refined, SamplerKind};
+pub use scene_target::SceneTarget;
 pub use target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 pub use workbench::{InitMode, Workbench};
 

@@ -15,4 +15,4 @@ mod texture;
 
 pub use gpu::Gpu;
 pub use hard::HardRenderer;
-pub use soft::{Light, LossGrad, SoftImage, SoftModel, SoftRenderer};
+pub use soft::{Light, LossGrad, SceneLossGrad, SoftImage, SoftModel, SoftRenderer};

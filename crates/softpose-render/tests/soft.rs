@@ -343,8 +343,11 @@ fn simplified_ycb_mesh_renders_like_the_full_one() {
     full_cfg.soft.max_triangles = 0;
     let (mut lod, mut hard) = setup(&cfg, &m);
     let (mut full, _) = setup(&full_cfg, &m);
-    assert_eq!(lod.model().source_triangles, m.triangles.len());
-    assert!(lod.model().triangles.len() <= cfg.soft.max_triangles && lod.model().lod_cell > 0.0);
+    assert_eq!(lod.model().objects[0].source_triangles, m.triangles.len());
+    assert!(
+        lod.model().triangles.len() <= cfg.soft.max_triangles
+            && lod.model().objects[0].lod_cell > 0.0
+    );
     assert_eq!(full.model().triangles.len(), m.triangles.len());
     let poses = random_poses(4, 11, &cfg);
     let a = lod.render(&poses).unwrap();
@@ -372,7 +375,7 @@ fn simplified_ycb_mesh_renders_like_the_full_one() {
          distance to the camera render grows by at most {worst_vs_hard:.3}",
         m.triangles.len(),
         lod.model().triangles.len(),
-        lod.model().lod_cell * 1000.0
+        lod.model().objects[0].lod_cell * 1000.0
     );
     assert!(worst < 0.5, "{worst}");
     assert!(worst_vs_hard < 0.25, "{worst_vs_hard}");

@@ -109,3 +109,91 @@ fn gradient_matches_finite_differences_ycb() {
         .transformed(&softpose_assets::ycb::object_from_gltf());
     check(&mesh, 64, 48, 20);
 }
+
+/// Two objects, the upper lying across the lower and hiding part of it: each object's exact
+/// gradient against central differences of the scene's loss moving that object alone.
+#[test]
+fn two_object_gradients_match_finite_differences() {
+    let mut cfg = SceneConfig::default();
+    cfg.soft.width = 64;
+    cfg.soft.height = 48;
+    let bg = RgbaImage::filled(64, 48, [140, 148, 158, 255]);
+    let mut upper = default_can::mesh();
+    for p in upper.texture.data.chunks_exact_mut(4) {
+        p.swap(0, 2);
+    }
+    let m = SoftModel::with_objects(&cfg, &[default_can::mesh(), upper], &bg).unwrap();
+    let z = cfg.resting_height();
+    let r = z - cfg.bin.floor_top;
+    let truth = [
+        Pose::lying(0.004, -0.006, z, 0.4).unwrap(),
+        Pose::lying(0.012, 0.004, z + 2.0 * r, 1.7).unwrap(),
+    ];
+    let observed = reference::render_scene(&m, &truth).to_rgba8();
+    let mut rn = rng::seeded(98, 0);
+    let floor = [0.5, 0.5, 0.5, 0.05, 0.05, 0.05];
+    let (mut checked, mut worst) = (0, 0.0f64);
+    let n = 6;
+    for k in 0..n {
+        let mut start = truth;
+        for p in start.iter_mut() {
+            *p = p.perturbed(
+                Vector3::new(
+                    rn.random_range(-0.004..0.004),
+                    rn.random_range(-0.004..0.004),
+                    rn.random_range(0.0..0.003),
+                ),
+                Vector3::new(
+                    rn.random_range(-0.1..0.1),
+                    rn.random_range(-0.1..0.1),
+                    rn.random_range(-0.3..0.3),
+                ),
+            );
+        }
+        let lg = reference::loss_grad_scene(&m, &start, &observed);
+        for o in 0..2 {
+            for i in 0..6 {
+                let fd = |h: f64| {
+                    let shift = |s: f64| {
+                        let (mut dt, mut om) = (Vector3::zeros(), Vector3::zeros());
+                        if i < 3 {
+                            dt[i] = s
+                        } else {
+                            om[i - 3] = s
+                        }
+                        let mut moved = start;
+                        moved[o] = start[o].perturbed(dt, om);
+                        reference::loss_scene(&m, &moved, &observed)
+                    };
+                    (shift(h) - shift(-h)) / (2.0 * h)
+                };
+                let g = lg.grads[o][i];
+                let close = |fd: f64| (g - fd).abs() <= (0.02 * fd.abs()).max(1e-3 * floor[i]);
+                let f = [1e-7, 1e-8]
+                    .into_iter()
+                    .map(fd)
+                    .find(|&f| close(f))
+                    .unwrap_or_else(|| fd(1e-7));
+                if g.abs().max(f.abs()) < floor[i] {
+                    assert!(
+                        (g - f).abs() < floor[i],
+                        "scene {k} object {o} theta_{i}: {g} vs {f}"
+                    );
+                    continue;
+                }
+                let rel = (g - f).abs() / f.abs();
+                assert!(
+                    rel < 0.02,
+                    "scene {k} object {o} theta_{i}: analytic {g} vs finite difference {f}"
+                );
+                worst = worst.max(rel);
+                checked += 1;
+            }
+        }
+    }
+    eprintln!(
+        "two objects: {checked} of {} components above the floor, worst relative error {worst:.2e}",
+        12 * n
+    );
+    assert!(checked >= 4 * n, "too few components above the floor");
+}

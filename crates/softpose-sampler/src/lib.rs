@@ -9,11 +9,13 @@
 //! renderer's gradient at the settled pose) changes efficiency, never correctness.
 
 pub mod adapt;
+pub mod blocks;
 pub mod chain;
 pub mod data_driven;
 pub mod diagnostics;
 pub mod kernels;
 
+pub use blocks::Blocks;
 pub use chain::{Chain, Record, run, run_chains, run_chains_until};
 pub use data_driven::{DataDriven, GaussianMixture};
 pub use kernels::{Hmc, Kernel, Mala, Mh, ModeJump, State, Step};

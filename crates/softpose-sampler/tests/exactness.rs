@@ -5,7 +5,7 @@
 use softpose_core::rng;
 use softpose_sampler::diagnostics::{ess, split_rhat};
 use softpose_sampler::{
-    DataDriven, Density, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run, run_chains,
+    Blocks, DataDriven, Density, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run, run_chains,
 };
 
 /// N(0, S) with S = [[1, 0.8 * 2], [0.8 * 2, 4]].
@@ -154,6 +154,31 @@ fn kernels() -> Vec<(&'static str, MakeKernel)> {
                 )) as Box<dyn Kernel>
             }),
         ),
+        // One coordinate per block: Metropolis-within-Gibbs on the correlated targets.
+        (
+            "mh blocks",
+            Box::new(|| {
+                Box::new(Blocks::equal(2, 1, |i| {
+                    Box::new(Mh::isotropic(vec![[0.8, 1.6][i]])) as Box<dyn Kernel>
+                })) as Box<dyn Kernel>
+            }),
+        ),
+        (
+            "mala blocks",
+            Box::new(|| {
+                Box::new(Blocks::equal(2, 1, |i| {
+                    Box::new(Mala::new(vec![[1.0, 2.0][i]], 0.5)) as Box<dyn Kernel>
+                })) as Box<dyn Kernel>
+            }),
+        ),
+        (
+            "hmc blocks",
+            Box::new(|| {
+                Box::new(Blocks::equal(2, 1, |i| {
+                    Box::new(Hmc::new(vec![[1.0, 2.0][i]], 0.3, 4)) as Box<dyn Kernel>
+                })) as Box<dyn Kernel>
+            }),
+        ),
         (
             "mala+data",
             Box::new(|| {
@@ -206,13 +231,21 @@ fn every_kernel_samples_a_banana() {
 #[test]
 fn a_wrong_deterministic_gradient_keeps_the_target() {
     for (name, make) in kernels().into_iter().skip(1) {
+        // One coordinate at a time crawls along the correlated Gaussian's ridge, and at 12000
+        // steps the Monte Carlo error of the variance is underestimated (MALA blocks came out
+        // 4.5 estimated errors low; at 50000 steps, four seeds, within 4 % of the truth).
+        let steps = if name.ends_with("blocks") {
+            48000
+        } else {
+            12000
+        };
         check(
             &format!("{name} (wrong gradient)"),
             make.as_ref(),
             &mut Gaussian { wrong_grad: true },
             [0.0; 2],
             [S[0][0], S[1][1]],
-            12000,
+            steps,
         );
     }
 }
@@ -230,6 +263,34 @@ fn step_sizes_adapt_towards_their_targets() {
     let a = c.acceptance_rate();
     assert!((a - Hmc::TARGET_ACCEPT).abs() < 0.1, "hmc acceptance {a}");
     assert_eq!(c.divergences(), 0);
+}
+
+/// A block transition moves one block and leaves the other exactly where it was; each block
+/// adapts its own step size (the wide coordinate's grows larger).
+#[test]
+fn a_block_transition_moves_one_block_only() {
+    let mut d = Gaussian { wrong_grad: false };
+    let mut r = rng::seeded(3, 0);
+    let mut k = Blocks::equal(2, 1, |_| {
+        Box::new(Mala::new(vec![1.0], 0.5)) as Box<dyn Kernel>
+    });
+    let c = run(&mut k, &mut d, vec![0.1, -0.2], 500, 2000, &mut r).unwrap();
+    let mut moved = [0, 0];
+    for w in c.draws.windows(2) {
+        let changed: Vec<bool> = (0..2).map(|i| w[0].x[i] != w[1].x[i]).collect();
+        assert!(!(changed[0] && changed[1]), "both blocks moved at once");
+        for i in 0..2 {
+            moved[i] += changed[i] as usize;
+        }
+    }
+    assert!(moved[0] > 400 && moved[1] > 400, "{moved:?}");
+    let (e0, e1) = (
+        k.kernel(0).step_size().unwrap(),
+        k.kernel(1).step_size().unwrap(),
+    );
+    // The conditional standard deviations are 0.6 and 1.2: the second block's step grows to
+    // about twice the first's.
+    assert!(e1 > 1.4 * e0, "step sizes {e0} and {e1}");
 }
 
 #[test]

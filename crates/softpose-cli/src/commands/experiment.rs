@@ -24,6 +24,15 @@ pub struct Args {
     /// rests on its side, upright (either end) or leaning on a wall (with --poses full).
     #[arg(long, value_enum, default_value_t = softpose_eval::experiment::RestFilter::Any)]
     pub rest: softpose_eval::experiment::RestFilter,
+    /// Joint inference on a cluttered bin: every scene drops these objects together
+    /// (comma-separated names as for `generate --objects`), and the chains move every object's
+    /// pose, one block per object. Starts are the truth moved (needs --init perturbed);
+    /// writes table.md, scenes.json, figure.png and the BOP CSV with one line per object.
+    #[arg(long)]
+    pub objects: Option<String>,
+    /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
+    #[arg(long)]
+    pub ycb: Option<PathBuf>,
     #[command(flatten)]
     pub trial: super::TrialArgs,
     #[command(flatten)]
@@ -33,6 +42,12 @@ pub struct Args {
 pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
+    }
+    if let Some(names) = &a.objects {
+        return clutter(a, names);
+    }
+    if a.ycb.is_some() {
+        anyhow::bail!("--ycb names where YCB objects come from: give --objects too");
     }
     let samplers = SamplerKind::parse_list(&a.sampler)?;
     let cfg = ExperimentConfig {
@@ -97,6 +112,93 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         a.out.display(),
         cfg.samplers[0].name(),
         figure_rows.len()
+    );
+    Ok(())
+}
+
+/// `experiment --objects`: joint inference on cluttered scenes.
+fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
+    use softpose_eval::clutter::{self, ClutterBench, ClutterSettings};
+    if a.trial.init != "perturbed" {
+        anyhow::bail!(
+            "--objects starts every object from its true pose moved 10 mm and turned 20 degrees: \
+             give --init perturbed (finding several objects without a start is not built yet)"
+        );
+    }
+    let samplers = SamplerKind::parse_list(&a.sampler)?;
+    let [sampler] = samplers[..] else {
+        anyhow::bail!("--objects runs one sampler per experiment: give --sampler mh, mala or hmc");
+    };
+    if a.rest != softpose_eval::experiment::RestFilter::Any {
+        anyhow::bail!("--rest filters single-can scenes; drop it with --objects");
+    }
+    if a.trial.chains == 0 {
+        anyhow::bail!("--chains must be at least 1");
+    }
+    let ctx = Context::new(&a.scene)?;
+    let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
+    let settings = ClutterSettings {
+        scenes: a.trials,
+        seed: a.trial.seed,
+        sampler,
+        warmup: a.trial.warmup,
+        steps: a.steps,
+        chains: a.trial.chains,
+        tau: a
+            .trial
+            .tau
+            .unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
+        leapfrog: a.trial.leapfrog,
+        ..ClutterSettings::default()
+    };
+    let names: Vec<String> = kinds.iter().map(|k| k.name.clone()).collect();
+    let mut bench = ClutterBench::new(&ctx.config, kinds, ctx.gpu()?)?;
+    let _out = super::prepare_output(&a.out, a.force)?;
+    let bar = super::progress(a.trials as u64, "scenes");
+    let (mut records, mut panels) = (vec![], vec![]);
+    for i in 0..a.trials as u64 {
+        let r = bench.run_scene(&settings, i)?;
+        if panels.len() < 6 {
+            panels.push(bench.panel(&r)?);
+        }
+        records.push(r);
+        let rows = clutter::summarise(&records);
+        let all = rows.last().expect("the all row");
+        bar.inc(1);
+        bar.set_message(format!(
+            "position {:.1} -> {:.1} mm, rotation {:.3} -> {:.3} rad",
+            1000.0 * all.start_position,
+            1000.0 * all.position,
+            all.start_rotation,
+            all.rotation
+        ));
+    }
+    bar.finish_and_clear();
+    let rows = clutter::summarise(&records);
+    let table = clutter::table(&rows);
+    say!("{table}");
+    std::fs::write(a.out.join("table.md"), &table)?;
+    let json = serde_json::json!({
+        "objects": names,
+        "settings": settings,
+        "summary": rows,
+        "scenes": records,
+    });
+    std::fs::write(
+        a.out.join("scenes.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    softpose_eval::workbench::vstack(&panels).save_png(&a.out.join("figure.png"))?;
+    let csv_name = format!("softpose-{}_clutter-test.csv", sampler.name());
+    std::fs::write(
+        a.out.join(&csv_name),
+        clutter::bop_csv(&records, bench.camera()),
+    )?;
+    say!(
+        "wrote {0}/table.md, {0}/scenes.json, {0}/{csv_name} (one line per object) and \
+         {0}/figure.png (truth | start | answer, first {1} scenes)",
+        a.out.display(),
+        panels.len()
     );
     Ok(())
 }

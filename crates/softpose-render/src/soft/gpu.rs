@@ -9,7 +9,7 @@ use softpose_core::{Error, Pose, Result, RgbaImage};
 use wgpu::util::DeviceExt;
 
 use super::model::{Light, SoftModel, WEIGHT_CUTOFF};
-use super::{LossGrad, SoftImage, loss};
+use super::{LossGrad, SceneLossGrad, SoftImage, loss};
 use crate::gpu::Gpu;
 use crate::hard::read_buffers;
 use crate::layout::{Module, Pass, shader_struct};
@@ -17,8 +17,11 @@ use crate::shaders;
 
 /// Screen tile size in pixels; `shaders/soft_common.wgsl` declares the same (a test checks).
 pub const TILE: u32 = 8;
-/// Largest batch of poses per submission.
+/// Largest batch of scenes per submission.
 pub const MAX_BATCH: usize = 64;
+/// The most objects a scene may hold; `shaders/soft_raster.wgsl` declares the same (a test
+/// checks).
+pub const MAX_OBJECTS: usize = 8;
 
 shader_struct! {
     /// `Params` of `shaders/soft_common.wgsl`: the camera, lights and model constants.
@@ -44,15 +47,15 @@ shader_struct! {
         vertices: u32,
         triangles: u32,
         poses: u32,
+        objects: u32,
         pool_capacity: u32,
-        texture_width: u32,
-        texture_height: u32,
         cull_back_faces: u32,
+        _pad: u32,
     }
 }
 
 shader_struct! {
-    /// One pose of the batch (`PoseRec`).
+    /// One object's pose in one scene of the batch (`PoseRec`).
     pub(crate) struct PoseRec as "PoseRec" {
         /// Column-major, as WGSL's `mat4x4` reads it.
         world_from_object: [[f32; 4]; 4],
@@ -61,7 +64,8 @@ shader_struct! {
         ambient: f32,
         directional: f32,
         background_depth: f32,
-        _pad: [f32; 2],
+        depth_offset: f32,
+        _pad: f32,
     }
 }
 
@@ -76,8 +80,19 @@ shader_struct! {
 shader_struct! {
     /// One vertex of the object's mesh (`MeshVertex` of `shaders/soft_vertices.wgsl`).
     pub(crate) struct MeshVertex as "MeshVertex" {
-        position: [f32; 4],
+        position: [f32; 3],
+        object: u32,
         normal: [f32; 4],
+    }
+}
+
+shader_struct! {
+    /// Where one object's texture lies in the texture buffer (`ObjectRec` of
+    /// `shaders/soft_raster.wgsl`).
+    pub(crate) struct ObjectRec as "ObjectRec" {
+        texture_offset: u32,
+        texture_width: u32,
+        texture_height: u32,
     }
 }
 
@@ -114,6 +129,7 @@ const RASTER: Module = Module {
         "observed",
         "image",
         "partials",
+        "objects",
     ],
 };
 /// The raster pass's buffers, but for `recs`, `observed` and `partials`, which only the
@@ -130,6 +146,7 @@ const RENDER_USES: &[&str] = &[
     "texture",
     "background",
     "image",
+    "objects",
 ];
 const LOSS_USES: &[&str] = &[
     "params",
@@ -145,6 +162,7 @@ const LOSS_USES: &[&str] = &[
     "background",
     "observed",
     "partials",
+    "objects",
 ];
 
 /// The four passes of a render and of a loss-and-gradient evaluation, in dispatch order;
@@ -212,8 +230,9 @@ struct Scratch {
 }
 
 /// The soft renderer on the GPU for one [`SoftModel`]: soft images of a batch of poses, or their
-/// meanL1 against an observation with or without its pose gradient (up to 64 poses per
-/// submission).
+/// meanL1 against an observation with or without its pose gradient (up to 64 scenes per
+/// submission). A model of several objects renders scenes, one pose per object, all objects of
+/// all scenes in one submission, occlusion resolved by the same depth softmax.
 pub struct SoftRenderer {
     gpu: Arc<Gpu>,
     model: SoftModel,
@@ -223,6 +242,7 @@ pub struct SoftRenderer {
     tris: wgpu::Buffer,
     uvs: wgpu::Buffer,
     texture: wgpu::Buffer,
+    objects: wgpu::Buffer,
     background: wgpu::Buffer,
     observed: wgpu::Buffer,
     has_observation: bool,
@@ -254,6 +274,12 @@ impl SoftRenderer {
     /// A renderer of a prepared model (e.g. [`SoftModel::resized`]): compiles the pipelines and
     /// uploads the mesh, texture and background.
     pub fn from_model(gpu: Arc<Gpu>, model: SoftModel) -> Result<Self> {
+        if model.objects.is_empty() || model.objects.len() > MAX_OBJECTS {
+            return Err(Error::Usage(format!(
+                "the soft renderer draws 1 to {MAX_OBJECTS} objects per scene, not {}",
+                model.objects.len()
+            )));
+        }
         let device = &gpu.device;
         let pipeline = |name: &str, src: &str, entry: &str| -> Result<wgpu::ComputePipeline> {
             let module = gpu.shader(name, src)?;
@@ -280,20 +306,31 @@ impl SoftRenderer {
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             })
         };
-        let mesh_data: Vec<MeshVertex> = model
-            .positions
-            .iter()
-            .zip(&model.normals)
-            .map(|(p, n)| MeshVertex {
-                position: [p[0], p[1], p[2], 1.0],
-                normal: [n[0], n[1], n[2], 0.0],
-            })
-            .collect();
-        let tri_data: Vec<[u32; 4]> = model
-            .triangles
-            .iter()
-            .map(|t| [t[0], t[1], t[2], 0])
-            .collect();
+        let mut mesh_data = Vec::with_capacity(model.positions.len());
+        let mut tri_data = Vec::with_capacity(model.triangles.len());
+        let mut texels = vec![];
+        let mut object_data = vec![];
+        for (o, obj) in model.objects.iter().enumerate() {
+            mesh_data.extend(obj.vertices.clone().map(|v| {
+                let (p, n) = (model.positions[v], model.normals[v]);
+                MeshVertex {
+                    position: p,
+                    object: o as u32,
+                    normal: [n[0], n[1], n[2], 0.0],
+                }
+            }));
+            tri_data.extend(
+                model.triangles[obj.triangles.clone()]
+                    .iter()
+                    .map(|t| [t[0], t[1], t[2], o as u32]),
+            );
+            object_data.push(ObjectRec {
+                texture_offset: texels.len() as u32,
+                texture_width: obj.texture.width,
+                texture_height: obj.texture.height,
+            });
+            texels.extend(packed(&obj.texture));
+        }
         let tiles = (model.width.div_ceil(TILE), model.height.div_ceil(TILE));
         let blank = vec![0u32; (model.width * model.height) as usize];
         let r = SoftRenderer {
@@ -306,10 +343,8 @@ impl SoftRenderer {
             mesh: storage("soft mesh", bytemuck::cast_slice(&mesh_data)),
             tris: storage("soft triangles", bytemuck::cast_slice(&tri_data)),
             uvs: storage("soft uvs", bytemuck::cast_slice(&model.uvs)),
-            texture: storage(
-                "soft texture",
-                bytemuck::cast_slice(&packed(&model.texture)),
-            ),
+            texture: storage("soft texture", bytemuck::cast_slice(&texels)),
+            objects: storage("soft objects", bytemuck::cast_slice(&object_data)),
             background: storage(
                 "soft background",
                 bytemuck::cast_slice(&packed(&model.background)),
@@ -375,16 +410,65 @@ impl SoftRenderer {
         Ok(())
     }
 
-    /// Soft images of a batch of poses, under the renderer's light.
+    /// How many objects each scene holds (one pose each).
+    pub fn object_count(&self) -> usize {
+        self.model.objects.len()
+    }
+
+    /// An error unless the model holds one object: the pose-per-image calls.
+    fn single(&self, call: &str) -> Result<()> {
+        match self.object_count() {
+            1 => Ok(()),
+            k => Err(Error::Usage(format!(
+                "{call} takes one pose per image, but this renderer draws {k} objects per \
+                 scene: use {call}_scenes with {k} poses per scene"
+            ))),
+        }
+    }
+
+    /// The scenes' poses, one after another, after checking each scene has one per object.
+    fn flatten<S: AsRef<[Pose]>>(&self, scenes: &[S]) -> Result<Vec<Pose>> {
+        let k = self.object_count();
+        let mut flat = Vec::with_capacity(scenes.len() * k);
+        for (i, scene) in scenes.iter().enumerate() {
+            let poses = scene.as_ref();
+            if poses.len() != k {
+                return Err(Error::Usage(format!(
+                    "scene {i} has {} poses; this renderer draws {k} objects ({}), one pose each",
+                    poses.len(),
+                    self.object_names()
+                )));
+            }
+            flat.extend_from_slice(poses);
+        }
+        Ok(flat)
+    }
+
+    fn object_names(&self) -> String {
+        let names: Vec<&str> = self.model.objects.iter().map(|o| o.name.as_str()).collect();
+        names.join(", ")
+    }
+
+    /// Soft images of a batch of poses, under the renderer's light (a one-object model).
     pub fn render(&mut self, poses: &[Pose]) -> Result<Vec<SoftImage>> {
+        self.single("render")?;
         let lights = vec![self.model.light; poses.len()];
         self.render_checked(poses, &lights)
     }
 
+    /// Soft images of a batch of scenes, each one pose per object in the model's object order,
+    /// under the renderer's light.
+    pub fn render_scenes<S: AsRef<[Pose]>>(&mut self, scenes: &[S]) -> Result<Vec<SoftImage>> {
+        let flat = self.flatten(scenes)?;
+        let lights = vec![self.model.light; scenes.len()];
+        self.render_checked(&flat, &lights)
+    }
+
     /// Soft images of a batch of poses, pose `i` under `lights[i]`: light hypotheses scored in
     /// one submission (on lavapipe 15 lights at one coarse pose took 51 ms as one batch and 98 ms
-    /// as 15 submissions: `benches/starts.rs`).
+    /// as 15 submissions: `benches/starts.rs`). A one-object model.
     pub fn render_lit(&mut self, poses: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
+        self.single("render_lit")?;
         if lights.len() != poses.len() {
             return Err(Error::Usage(format!(
                 "render_lit: {} poses but {} lights (one light per pose)",
@@ -396,14 +480,16 @@ impl SoftRenderer {
         self.render_checked(poses, &lights)
     }
 
-    /// [`SoftRenderer::render_lit`] with lights already checked (unit directions).
-    fn render_checked(&mut self, poses: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
-        let mut out = Vec::with_capacity(poses.len());
-        for (chunk, lit) in poses.chunks(MAX_BATCH).zip(lights.chunks(MAX_BATCH)) {
+    /// Renders the scenes of `flat` (object_count poses each), scene `i` under `lights[i]`
+    /// (already checked: unit directions).
+    fn render_checked(&mut self, flat: &[Pose], lights: &[Light]) -> Result<Vec<SoftImage>> {
+        let k = self.object_count();
+        let mut out = Vec::with_capacity(lights.len());
+        for (chunk, lit) in flat.chunks(MAX_BATCH * k).zip(lights.chunks(MAX_BATCH)) {
             let bytes = self.run(chunk, lit, false)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
             let n = (self.model.width * self.model.height * 4) as usize;
-            out.extend(floats.chunks_exact(n).take(chunk.len()).map(|d| SoftImage {
+            out.extend(floats.chunks_exact(n).take(lit.len()).map(|d| SoftImage {
                 width: self.model.width,
                 height: self.model.height,
                 data: d.to_vec(),
@@ -412,48 +498,86 @@ impl SoftRenderer {
         Ok(out)
     }
 
+    fn observation(&self) -> Result<&RgbaImage> {
+        self.observed_image
+            .as_ref()
+            .ok_or_else(|| Error::Usage("no observation set: call set_observation first".into()))
+    }
+
     /// meanL1 against the observation without its gradient: the forward pass only, the loss
-    /// summed on the host (what a sampler that needs no gradient pays).
+    /// summed on the host (what a sampler that needs no gradient pays). A one-object model.
     pub fn loss(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
-        if self.observed_image.is_none() {
-            return Err(Error::Usage(
-                "no observation set: call set_observation first".into(),
-            ));
-        }
+        self.single("loss")?;
+        self.observation()?;
         let images = self.render(poses)?;
-        let obs = self.observed_image.as_ref().expect("checked above");
+        let obs = self.observation()?;
         Ok(images.iter().map(|img| img.mean_l1(obs)).collect())
     }
 
-    /// meanL1 against the observation and its pose gradient, for a batch of poses.
+    /// [`SoftRenderer::loss`] of whole scenes (one pose per object).
+    pub fn loss_scenes<S: AsRef<[Pose]>>(&mut self, scenes: &[S]) -> Result<Vec<f64>> {
+        self.observation()?;
+        let images = self.render_scenes(scenes)?;
+        let obs = self.observation()?;
+        Ok(images.iter().map(|img| img.mean_l1(obs)).collect())
+    }
+
+    /// meanL1 against the observation and its pose gradient, for a batch of poses (a one-object
+    /// model).
     pub fn loss_grad(&mut self, poses: &[Pose]) -> Result<Vec<LossGrad>> {
+        self.single("loss_grad")?;
+        Ok(self
+            .loss_grad_flat(poses)?
+            .into_iter()
+            .map(|g| g.object(0))
+            .collect())
+    }
+
+    /// meanL1 against the observation and its gradient by every object's pose, for a batch of
+    /// scenes (one pose per object), all in one submission per 64 scenes.
+    pub fn loss_grad_scenes<S: AsRef<[Pose]>>(
+        &mut self,
+        scenes: &[S],
+    ) -> Result<Vec<SceneLossGrad>> {
+        let flat = self.flatten(scenes)?;
+        self.loss_grad_flat(&flat)
+    }
+
+    fn loss_grad_flat(&mut self, flat: &[Pose]) -> Result<Vec<SceneLossGrad>> {
         if !self.has_observation {
             return Err(Error::Usage(
                 "no observation set: call set_observation first".into(),
             ));
         }
-        let mut out = Vec::with_capacity(poses.len());
+        let k = self.object_count();
+        let mut out = Vec::with_capacity(flat.len() / k);
         let ntiles = (self.tiles.0 * self.tiles.1) as usize;
         // The shader's sums are in camera axes; theta's are the world's.
         let world_from_camera = self.model.camera_rotation().transpose();
-        for chunk in poses.chunks(MAX_BATCH) {
-            let lights = vec![self.model.light; chunk.len()];
+        for chunk in flat.chunks(MAX_BATCH * k) {
+            let scenes = chunk.len() / k;
+            let lights = vec![self.model.light; scenes];
             let bytes = self.run(chunk, &lights, true)?;
             let floats: &[f32] = bytemuck::cast_slice(&bytes);
-            for b in 0..chunk.len() {
-                let mut acc = [0.0f64; 8];
-                for t in 0..ntiles {
-                    let base = (b * ntiles + t) * 8;
-                    for (a, v) in acc.iter_mut().zip(&floats[base..base + 8]) {
-                        *a += *v as f64;
+            for b in 0..scenes {
+                let mut loss = 0.0;
+                let mut grads = Vec::with_capacity(k);
+                for o in 0..k {
+                    let mut acc = [0.0f64; 8];
+                    for t in 0..ntiles {
+                        let base = ((b * ntiles + t) * k + o) * 8;
+                        for (a, v) in acc.iter_mut().zip(&floats[base..base + 8]) {
+                            *a += *v as f64;
+                        }
                     }
+                    if o == 0 {
+                        loss = acc[0];
+                    }
+                    let dt = world_from_camera * nalgebra::Vector3::new(acc[1], acc[2], acc[3]);
+                    let dw = world_from_camera * nalgebra::Vector3::new(acc[4], acc[5], acc[6]);
+                    grads.push([dt.x, dt.y, dt.z, dw.x, dw.y, dw.z]);
                 }
-                let dt = world_from_camera * nalgebra::Vector3::new(acc[1], acc[2], acc[3]);
-                let dw = world_from_camera * nalgebra::Vector3::new(acc[4], acc[5], acc[6]);
-                out.push(LossGrad {
-                    loss: acc[0],
-                    grad: [dt.x, dt.y, dt.z, dw.x, dw.y, dw.z],
-                });
+                out.push(SceneLossGrad { loss, grads });
             }
         }
         Ok(out)
@@ -494,17 +618,17 @@ impl SoftRenderer {
             vertices: m.positions.len() as u32,
             triangles: m.triangles.len() as u32,
             poses: batch as u32,
+            objects: m.objects.len() as u32,
             pool_capacity: pool.min(u32::MAX as u64) as u32,
-            texture_width: m.texture.width,
-            texture_height: m.texture.height,
             cull_back_faces: m.cull_back_faces as u32,
+            _pad: 0,
         };
         self.gpu
             .queue
             .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
-    /// Makes sure scratch buffers hold `batch` poses and a pool of `pool` entries.
+    /// Makes sure scratch buffers hold `batch` scenes and a pool of `pool` entries.
     fn ensure(&mut self, batch: usize, pool: u64) -> Result<()> {
         if let Some(s) = &self.scratch
             && s.batch >= batch
@@ -534,13 +658,14 @@ impl SoftRenderer {
         Ok(())
     }
 
-    /// The buffers that grow with the batch (`b` poses) and the binning pool.
+    /// The buffers that grow with the batch (`b` scenes) and the binning pool.
     fn scratch_buffers(&self, b: u64, pool: u64) -> Result<ScratchBuffers> {
         let max_binding = self.gpu.device.limits().max_storage_buffer_binding_size;
         let m = &self.model;
         let (nv, nt) = (m.positions.len() as u64, m.triangles.len() as u64);
         let ntiles = (self.tiles.0 * self.tiles.1) as u64;
         let pixels = (m.width * m.height) as u64;
+        let k = m.objects.len() as u64;
         let device = &self.gpu.device;
         let mut too_big = None;
         let mut buf = |label: &str, size: u64, usage: wgpu::BufferUsages| {
@@ -560,7 +685,7 @@ impl SoftRenderer {
         let rd = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
         let size = |n: u64, t: usize| n * t as u64;
         let out = ScratchBuffers {
-            poses: buf("soft poses", size(b, size_of::<PoseRec>()), st),
+            poses: buf("soft poses", size(b * k, size_of::<PoseRec>()), st),
             recs: buf(
                 "soft vertex records",
                 size(b * nv, size_of::<VertexRec>()),
@@ -573,9 +698,9 @@ impl SoftRenderer {
             pool: buf("soft pool", pool * 4, st),
             head: buf("soft head", 16, st),
             image: buf("soft image", b * pixels * 16, st),
-            partials: buf("soft partials", b * ntiles * 32, st),
+            partials: buf("soft partials", b * ntiles * k * 32, st),
             read_image: buf("soft image readback", b * pixels * 16, rd),
-            read_partials: buf("soft partials readback", b * ntiles * 32, rd),
+            read_partials: buf("soft partials readback", b * ntiles * k * 32, rd),
             read_head: buf("soft head readback", 16, rd),
         };
         if let Some((label, size)) = too_big {
@@ -595,6 +720,7 @@ impl SoftRenderer {
             "tris" => &self.tris,
             "uvs" => &self.uvs,
             "texture" => &self.texture,
+            "objects" => &self.objects,
             "background" => &self.background,
             "observed" => &self.observed,
             "poses" => &s.poses,
@@ -634,33 +760,37 @@ impl SoftRenderer {
             })
     }
 
-    /// Runs one batch; returns the image or partials bytes. Retries with a larger binning pool
-    /// if the first one overflowed.
-    fn run(&mut self, poses: &[Pose], lights: &[Light], grad: bool) -> Result<Vec<u8>> {
+    /// Runs one batch of scenes (`flat`: object_count poses each, scene `i` under `lights[i]`);
+    /// returns the image or partials bytes. Retries with a larger binning pool if the first one
+    /// overflowed.
+    fn run(&mut self, flat: &[Pose], lights: &[Light], grad: bool) -> Result<Vec<u8>> {
         let md = &self.model;
+        let k = md.objects.len();
         let cam = md.camera.camera_from_world();
-        let recs: Vec<PoseRec> = poses
-            .iter()
-            .zip(lights)
-            .map(|(p, l)| {
+        let zn = |p: &Pose| {
+            (md.far - (cam * nalgebra::Point3::from(p.translation())).z) / (md.far - md.near)
+        };
+        let mut recs = Vec::with_capacity(flat.len());
+        for (scene, l) in flat.chunks_exact(k).zip(lights) {
+            // Depths relative to the first object's centre, the differences taken in f64.
+            let reference = zn(&scene[0]);
+            for p in scene {
                 p.check_finite()?;
                 let m = p.0.to_homogeneous();
-                // The background's depth relative to the object's centre, in f64.
-                let zc = (cam * nalgebra::Point3::from(p.translation())).z;
-                Ok(PoseRec {
+                recs.push(PoseRec {
                     world_from_object: std::array::from_fn(|c| {
                         std::array::from_fn(|r| m[(r, c)] as f32)
                     }),
                     light_dir: l.direction.map(|c| c as f32),
                     ambient: l.ambient as f32,
                     directional: l.directional as f32,
-                    background_depth: (md.background_depth - (md.far - zc) / (md.far - md.near))
-                        as f32,
-                    _pad: [0.0; 2],
-                })
-            })
-            .collect::<Result<_>>()?;
-        let b = poses.len();
+                    background_depth: (md.background_depth - reference) as f32,
+                    depth_offset: (zn(p) - reference) as f32,
+                    _pad: 0.0,
+                });
+            }
+        }
+        let b = lights.len();
         let initial_pool = 1u64 << 20;
         let mut pool = self.scratch.as_ref().map_or(initial_pool, |s| s.pool);
         for _ in 0..8 {
@@ -690,7 +820,11 @@ impl SoftRenderer {
                 }
             }
             let (src, dst, bytes) = if grad {
-                (&s.partials, &s.read_partials, b as u64 * ntiles as u64 * 32)
+                (
+                    &s.partials,
+                    &s.read_partials,
+                    b as u64 * ntiles as u64 * k as u64 * 32,
+                )
             } else {
                 (
                     &s.image,
@@ -732,6 +866,7 @@ mod tests {
         check::same_struct::<PoseRec>("soft_raster", shaders::SOFT_RASTER);
         check::same_struct::<VertexRec>("soft_raster", shaders::SOFT_RASTER);
         check::same_struct::<MeshVertex>("soft_vertices", shaders::SOFT_VERTICES);
+        check::same_struct::<ObjectRec>("soft_raster", shaders::SOFT_RASTER);
     }
 
     #[test]
@@ -743,6 +878,10 @@ mod tests {
     fn shared_constants_agree() {
         let src = shaders::SOFT_RASTER;
         assert_eq!(check::constant("soft_raster", src, "TILE"), TILE as f64);
+        assert_eq!(
+            check::constant("soft_raster", src, "MAX_OBJECTS"),
+            MAX_OBJECTS as f64
+        );
         use crate::soft::reference::{CULL_COS, MIN_ALTITUDE, MIN_EDGE2};
         assert_eq!(
             check::constant("soft_triangles", shaders::SOFT_TRIANGLES, "CULL_COS") as f32,

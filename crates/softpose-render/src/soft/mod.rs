@@ -17,6 +17,10 @@
 //!
 //! The pose gradient is taken with respect to theta = (dt, omega), the pose moved to
 //! (t + dt, exp(omega) R); in lying mode (x, y, yaw) it is (theta_0, theta_1, theta_5).
+//!
+//! A model of several objects ([`SoftModel::with_objects`]) renders scenes, one pose per object:
+//! the products and sums above run over the triangles of every object, so one object hides
+//! another through the same depth softmax, and the loss has a gradient by each object's theta.
 
 mod dual;
 mod gpu;
@@ -24,8 +28,8 @@ pub mod loss;
 mod model;
 pub mod reference;
 
-pub use gpu::SoftRenderer;
-pub use model::{Light, SoftModel, WEIGHT_CUTOFF};
+pub use gpu::{MAX_OBJECTS, SoftRenderer};
+pub use model::{Light, SoftModel, SoftObject, WEIGHT_CUTOFF};
 
 use softpose_core::RgbaImage;
 
@@ -94,5 +98,25 @@ impl LossGrad {
     /// The gradient in lying coordinates (x, y, yaw).
     pub fn lying(&self) -> [f64; 3] {
         [self.grad[0], self.grad[1], self.grad[5]]
+    }
+}
+
+/// meanL1 of a scene of several objects and its gradient by each object's theta.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneLossGrad {
+    /// meanL1 on the 0-255 scale.
+    pub loss: f64,
+    /// d loss / d theta of each object, in the model's object order (world axes, per metre and
+    /// per radian).
+    pub grads: Vec<[f64; 6]>,
+}
+
+impl SceneLossGrad {
+    /// The loss and object `o`'s gradient.
+    pub fn object(&self, o: usize) -> LossGrad {
+        LossGrad {
+            loss: self.loss,
+            grad: self.grads[o],
+        }
     }
 }

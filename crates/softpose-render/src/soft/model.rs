@@ -1,6 +1,8 @@
 //! The soft model's static inputs, prepared once on the CPU and shared by the GPU renderer and
 //! the CPU reference, so both evaluate exactly the same function.
 
+use std::ops::Range;
+
 use nalgebra::{Matrix3, Vector3};
 use softpose_assets::Mesh;
 use softpose_core::config::SceneConfig;
@@ -49,6 +51,26 @@ impl Light {
     }
 }
 
+/// One object of a [`SoftModel`]: where its vertices and triangles lie in the model's arrays, and
+/// its texture.
+#[derive(Clone, Debug)]
+pub struct SoftObject {
+    /// The mesh's name.
+    pub name: String,
+    /// Its vertices in [`SoftModel::positions`] (and `normals`, `uvs`).
+    pub vertices: Range<usize>,
+    /// Its triangles in [`SoftModel::triangles`].
+    pub triangles: Range<usize>,
+    /// The mip level sampled bilinearly, base colour multiplied in.
+    pub texture: RgbaImage,
+    /// Which mip level `texture` is (0 = full size).
+    pub texture_level: u32,
+    /// Triangles of the mesh given (before any simplification; see `SoftConfig::max_triangles`).
+    pub source_triangles: usize,
+    /// The clustering cell (metres) that simplified the mesh; 0 when it was used as given.
+    pub lod_cell: f32,
+}
+
 /// Everything the soft renderer needs besides the poses.
 #[derive(Clone, Debug)]
 pub struct SoftModel {
@@ -81,23 +103,18 @@ pub struct SoftModel {
     /// them, so the image barely changes while each pose blends fewer triangles. For
     /// scoring many candidates, not for the chains' target (which keeps every triangle).
     pub cull_back_faces: bool,
-    /// Object-frame vertices, unit normals, texture coordinates and triangles.
+    /// Object-frame vertices of every object, one object after another (see [`SoftModel::objects`]).
     pub positions: Vec<[f32; 3]>,
     /// Unit vertex normals (object frame).
     pub normals: Vec<[f32; 3]>,
     /// Vertex texture coordinates, (0, 0) at the texture's top-left.
     pub uvs: Vec<[f32; 2]>,
-    /// Vertex indices per triangle, after any simplification.
+    /// Vertex indices (into `positions`) per triangle, after any simplification; each object's
+    /// triangles are contiguous and in object order.
     pub triangles: Vec<[u32; 3]>,
-    /// The mip level sampled bilinearly, base colour multiplied in.
-    pub texture: RgbaImage,
-    /// Which mip level `texture` is (0 = full size).
-    pub texture_level: u32,
-    /// Triangles of the mesh given, and the clustering cell (metres) that simplified it to
-    /// `triangles` (0 when it was used as given); see `SoftConfig::max_triangles`.
-    pub source_triangles: usize,
-    /// The clustering cell (metres) that simplified the mesh; 0 when it was used as given.
-    pub lod_cell: f32,
+    /// The objects of the scene, in the order a scene's poses are given: one for a single-object
+    /// model.
+    pub objects: Vec<SoftObject>,
     /// The empty scene at the soft size.
     pub background: RgbaImage,
 }
@@ -105,16 +122,22 @@ pub struct SoftModel {
 impl SoftModel {
     /// `background` is the empty bin seen by the camera, at the camera's size or the soft size.
     pub fn new(scene: &SceneConfig, mesh: &Mesh, background: &RgbaImage) -> Result<SoftModel> {
+        Self::with_objects(scene, std::slice::from_ref(mesh), background)
+    }
+
+    /// A model of several objects, rendered together: a scene's poses are given in the order of
+    /// `meshes` (the same mesh may appear more than once). Each mesh is simplified to
+    /// `soft.max_triangles` on its own and keeps its own texture.
+    pub fn with_objects(
+        scene: &SceneConfig,
+        meshes: &[Mesh],
+        background: &RgbaImage,
+    ) -> Result<SoftModel> {
         scene.validate()?;
-        mesh.validate()
-            .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", mesh.name)))?;
+        if meshes.is_empty() {
+            return Err(Error::Usage("a soft model needs at least one mesh".into()));
+        }
         let s = &scene.soft;
-        let source_triangles = mesh.triangles.len();
-        let (lod, lod_cell) = match s.max_triangles {
-            0 => (mesh.clone(), 0.0),
-            max => softpose_assets::simplify::simplify_to(mesh, max),
-        };
-        let mesh = &lod;
         let camera = scene.camera()?.resized(s.width, s.height);
         let background = fit_to(background, s.width, s.height, "background image")?;
         let light = Light {
@@ -123,32 +146,7 @@ impl SoftModel {
             direction: scene.lights.direction,
         }
         .checked()?;
-        let normals = mesh
-            .normals
-            .iter()
-            .map(|n| {
-                let v = Vector3::from(*n)
-                    .try_normalize(1e-12)
-                    .unwrap_or(Vector3::z());
-                [v.x, v.y, v.z]
-            })
-            .collect();
-        let levels = mip_chain(&mesh.texture);
-        let texture_level = match s.texture_level {
-            Some(l) => l.min(levels.len() as u32 - 1),
-            None => auto_level(scene, &camera, mesh, levels.len() as u32),
-        };
-        let mut texture = levels[texture_level as usize].clone();
-        if mesh.base_color != [1.0; 4] {
-            for px in texture.data.chunks_exact_mut(4) {
-                for c in 0..4 {
-                    px[c] = (px[c] as f32 * mesh.base_color[c])
-                        .round()
-                        .clamp(0.0, 255.0) as u8;
-                }
-            }
-        }
-        Ok(SoftModel {
+        let mut model = SoftModel {
             width: s.width,
             height: s.height,
             camera,
@@ -161,50 +159,136 @@ impl SoftModel {
             cutoff_d2: s.cutoff_distance().powi(2),
             light,
             cull_back_faces: false,
-            positions: mesh.positions.clone(),
-            normals,
-            uvs: mesh.uvs.clone(),
-            triangles: mesh.triangles.clone(),
+            positions: vec![],
+            normals: vec![],
+            uvs: vec![],
+            triangles: vec![],
+            objects: vec![],
+            background,
+        };
+        for mesh in meshes {
+            mesh.validate()
+                .map_err(|msg| Error::InvalidMesh(format!("mesh {:?}: {msg}", mesh.name)))?;
+            let source_triangles = mesh.triangles.len();
+            let (lod, lod_cell) = match s.max_triangles {
+                0 => (mesh.clone(), 0.0),
+                max => softpose_assets::simplify::simplify_to(mesh, max),
+            };
+            let levels = mip_chain(&lod.texture);
+            let texture_level = match s.texture_level {
+                Some(l) => l.min(levels.len() as u32 - 1),
+                None => auto_level(scene, &model.camera, &lod, levels.len() as u32),
+            };
+            let mut texture = levels[texture_level as usize].clone();
+            if lod.base_color != [1.0; 4] {
+                for px in texture.data.chunks_exact_mut(4) {
+                    for c in 0..4 {
+                        px[c] = (px[c] as f32 * lod.base_color[c]).round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+            model.push(&lod, texture, texture_level, source_triangles, lod_cell);
+        }
+        Ok(model)
+    }
+
+    /// Appends one object's (already simplified) mesh.
+    fn push(
+        &mut self,
+        mesh: &Mesh,
+        texture: RgbaImage,
+        texture_level: u32,
+        source_triangles: usize,
+        lod_cell: f32,
+    ) {
+        let first = self.positions.len();
+        let first_triangle = self.triangles.len();
+        self.positions.extend(&mesh.positions);
+        self.normals.extend(mesh.normals.iter().map(|n| {
+            let v = Vector3::from(*n)
+                .try_normalize(1e-12)
+                .unwrap_or(Vector3::z());
+            [v.x, v.y, v.z]
+        }));
+        self.uvs.extend(&mesh.uvs);
+        self.triangles
+            .extend(mesh.triangles.iter().map(|t| t.map(|i| i + first as u32)));
+        self.objects.push(SoftObject {
+            name: mesh.name.clone(),
+            vertices: first..self.positions.len(),
+            triangles: first_triangle..self.triangles.len(),
             texture,
             texture_level,
             source_triangles,
             lod_cell,
-            background,
-        })
+        });
+    }
+
+    /// How many objects a scene of this model has (one pose each).
+    pub fn object_count(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// Object `o`'s mesh as this model holds it (simplified, object frame, its texture level).
+    pub fn object_mesh(&self, o: usize) -> Mesh {
+        Mesh {
+            texture: self.objects[o].texture.clone(),
+            ..self.object_geometry(o)
+        }
+    }
+
+    /// Object `o`'s geometry with a 1x1 white texture (no copy of its texture).
+    fn object_geometry(&self, o: usize) -> Mesh {
+        let obj = &self.objects[o];
+        let first = obj.vertices.start as u32;
+        Mesh {
+            name: obj.name.clone(),
+            positions: self.positions[obj.vertices.clone()].to_vec(),
+            normals: self.normals[obj.vertices.clone()].to_vec(),
+            uvs: self.uvs[obj.vertices.clone()].to_vec(),
+            triangles: self.triangles[obj.triangles.clone()]
+                .iter()
+                .map(|t| t.map(|i| i - first))
+                .collect(),
+            texture: RgbaImage::filled(1, 1, [255; 4]),
+            base_color: [1.0; 4],
+        }
     }
 
     /// The same model seen at `width` x `height` (an integer divisor of the soft size) with at
-    /// most `max_triangles` (the mesh clustered further when it has more): for scoring many
-    /// candidates cheaply before the survivors are scored at full size. Sigma and the cut-off
-    /// stay in pixels, so the coarse image is blurrier in world terms.
+    /// most `max_triangles` per object (each mesh clustered further when it has more): for
+    /// scoring many candidates cheaply before the survivors are scored at full size. Sigma and
+    /// the cut-off stay in pixels, so the coarse image is blurrier in world terms.
     pub fn resized(&self, width: u32, height: u32, max_triangles: usize) -> Result<SoftModel> {
         if width == 0 || height == 0 || max_triangles == 0 {
             return Err(Error::Config(format!(
                 "a soft model cannot be {width}x{height} with {max_triangles} triangles"
             )));
         }
-        let mesh = Mesh {
-            name: "soft model".into(),
-            positions: self.positions.clone(),
-            normals: self.normals.clone(),
-            uvs: self.uvs.clone(),
-            triangles: self.triangles.clone(),
-            texture: RgbaImage::filled(1, 1, [255; 4]),
-            base_color: [1.0; 4],
-        };
-        let (lod, cell) = softpose_assets::simplify::simplify_to(&mesh, max_triangles);
-        Ok(SoftModel {
+        let mut out = SoftModel {
             width,
             height,
             camera: self.camera.resized(width, height),
             background: fit_to(&self.background, width, height, "background image")?,
-            positions: lod.positions,
-            normals: lod.normals,
-            uvs: lod.uvs,
-            triangles: lod.triangles,
-            lod_cell: if cell > 0.0 { cell } else { self.lod_cell },
+            positions: vec![],
+            normals: vec![],
+            uvs: vec![],
+            triangles: vec![],
+            objects: vec![],
             ..self.clone()
-        })
+        };
+        for (o, obj) in self.objects.iter().enumerate() {
+            let mesh = self.object_geometry(o);
+            let (lod, cell) = softpose_assets::simplify::simplify_to(&mesh, max_triangles);
+            out.push(
+                &lod,
+                obj.texture.clone(),
+                obj.texture_level,
+                obj.source_triangles,
+                if cell > 0.0 { cell } else { obj.lod_cell },
+            );
+        }
+        Ok(out)
     }
 
     /// An observation at the soft size (box-filtered down from the camera's size if needed).

@@ -1,13 +1,14 @@
 //! A plain CPU implementation of the soft model in f64: one pixel at a time, every triangle,
 //! no binning. Slow and clear, for tests. Derivatives come from forward-mode dual numbers, a
-//! method independent of the GPU's hand-written reverse pass.
+//! method independent of the GPU's hand-written reverse pass; a scene of several objects takes
+//! one forward pass per object, whose pose carries the tangents while the others' are constant.
 
 use nalgebra::Vector3;
 use softpose_core::{Pose, RgbaImage};
 
 use super::dual::{Dual, Real};
 use super::model::{SoftModel, WEIGHT_CUTOFF};
-use super::{LossGrad, SoftImage};
+use super::{LossGrad, SceneLossGrad, SoftImage};
 
 struct Vert<R> {
     u: R,
@@ -29,9 +30,33 @@ fn cross<R: Real>(a: V3<R>, b: V3<R>) -> V3<R> {
     ]
 }
 
-/// Projects the mesh at `pose` perturbed by theta = (dt, omega): world position
-/// t + dt + exp(omega) R p. Derivatives at theta = 0 are exact with exp(omega) ~ I + [omega]x.
-fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> {
+/// Projects every object's mesh at its pose, object `moving` perturbed by theta = (dt, omega):
+/// world position t + dt + exp(omega) R p. Derivatives at theta = 0 are exact with
+/// exp(omega) ~ I + [omega]x.
+fn vertices<R: Real>(m: &SoftModel, poses: &[Pose], theta: [R; 6], moving: usize) -> Vec<Vert<R>> {
+    assert_eq!(
+        poses.len(),
+        m.objects.len(),
+        "the reference needs one pose per object of the model"
+    );
+    let zero = [R::cst(0.0); 6];
+    m.objects
+        .iter()
+        .zip(poses)
+        .enumerate()
+        .flat_map(|(o, (obj, pose))| {
+            let th = if o == moving { theta } else { zero };
+            object_vertices(m, obj.vertices.clone(), pose, th)
+        })
+        .collect()
+}
+
+fn object_vertices<R: Real>(
+    m: &SoftModel,
+    range: std::ops::Range<usize>,
+    pose: &Pose,
+    theta: [R; 6],
+) -> Vec<Vert<R>> {
     let rc = m.camera_rotation();
     let tc = m.camera.camera_from_world().translation.vector;
     let k = &m.camera.intrinsics;
@@ -40,9 +65,9 @@ fn vertices<R: Real>(m: &SoftModel, pose: &Pose, theta: [R; 6]) -> Vec<Vert<R>> 
     let omega = [theta[3], theta[4], theta[5]];
     let c = |x: f64| R::cst(x);
     let l = m.light.direction.map(c);
-    m.positions
+    m.positions[range.clone()]
         .iter()
-        .zip(&m.normals)
+        .zip(&m.normals[range])
         .map(|(p, n)| {
             let q = rot * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             let q = [c(q.x), c(q.y), c(q.z)];
@@ -203,7 +228,13 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
     let mut mx = m.background_depth;
     let mut cands = vec![];
     let cut = m.cutoff_d2.sqrt();
-    for (ti, t) in m.triangles.iter().enumerate() {
+    let triangles = m
+        .objects
+        .iter()
+        .enumerate()
+        .flat_map(|(o, obj)| obj.triangles.clone().map(move |ti| (o, ti)));
+    for (o, ti) in triangles {
+        let t = m.triangles[ti];
         let vs = t.map(|k| &verts[k as usize]);
         if vs.iter().any(|v| !v.valid) {
             continue;
@@ -235,11 +266,11 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
         let z = g.w[0] * vs[0].zn + g.w[1] * vs[1].zn + g.w[2] * vs[2].zn;
         let l = z + c(m.gamma * m.coverage_exponent) * log_d;
         mx = mx.max(l.val());
-        cands.push((ti, g, l));
+        cands.push((o, ti, g, l));
     }
     let floor = m.gamma * WEIGHT_CUTOFF.ln();
     let (mut se, mut sc) = (c(0.0), [c(0.0); 3]);
-    for (ti, g, l) in &cands {
+    for (o, ti, g, l) in &cands {
         if l.val() - mx < floor {
             continue;
         }
@@ -254,7 +285,7 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
             s
         });
         let shade = g.w[0] * vs[0].shade + g.w[1] * vs[1].shade + g.w[2] * vs[2].shade;
-        let tex = bilinear(&m.texture, uv[0], uv[1]);
+        let tex = bilinear(&m.objects[*o].texture, uv[0], uv[1]);
         se = se + e;
         for k in 0..3 {
             sc[k] = sc[k] + e * (tex[k] * shade).min1();
@@ -269,9 +300,14 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
     (colour, alpha)
 }
 
-/// The soft image (RGB colour, alpha = silhouette) at `pose`.
+/// The soft image (RGB colour, alpha = silhouette) at `pose` (a one-object model).
 pub fn render(m: &SoftModel, pose: &Pose) -> SoftImage {
-    let verts = vertices::<f64>(m, pose, [0.0; 6]);
+    render_scene(m, std::slice::from_ref(pose))
+}
+
+/// The soft image of a scene, one pose per object of the model.
+pub fn render_scene(m: &SoftModel, poses: &[Pose]) -> SoftImage {
+    let verts = vertices::<f64>(m, poses, [0.0; 6], 0);
     let mut data = Vec::with_capacity((m.width * m.height * 4) as usize);
     for j in 0..m.height {
         for i in 0..m.width {
@@ -286,8 +322,14 @@ pub fn render(m: &SoftModel, pose: &Pose) -> SoftImage {
     }
 }
 
-fn loss_generic<R: Real>(m: &SoftModel, pose: &Pose, observed: &RgbaImage, theta: [R; 6]) -> R {
-    let verts = vertices(m, pose, theta);
+fn loss_generic<R: Real>(
+    m: &SoftModel,
+    poses: &[Pose],
+    observed: &RgbaImage,
+    theta: [R; 6],
+    moving: usize,
+) -> R {
+    let verts = vertices(m, poses, theta, moving);
     let mut sum = R::cst(0.0);
     for j in 0..m.height {
         for i in 0..m.width {
@@ -301,25 +343,51 @@ fn loss_generic<R: Real>(m: &SoftModel, pose: &Pose, observed: &RgbaImage, theta
     sum * R::cst(super::loss::scale(m.width, m.height))
 }
 
-/// meanL1 (0-255 scale) against `observed` (at the soft size), in f64.
+/// meanL1 (0-255 scale) against `observed` (at the soft size), in f64 (a one-object model).
 pub fn loss(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> f64 {
-    loss_generic::<f64>(m, pose, observed, [0.0; 6])
+    loss_scene(m, std::slice::from_ref(pose), observed)
 }
 
-/// meanL1 and its gradient with respect to (dt, omega), by dual numbers.
+/// meanL1 of a scene (one pose per object) against `observed`, in f64.
+pub fn loss_scene(m: &SoftModel, poses: &[Pose], observed: &RgbaImage) -> f64 {
+    loss_generic::<f64>(m, poses, observed, [0.0; 6], 0)
+}
+
+/// meanL1 and its gradient with respect to (dt, omega), by dual numbers (a one-object model).
 pub fn loss_grad(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> LossGrad {
-    let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
-    let l = loss_generic(m, pose, observed, theta);
-    LossGrad {
-        loss: l.v,
-        grad: l.d,
-    }
+    loss_grad_scene(m, std::slice::from_ref(pose), observed).object(0)
 }
 
-/// Each pixel's share of meanL1 and of its gradient, row-major: a gradient map.
-pub fn pixel_loss_grads(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> Vec<LossGrad> {
+/// meanL1 of a scene and its gradient by each object's (dt, omega): one dual-number pass per
+/// object.
+pub fn loss_grad_scene(m: &SoftModel, poses: &[Pose], observed: &RgbaImage) -> SceneLossGrad {
     let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
-    let verts = vertices(m, pose, theta);
+    let mut loss = 0.0;
+    let grads = (0..m.objects.len())
+        .map(|o| {
+            let l = loss_generic(m, poses, observed, theta, o);
+            loss = l.v;
+            l.d
+        })
+        .collect();
+    SceneLossGrad { loss, grads }
+}
+
+/// Each pixel's share of meanL1 and of its gradient, row-major: a gradient map (a one-object
+/// model).
+pub fn pixel_loss_grads(m: &SoftModel, pose: &Pose, observed: &RgbaImage) -> Vec<LossGrad> {
+    pixel_loss_grads_scene(m, std::slice::from_ref(pose), observed, 0)
+}
+
+/// Each pixel's share of a scene's meanL1 and of its gradient by object `object`'s theta.
+pub fn pixel_loss_grads_scene(
+    m: &SoftModel,
+    poses: &[Pose],
+    observed: &RgbaImage,
+    object: usize,
+) -> Vec<LossGrad> {
+    let theta: [Dual; 6] = std::array::from_fn(|i| Dual::var(0.0, i));
+    let verts = vertices(m, poses, theta, object);
     let scale = super::loss::scale(m.width, m.height);
     let mut out = Vec::with_capacity((m.width * m.height) as usize);
     for j in 0..m.height {

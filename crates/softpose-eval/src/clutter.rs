@@ -1,0 +1,523 @@
+//! Joint inference on cluttered scenes: per scene, several objects dropped and settled together
+//! (`Physics::generate_together`), the camera's image of them, and chains over every object's
+//! pose at once ([`SceneTarget`], one MALA/HMC/MH block per object), then each object's errors.
+//!
+//! Starts: each object's true pose moved by a fixed distance and turned by a fixed angle, in
+//! seeded random directions (the protocol of softpose's single-object "Full 6-DoF" runs). Finding
+//! the objects without a start is not done here.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use rand::Rng as _;
+use serde::Serialize;
+use softpose_assets::catalog::ObjectKind;
+use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
+use softpose_core::metrics::{PoseErrors, add, add_s};
+use softpose_core::{Camera, Error, Pose, Result, SceneConfig, rng};
+use softpose_physics::{Body, Physics};
+use softpose_render::{Gpu, HardRenderer, SoftModel, SoftRenderer};
+use softpose_sampler::{Blocks, Kernel, run_chains};
+
+use crate::refine::{SamplerKind, base_kernel};
+use crate::scene_target::{OBJECT_DIM, SceneTarget};
+use crate::target::Coordinates;
+use crate::{refine, stats};
+
+/// Objects at least this visible are scored in the summary (the and BOP's habit).
+pub const MIN_VISIBLE: f64 = 0.5;
+const START_SALT: u64 = 0x434c_5554_5354_0000;
+const CHAIN_SALT: u64 = 0x434c_5554_4348_0000;
+
+/// How a cluttered experiment runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct ClutterSettings {
+    /// Scenes (default 20).
+    pub scenes: usize,
+    /// Seeds the scenes, the starts and the chains.
+    pub seed: u64,
+    /// Each start's distance from the truth (m; default 0.01).
+    pub start_position: f64,
+    /// Each start's rotation from the truth (rad; default 0.35, 20 degrees).
+    pub start_rotation: f64,
+    /// The kernel of every object's block.
+    pub sampler: SamplerKind,
+    /// Warm-up iterations per chain (default 40).
+    pub warmup: usize,
+    /// Iterations after warm-up (default 80).
+    pub steps: usize,
+    /// Chains, advanced together (default 2).
+    pub chains: usize,
+    /// log p = -meanL1 / tau (default full mode's, 0.01).
+    pub tau: f64,
+    /// HMC's leapfrog steps.
+    pub leapfrog: usize,
+}
+
+impl Default for ClutterSettings {
+    fn default() -> Self {
+        ClutterSettings {
+            scenes: 20,
+            seed: 0,
+            start_position: 0.01,
+            start_rotation: 0.35,
+            sampler: SamplerKind::Mala,
+            warmup: 40,
+            steps: 80,
+            chains: 2,
+            tau: refine::DEFAULT_TAU_FULL,
+            leapfrog: 4,
+        }
+    }
+}
+
+/// One object of one scene.
+#[derive(Clone, Debug, Serialize)]
+pub struct ObjectRecord {
+    /// The object kind's name.
+    pub name: String,
+    /// Its BOP object id.
+    pub obj_id: u32,
+    /// Whether it is scored with ADD-S (a cylinder: the cans).
+    pub symmetric: bool,
+    /// Share of it the camera sees (BOP's visib_fract).
+    pub visible: f64,
+    /// The true settled pose.
+    pub truth: Pose,
+    /// The chains' start.
+    pub start: Pose,
+    /// The answer: the best state's settled pose.
+    pub refined: Pose,
+    /// Errors of the start.
+    pub start_errors: PoseErrors,
+    /// Errors of the answer.
+    pub refined_errors: PoseErrors,
+    /// ADD or ADD-S (m) of the start.
+    pub start_add: f64,
+    /// ADD or ADD-S (m) of the answer.
+    pub refined_add: f64,
+    /// The object's diameter (m), for ADD(-S) recall at 0.1 d.
+    pub diameter: f64,
+}
+
+/// One scene.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneRecord {
+    /// Scene number within the seed.
+    pub scene: u64,
+    /// Its objects, in the order given.
+    pub objects: Vec<ObjectRecord>,
+    /// meanL1 of the soft render at the truth, the start and the answer.
+    pub loss_truth: f64,
+    /// meanL1 at the start.
+    pub loss_start: f64,
+    /// meanL1 at the answer.
+    pub loss_refined: f64,
+    /// Renders (scene evaluations) and joint settles the chains made.
+    pub renders: usize,
+    /// Joint settles.
+    pub settles: usize,
+    /// Iterations per chain (warm-up and draws).
+    pub iterations: usize,
+    /// Wall time of the chains (s).
+    pub seconds: f64,
+}
+
+/// The kinds' bodies for physics.
+pub fn bodies(kinds: &[ObjectKind], cfg: &SceneConfig) -> Result<Vec<Body>> {
+    kinds
+        .iter()
+        .map(|k| {
+            Body::new(
+                k.shapes.clone(),
+                k.mass,
+                cfg.object.friction,
+                cfg.object.restitution,
+            )
+        })
+        .collect()
+}
+
+/// A cylinder-shaped object, scored with ADD-S.
+pub fn is_symmetric(kind: &ObjectKind) -> bool {
+    kind.name == "can" || kind.name == "soup_can"
+}
+
+fn model_points(mesh: &softpose_assets::Mesh) -> Vec<Point3<f64>> {
+    let step = (mesh.positions.len() / 500).max(1);
+    mesh.positions
+        .iter()
+        .step_by(step)
+        .map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect()
+}
+
+fn diameter(points: &[Point3<f64>]) -> f64 {
+    let mut d: f64 = 0.0;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            d = d.max((a - b).norm());
+        }
+    }
+    d
+}
+
+/// `truth` moved by `distance` and turned by `angle`, in directions drawn from `r`.
+fn offset(truth: &Pose, distance: f64, angle: f64, r: &mut rng::Rng) -> Result<Pose> {
+    let unit = |r: &mut rng::Rng| loop {
+        let v = Vector3::new(
+            r.random_range(-1.0..1.0),
+            r.random_range(-1.0..1.0),
+            r.random_range(-1.0..1.0),
+        );
+        if let Some(u) = Unit::try_new(v, 1e-3).filter(|_| v.norm() <= 1.0) {
+            break u;
+        }
+    };
+    let dir = unit(r);
+    let axis = unit(r);
+    Pose::from_parts(
+        truth.translation() + dir.into_inner() * distance,
+        UnitQuaternion::from_axis_angle(&axis, angle) * truth.rotation(),
+    )
+}
+
+/// What every scene of an experiment shares: physics, renderers, the objects.
+pub struct ClutterBench {
+    physics: Physics,
+    bodies: Vec<Body>,
+    kinds: Vec<ObjectKind>,
+    hard: HardRenderer,
+    gpu: Arc<Gpu>,
+    cfg: SceneConfig,
+    points: Vec<Vec<Point3<f64>>>,
+    diameters: Vec<f64>,
+    soft: Option<SoftRenderer>,
+}
+
+impl ClutterBench {
+    /// Physics and renderers for scenes of `kinds` (1 to `softpose_render::soft::MAX_OBJECTS`).
+    pub fn new(cfg: &SceneConfig, kinds: Vec<ObjectKind>, gpu: Arc<Gpu>) -> Result<ClutterBench> {
+        if kinds.is_empty() || kinds.len() > softpose_render::soft::MAX_OBJECTS {
+            return Err(Error::Usage(format!(
+                "joint inference takes 1 to {} objects, not {}",
+                softpose_render::soft::MAX_OBJECTS,
+                kinds.len()
+            )));
+        }
+        let physics = Physics::new(cfg)?;
+        let bodies = bodies(&kinds, cfg)?;
+        let meshes: Vec<_> = kinds.iter().map(|k| k.mesh.clone()).collect();
+        let mut hard = HardRenderer::with_objects(gpu.clone(), cfg, &meshes)?;
+        let background = hard.render(None)?;
+        let points: Vec<_> = kinds.iter().map(|k| model_points(&k.mesh)).collect();
+        let diameters = points.iter().map(|p| diameter(p)).collect();
+        let model = SoftModel::with_objects(cfg, &meshes, &background)?;
+        let soft = SoftRenderer::from_model(gpu.clone(), model)?;
+        Ok(ClutterBench {
+            physics,
+            bodies,
+            kinds,
+            hard,
+            gpu,
+            cfg: cfg.clone(),
+            points,
+            diameters,
+            soft: Some(soft),
+        })
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        self.hard.camera()
+    }
+
+    /// The GPU the renderers run on.
+    pub fn gpu(&self) -> &Arc<Gpu> {
+        &self.gpu
+    }
+
+    /// The scene configuration.
+    pub fn config(&self) -> &SceneConfig {
+        &self.cfg
+    }
+
+    /// The camera's image of a scene's poses (one per object).
+    pub fn observe(&mut self, poses: &[Pose]) -> Result<softpose_core::RgbaImage> {
+        self.hard.render_objects(poses)
+    }
+
+    /// The camera's renders of a scene's truth, start and answer, side by side.
+    pub fn panel(&mut self, r: &SceneRecord) -> Result<softpose_core::RgbaImage> {
+        let mut row = vec![];
+        for f in [
+            |o: &ObjectRecord| o.truth,
+            |o: &ObjectRecord| o.start,
+            |o: &ObjectRecord| o.refined,
+        ] {
+            let poses: Vec<Pose> = r.objects.iter().map(f).collect();
+            row.push(self.hard.render_objects(&poses)?);
+        }
+        Ok(softpose_core::RgbaImage::hstack(&[
+            &row[0], &row[1], &row[2],
+        ]))
+    }
+
+    /// Scene `index` of `s.seed`: generated, observed, refined from offset starts, scored.
+    pub fn run_scene(&mut self, s: &ClutterSettings, index: u64) -> Result<SceneRecord> {
+        let scene = self
+            .physics
+            .generate_together(&self.bodies, s.seed, index)?;
+        let truth: Vec<Pose> = scene.settled.iter().map(|x| x.pose).collect();
+        let visible: Vec<f64> = self
+            .hard
+            .visibility(&truth)?
+            .into_iter()
+            .map(|(seen, alone)| seen as f64 / alone.max(1) as f64)
+            .collect();
+        let observed = self.hard.render_objects(&truth)?;
+        let mut r = rng::seeded(s.seed ^ START_SALT, index);
+        let starts: Vec<Pose> = truth
+            .iter()
+            .map(|t| offset(t, s.start_position, s.start_rotation, &mut r))
+            .collect::<Result<_>>()?;
+        let mut soft = self
+            .soft
+            .take()
+            .expect("the soft renderer is back after each scene");
+        soft.set_observation(&observed)?;
+        let losses = soft.loss_scenes(&[truth.as_slice(), starts.as_slice()]);
+        let mut target = SceneTarget::new(
+            self.physics.clone(),
+            self.bodies.clone(),
+            soft,
+            s.tau,
+            starts.clone(),
+        )?;
+        let outcome = losses.and_then(|l| self.chains(s, index, &mut target).map(|c| (l, c)));
+        let stats = target.stats;
+        let mut soft = target.into_renderer();
+        let ((losses, (refined, seconds)), soft) = match outcome {
+            Ok(x) => {
+                let l = soft.loss_scenes(&[x.1.0.as_slice()]);
+                (x, l.map(|l| (l[0], soft)))
+            }
+            Err(e) => {
+                self.soft = Some(soft);
+                return Err(e);
+            }
+        };
+        let (loss_refined, soft) = soft?;
+        self.soft = Some(soft);
+        let objects = (0..truth.len())
+            .map(|o| {
+                let k = &self.kinds[o];
+                let sym = is_symmetric(k);
+                let score = |p: &Pose| {
+                    if sym {
+                        add_s(p, &truth[o], &self.points[o])
+                    } else {
+                        add(p, &truth[o], &self.points[o])
+                    }
+                };
+                ObjectRecord {
+                    name: k.name.clone(),
+                    obj_id: k.obj_id,
+                    symmetric: sym,
+                    visible: visible[o],
+                    truth: truth[o],
+                    start: starts[o],
+                    refined: refined[o],
+                    start_errors: PoseErrors::between(&starts[o], &truth[o]),
+                    refined_errors: PoseErrors::between(&refined[o], &truth[o]),
+                    start_add: score(&starts[o]),
+                    refined_add: score(&refined[o]),
+                    diameter: self.diameters[o],
+                }
+            })
+            .collect();
+        Ok(SceneRecord {
+            scene: index,
+            objects,
+            loss_truth: losses[0],
+            loss_start: losses[1],
+            loss_refined,
+            renders: stats.renders,
+            settles: stats.settles,
+            iterations: s.warmup + s.steps,
+            seconds,
+        })
+    }
+
+    /// Runs the chains; returns the best state's settled poses and the wall time.
+    fn chains(
+        &self,
+        s: &ClutterSettings,
+        index: u64,
+        target: &mut SceneTarget,
+    ) -> Result<(Vec<Pose>, f64)> {
+        let k = target.object_count();
+        let mut kernels: Vec<Box<dyn Kernel>> = (0..s.chains)
+            .map(|_| {
+                Box::new(Blocks::equal(k, OBJECT_DIM, |_| {
+                    base_kernel(s.sampler, s.leapfrog, Coordinates::Full)
+                })) as Box<dyn Kernel>
+            })
+            .collect();
+        let mut ks: Vec<&mut dyn Kernel> = kernels
+            .iter_mut()
+            .map(|b| b.as_mut() as &mut dyn Kernel)
+            .collect();
+        let x0 = vec![vec![0.0; k * OBJECT_DIM]; s.chains];
+        let mut rngs: Vec<_> = (0..s.chains as u64)
+            .map(|c| rng::seeded(s.seed ^ CHAIN_SALT, index * 1000 + c))
+            .collect();
+        let t0 = Instant::now();
+        let chains = run_chains(&mut ks, target, &x0, s.warmup, s.steps, &mut rngs)
+            .map_err(|e| Error::Usage(e.to_string()))?;
+        let seconds = t0.elapsed().as_secs_f64();
+        if let Some(e) = &target.last_error {
+            return Err(Error::Gpu(format!("the soft renderer failed: {e}")));
+        }
+        let best = chains
+            .iter()
+            .filter_map(|c| c.best())
+            .max_by(|a, b| a.log_p.total_cmp(&b.log_p))
+            .filter(|b| b.log_p.is_finite())
+            .ok_or_else(|| {
+                Error::Usage("every state of every chain left the bin: no answer".into())
+            })?;
+        let settled = target
+            .settled(&best.x)
+            .ok_or_else(|| Error::Usage("the best state has no settled poses".into()))?;
+        Ok((settled, seconds))
+    }
+}
+
+/// Per object kind (and all), over objects at least [`MIN_VISIBLE`] visible: mean errors before
+/// and after, ADD(-S) recall at 0.1 d.
+#[derive(Clone, Debug, Serialize)]
+pub struct KindSummary {
+    /// The kind ("all" for every object).
+    pub name: String,
+    /// Objects scored.
+    pub objects: usize,
+    /// Objects left out for being under [`MIN_VISIBLE`] visible.
+    pub hidden: usize,
+    /// Mean position error of the starts (m).
+    pub start_position: f64,
+    /// Mean position error of the answers (m).
+    pub position: f64,
+    /// Mean rotation error of the starts (rad).
+    pub start_rotation: f64,
+    /// Mean rotation error of the answers (rad): geodesic, or the axis angle for the cans.
+    pub rotation: f64,
+    /// Mean ADD(-S) of the answers (m).
+    pub add: f64,
+    /// Share of answers with ADD(-S) under a tenth of the diameter.
+    pub recall: f64,
+    /// The same share for the starts.
+    pub start_recall: f64,
+}
+
+/// The rotation error a user of this object would quote: a can's axis angle (its roll shows
+/// only in the label), the geodesic angle otherwise.
+pub fn rotation_error(o: &ObjectRecord, refined: bool) -> f64 {
+    let e = if refined {
+        &o.refined_errors
+    } else {
+        &o.start_errors
+    };
+    if o.symmetric { e.axis } else { e.rotation }
+}
+
+/// The table rows: every kind, then all objects.
+pub fn summarise(records: &[SceneRecord]) -> Vec<KindSummary> {
+    let mut names: Vec<String> = vec![];
+    for o in records.iter().flat_map(|r| &r.objects) {
+        if !names.contains(&o.name) {
+            names.push(o.name.clone());
+        }
+    }
+    names.push("all".into());
+    names
+        .iter()
+        .map(|name| {
+            let all: Vec<&ObjectRecord> = records
+                .iter()
+                .flat_map(|r| &r.objects)
+                .filter(|o| name == "all" || &o.name == name)
+                .collect();
+            let seen: Vec<&&ObjectRecord> =
+                all.iter().filter(|o| o.visible >= MIN_VISIBLE).collect();
+            let mean = |f: &dyn Fn(&ObjectRecord) -> f64| {
+                stats::mean(&seen.iter().map(|o| f(o)).collect::<Vec<_>>())
+            };
+            let share = |f: &dyn Fn(&ObjectRecord) -> bool| {
+                seen.iter().filter(|o| f(o)).count() as f64 / seen.len().max(1) as f64
+            };
+            KindSummary {
+                name: name.clone(),
+                objects: seen.len(),
+                hidden: all.len() - seen.len(),
+                start_position: mean(&|o| o.start_errors.position),
+                position: mean(&|o| o.refined_errors.position),
+                start_rotation: mean(&|o| rotation_error(o, false)),
+                rotation: mean(&|o| rotation_error(o, true)),
+                add: mean(&|o| o.refined_add),
+                recall: share(&|o| o.refined_add < 0.1 * o.diameter),
+                start_recall: share(&|o| o.start_add < 0.1 * o.diameter),
+            }
+        })
+        .collect()
+}
+
+/// A Markdown table of the summaries.
+pub fn table(rows: &[KindSummary]) -> String {
+    let mut s = String::from(
+        "| object | scored (hidden) | position mm: start -> answer | rotation rad: start -> answer | ADD(-S) mm | recall 0.1d: start -> answer |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} ({}) | {:.1} -> {:.1} | {:.3} -> {:.3} | {:.1} | {:.2} -> {:.2} |\n",
+            r.name,
+            r.objects,
+            r.hidden,
+            1000.0 * r.start_position,
+            1000.0 * r.position,
+            r.start_rotation,
+            r.rotation,
+            1000.0 * r.add,
+            r.start_recall,
+            r.recall
+        );
+    }
+    s
+}
+
+/// The BOP challenge CSV: one line per object of every scene (im_id = scene, scene_id 0, score
+/// exp(-meanL1) of the answer, time the scene's chains' seconds).
+pub fn bop_csv(records: &[SceneRecord], camera: &Camera) -> String {
+    let mut s = String::from(BOP_RESULTS_HEADER);
+    s.push('\n');
+    for r in records {
+        for o in &r.objects {
+            let gt = BopGt {
+                obj_id: o.obj_id,
+                ..BopGt::new(camera, &o.refined)
+            };
+            let line = BopResult {
+                scene_id: 0,
+                im_id: r.scene,
+                obj_id: o.obj_id,
+                score: (-r.loss_refined).exp(),
+                gt,
+                time: r.seconds,
+            };
+            s += &line.csv_line();
+            s.push('\n');
+        }
+    }
+    s
+}

@@ -83,6 +83,8 @@ pub struct ObjectRecord {
     pub symmetric: bool,
     /// Share of it the camera sees (BOP's visib_fract).
     pub visible: f64,
+    /// Whether it had come to rest (fallen asleep) when the scene's simulated time ran out.
+    pub at_rest: bool,
     /// The true settled pose.
     pub truth: Pose,
     /// The chains' start.
@@ -99,6 +101,9 @@ pub struct ObjectRecord {
     pub refined_add: f64,
     /// The object's diameter (m), for ADD(-S) recall at 0.1 d.
     pub diameter: f64,
+    /// How far (m) the object moves when the true scene is settled again from rest: physics'
+    /// own floor under the errors (settling a settled pile is not exactly the identity).
+    pub resettled: f64,
 }
 
 /// One scene.
@@ -122,6 +127,8 @@ pub struct SceneRecord {
     pub iterations: usize,
     /// Wall time of the chains (s).
     pub seconds: f64,
+    /// Share of the draws that accepted their proposal, over all chains.
+    pub acceptance: f64,
 }
 
 /// The kinds' bodies for physics.
@@ -270,6 +277,13 @@ impl ClutterBench {
             .physics
             .generate_together(&self.bodies, s.seed, index)?;
         let truth: Vec<Pose> = scene.settled.iter().map(|x| x.pose).collect();
+        let resettled: Vec<f64> = self
+            .physics
+            .settle_together(&self.bodies, &truth)?
+            .iter()
+            .zip(&truth)
+            .map(|(a, t)| (a.pose.translation() - t.translation()).norm())
+            .collect();
         let visible: Vec<f64> = self
             .hard
             .visibility(&truth)?
@@ -298,7 +312,7 @@ impl ClutterBench {
         let outcome = losses.and_then(|l| self.chains(s, index, &mut target).map(|c| (l, c)));
         let stats = target.stats;
         let mut soft = target.into_renderer();
-        let ((losses, (refined, seconds)), soft) = match outcome {
+        let ((losses, (refined, seconds, acceptance)), soft) = match outcome {
             Ok(x) => {
                 let l = soft.loss_scenes(&[x.1.0.as_slice()]);
                 (x, l.map(|l| (l[0], soft)))
@@ -326,6 +340,7 @@ impl ClutterBench {
                     obj_id: k.obj_id,
                     symmetric: sym,
                     visible: visible[o],
+                    at_rest: scene.settled[o].asleep,
                     truth: truth[o],
                     start: starts[o],
                     refined: refined[o],
@@ -334,6 +349,7 @@ impl ClutterBench {
                     start_add: score(&starts[o]),
                     refined_add: score(&refined[o]),
                     diameter: self.diameters[o],
+                    resettled: resettled[o],
                 }
             })
             .collect();
@@ -347,16 +363,18 @@ impl ClutterBench {
             settles: stats.settles,
             iterations: s.warmup + s.steps,
             seconds,
+            acceptance,
         })
     }
 
-    /// Runs the chains; returns the best state's settled poses and the wall time.
+    /// Runs the chains; returns the best state's settled poses, the wall time and the
+    /// acceptance rate.
     fn chains(
         &self,
         s: &ClutterSettings,
         index: u64,
         target: &mut SceneTarget,
-    ) -> Result<(Vec<Pose>, f64)> {
+    ) -> Result<(Vec<Pose>, f64, f64)> {
         let k = target.object_count();
         let mut kernels: Vec<Box<dyn Kernel>> = (0..s.chains)
             .map(|_| {
@@ -391,7 +409,9 @@ impl ClutterBench {
         let settled = target
             .settled(&best.x)
             .ok_or_else(|| Error::Usage("the best state has no settled poses".into()))?;
-        Ok((settled, seconds))
+        let acceptance =
+            chains.iter().map(|c| c.acceptance_rate()).sum::<f64>() / chains.len() as f64;
+        Ok((settled, seconds, acceptance))
     }
 }
 
@@ -419,6 +439,8 @@ pub struct KindSummary {
     pub recall: f64,
     /// The same share for the starts.
     pub start_recall: f64,
+    /// Mean distance (m) the true objects move when their scene is settled again.
+    pub resettled: f64,
 }
 
 /// The rotation error a user of this object would quote: a can's axis angle (its roll shows
@@ -468,6 +490,7 @@ pub fn summarise(records: &[SceneRecord]) -> Vec<KindSummary> {
                 add: mean(&|o| o.refined_add),
                 recall: share(&|o| o.refined_add < 0.1 * o.diameter),
                 start_recall: share(&|o| o.start_add < 0.1 * o.diameter),
+                resettled: mean(&|o| o.resettled),
             }
         })
         .collect()
@@ -476,11 +499,11 @@ pub fn summarise(records: &[SceneRecord]) -> Vec<KindSummary> {
 /// A Markdown table of the summaries.
 pub fn table(rows: &[KindSummary]) -> String {
     let mut s = String::from(
-        "| object | scored (hidden) | position mm: start -> answer | rotation rad: start -> answer | ADD(-S) mm | recall 0.1d: start -> answer |\n|---|---|---|---|---|---|\n",
+        "| object | scored (hidden) | position mm: start -> answer | rotation rad: start -> answer | ADD(-S) mm | recall 0.1d: start -> answer | truth re-settled mm |\n|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} ({}) | {:.1} -> {:.1} | {:.3} -> {:.3} | {:.1} | {:.2} -> {:.2} |\n",
+            "| {} | {} ({}) | {:.1} -> {:.1} | {:.3} -> {:.3} | {:.1} | {:.2} -> {:.2} | {:.1} |\n",
             r.name,
             r.objects,
             r.hidden,
@@ -490,7 +513,8 @@ pub fn table(rows: &[KindSummary]) -> String {
             r.rotation,
             1000.0 * r.add,
             r.start_recall,
-            r.recall
+            r.recall,
+            1000.0 * r.resettled
         );
     }
     s

@@ -97,6 +97,11 @@ const MAX_DROP: f64 = 1.0;
 
 /// Draws tried for one scene before giving up, when bodies leave the bin.
 const TOGETHER_TRIES: u64 = 8;
+/// Simulated time (s) a generated pile gets to come to rest, stopping earlier once every body
+/// sleeps (with `physics.stop_when_asleep`). Objects dropped one above another land seconds
+/// apart, and `physics.duration` (1 s, one can's) left some still moving: settling such a
+/// "truth" again moved it by up to 7 mm.
+pub const PILE_SETTLE_SECONDS: f64 = 5.0;
 
 impl Body {
     /// Radius (m) of a sphere about the object frame's origin that holds every shape.
@@ -133,6 +138,16 @@ impl Physics {
     /// Errors: lengths that differ, a non-finite start or one whose centre is outside the bin, a
     /// result whose centre left the bin ([`Error::OutOfBin`], naming the body).
     pub fn settle_together(&self, bodies: &[Body], starts: &[Pose]) -> Result<Vec<Settled>> {
+        self.settle_together_for(bodies, starts, self.cfg.physics.duration)
+    }
+
+    /// [`Physics::settle_together`] for up to `seconds` of simulated time.
+    pub fn settle_together_for(
+        &self,
+        bodies: &[Body],
+        starts: &[Pose],
+        seconds: f64,
+    ) -> Result<Vec<Settled>> {
         if bodies.len() != starts.len() || bodies.is_empty() {
             return Err(Error::Usage(format!(
                 "{} bodies and {} start poses: give one pose per body, at least one",
@@ -172,7 +187,12 @@ impl Physics {
             }
             handles.push(h);
         }
-        let max_steps = (p.duration / p.dt).round().max(1.0) as usize;
+        if !(seconds.is_finite() && seconds > 0.0 && seconds / p.dt <= 1e6) {
+            return Err(Error::Config(format!(
+                "settling needs a positive simulated time of at most 1,000,000 steps, not {seconds} s"
+            )));
+        }
+        let max_steps = (seconds / p.dt).round().max(1.0) as usize;
         let (mut steps, mut asleep) = (0, false);
         while steps < max_steps {
             world.step();
@@ -215,8 +235,8 @@ impl Physics {
     /// at a uniform point of a disc of [`PILE_RADIUS`] around a random centre (kept where its
     /// bounding sphere clears the walls), the bodies stacked in height in a random order so that
     /// no two overlap at the start (`spawn.drop_height` between bounding
-    /// spheres), then settled together ([`Physics::settle_together`]). A pure function of (seed,
-    /// index); a draw whose settle leaves the bin is drawn again, up to 8 times.
+    /// spheres), then settled together for up to [`PILE_SETTLE_SECONDS`]. A pure function of
+    /// (seed, index); a draw whose settle leaves the bin is drawn again, up to 8 times.
     pub fn generate_together(&self, bodies: &[Body], seed: u64, index: u64) -> Result<Together> {
         let c = &self.cfg;
         let mut last = None;
@@ -262,7 +282,11 @@ impl Physics {
                     bodies.len()
                 )));
             }
-            match self.settle_together(bodies, &spawns) {
+            match self.settle_together_for(
+                bodies,
+                &spawns,
+                PILE_SETTLE_SECONDS.max(c.physics.duration),
+            ) {
                 Ok(settled) => {
                     return Ok(Together {
                         seed,
@@ -310,6 +334,46 @@ mod tests {
             z = z.min((pose.0 * nalgebra::Point3::from(corner)).z);
         }
         z
+    }
+
+    /// A generated pile is at rest: every body asleep, and settling it again moves the bodies
+    /// by under half a millimetre on average and none by 3 mm (what joint inference's target
+    /// relies on: the truth is nearly a fixed point of its settling; a can may still roll a
+    /// little, 1.8 mm at most here).
+    #[test]
+    fn generated_piles_come_to_rest() {
+        let ph = physics();
+        let cfg = ph.config().clone();
+        let can = Body::can(&cfg.object);
+        let bodies = [can.clone(), crate_box(), can.clone(), can];
+        let (mut worst, mut sum, mut n): (f64, f64, usize) = (0.0, 0.0, 0);
+        for index in 0..4 {
+            let scene = ph.generate_together(&bodies, 17, index).unwrap();
+            assert!(
+                scene.settled.iter().all(|s| s.asleep),
+                "scene {index}: a body still moves"
+            );
+            let truth: Vec<Pose> = scene.settled.iter().map(|s| s.pose).collect();
+            let again = ph.settle_together(&bodies, &truth).unwrap();
+            for (a, t) in again.iter().zip(&truth) {
+                let d = (a.pose.translation() - t.translation()).norm();
+                (worst, sum, n) = (worst.max(d), sum + d, n + 1);
+            }
+        }
+        let mean = sum / n as f64;
+        eprintln!(
+            "settling a generated pile again moves a body {mean:.2e} m on average, {worst:.2e} at most"
+        );
+        assert!(worst < 3e-3 && mean < 5e-4, "{worst} {mean}");
+        let e = ph
+            .settle_together_for(
+                &bodies[..1],
+                &[Pose::lying(0.0, 0.0, 0.1, 0.0).unwrap()],
+                0.0,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("positive simulated time"), "{e}");
     }
 
     #[test]

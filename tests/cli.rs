@@ -1697,3 +1697,118 @@ fn generate_objects_writes_cluttered_bop_scenes() {
         assert!(e.contains(want), "{e}");
     }
 }
+
+#[test]
+fn experiment_objects_refines_every_object_and_writes_one_bop_line_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("clutter");
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "experiment",
+            "--objects",
+            "can,can",
+            "--init",
+            "perturbed",
+            "--sampler",
+            "mala",
+            "--trials",
+            "1",
+            "--warmup",
+            "6",
+            "--steps",
+            "6",
+            "--seed",
+            "5",
+            "--out",
+            s(out),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let a = args(&out);
+    let stdout = ok(&a.iter().map(|x| x.as_str()).collect::<Vec<_>>());
+    assert!(stdout.contains("| all |"), "{stdout}");
+    for f in [
+        "table.md",
+        "scenes.json",
+        "figure.png",
+        "softpose-mala_clutter-test.csv",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("softpose-mala_clutter-test.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        3,
+        "a header and one line per object: {csv}"
+    );
+    let scenes = json(&out.join("scenes.json"));
+    let objs = scenes["scenes"][0]["objects"].as_array().unwrap();
+    assert_eq!(objs.len(), 2);
+    for o in objs {
+        let start = o["start_errors"]["position"].as_f64().unwrap();
+        assert!((start - 0.01).abs() < 1e-9, "{o}");
+        assert!(
+            o["refined_errors"]["position"]
+                .as_f64()
+                .unwrap()
+                .is_finite()
+        );
+    }
+    // The same seed gives the same answer.
+    let again = dir.path().join("again");
+    let b = args(&again);
+    ok(&b.iter().map(|x| x.as_str()).collect::<Vec<_>>());
+    assert_eq!(
+        std::fs::read_to_string(again.join("softpose-mala_clutter-test.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>(),
+        csv.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>(),
+        "same poses and scores (times differ)"
+    );
+    for (extra, want) in [
+        (vec!["--init", "scored"], "--init perturbed"),
+        (
+            vec!["--init", "perturbed", "--sampler", "all"],
+            "one sampler",
+        ),
+        (
+            vec![
+                "--init",
+                "perturbed",
+                "--sampler",
+                "mh",
+                "--rest",
+                "upright",
+            ],
+            "--rest",
+        ),
+    ] {
+        let bad = dir.path().join("bad");
+        let mut all = vec![
+            "experiment",
+            "--objects",
+            "can,can",
+            "--trials",
+            "1",
+            "--force",
+            "--out",
+            s(&bad),
+        ];
+        all.extend(extra);
+        let e = fails(&all);
+        assert!(e.contains(want), "{e}");
+    }
+    let e = fails(&[
+        "experiment",
+        "--ycb",
+        "somewhere",
+        "--out",
+        s(&dir.path().join("y")),
+    ]);
+    assert!(e.contains("--objects"), "{e}");
+}

@@ -34,6 +34,14 @@ struct ObjectRec {
 // The most objects per scene: the gradient pass keeps one accumulator per object (the host's
 // `soft::gpu::MAX_OBJECTS` must agree; a test checks).
 const MAX_OBJECTS: u32 = 8u;
+// Objects per scene (params.objects), fixed when the pipeline is made: with one object the
+// per-object bookkeeping folds away and the pass is the one-object pass.
+override OBJECTS: u32 = 1u;
+
+// The object of triangle `t` (0 for a one-object model, known when the pipeline is made).
+fn object_of(t: vec4<u32>) -> u32 {
+    return select(t.w, 0u, OBJECTS == 1u);
+}
 
 // Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
 // px) have no inside, their barycentrics being too ill-conditioned for f32. The CPU reference
@@ -194,7 +202,7 @@ fn colour(q: Pair) -> Colour {
     var out: Colour;
     out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
     let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
-    out.t = sample_texture(objects[t.w], uv);
+    out.t = sample_texture(objects[object_of(t)], uv);
     out.s = dot(q.g.w, q.shade);
     out.c = min(out.t.c * out.s, vec3<f32>(1.0));
     return out;
@@ -316,12 +324,13 @@ fn loss_grad(
             if (!q.ok) {
                 continue;
             }
-            if (q.t.w != cur) {
+            let o = object_of(q.t);
+            if (o != cur) {
                 acc[2u * cur] += vec4<f32>(g0, 0.0);
                 acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
                 g0 = vec3<f32>(0.0);
                 g1 = vec3<f32>(0.0);
-                cur = q.t.w;
+                cur = o;
             }
             let d = sigmoid(q.x);
             // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
@@ -407,7 +416,7 @@ fn loss_grad(
     }
     acc[2u * cur] += vec4<f32>(g0, 0.0);
     acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
-    for (var o = 0u; o < params.objects; o++) {
+    for (var o = 0u; o < OBJECTS; o++) {
         red[li] = vec4<f32>(select(0.0, loss, o == 0u), acc[2u * o].xyz);
         red[li + TILE_PIXELS] = acc[2u * o + 1u];
         // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group
@@ -433,7 +442,7 @@ fn loss_grad(
                 s0 += rows[k];
                 s1 += rows[k + TILE];
             }
-            let out = ((wg.y * params.tiles_x * params.tiles_y + wg.x) * params.objects + o) * 2u;
+            let out = ((wg.y * params.tiles_x * params.tiles_y + wg.x) * OBJECTS + o) * 2u;
             partials[out] = s0;
             partials[out + 1u] = s1;
         }

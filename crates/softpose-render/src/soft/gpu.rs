@@ -281,15 +281,21 @@ impl SoftRenderer {
             )));
         }
         let device = &gpu.device;
+        // The raster pass is specialised to the model's object count (`OBJECTS`).
+        let objects = [("OBJECTS", model.objects.len() as f64)];
         let pipeline = |name: &str, src: &str, entry: &str| -> Result<wgpu::ComputePipeline> {
             let module = gpu.shader(name, src)?;
+            let constants: &[(&str, f64)] = if name == RASTER.file { &objects } else { &[] };
             Ok(
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(name),
                     layout: None,
                     module: &module,
                     entry_point: Some(entry),
-                    compilation_options: Default::default(),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        ..Default::default()
+                    },
                     cache: None,
                 }),
             )

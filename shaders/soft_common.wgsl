@@ -37,6 +37,9 @@ struct Params {
     poses: u32,
     objects: u32,
     pool_capacity: u32,
+    // The first object's texture size (texels), read from here when it is the only object.
+    texture_width: u32,
+    texture_height: u32,
     // 1: triangles facing away from the camera are skipped (their box is empty).
     cull_back_faces: u32,
 }

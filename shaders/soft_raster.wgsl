@@ -34,13 +34,13 @@ struct ObjectRec {
 // The most objects per scene: the gradient pass keeps one accumulator per object (the host's
 // `soft::gpu::MAX_OBJECTS` must agree; a test checks).
 const MAX_OBJECTS: u32 = 8u;
-// Objects per scene (params.objects), fixed when the pipeline is made: with one object the
-// per-object bookkeeping folds away and the pass is the one-object pass.
-override OBJECTS: u32 = 1u;
-
-// The object of triangle `t` (0 for a one-object model, known when the pipeline is made).
-fn object_of(t: vec4<u32>) -> u32 {
-    return select(t.w, 0u, OBJECTS == 1u);
+// Where object `o`'s texture lies: the first object's from the uniforms (a storage read per
+// lookup measured slower on lavapipe), the others' from `objects`.
+fn object_texture(o: u32) -> ObjectRec {
+    if (o == 0u) {
+        return ObjectRec(0u, params.texture_width, params.texture_height);
+    }
+    return objects[o];
 }
 
 // Edges shorter than this (px^2) are points; triangles thinner than this (smallest altitude,
@@ -202,7 +202,7 @@ fn colour(q: Pair) -> Colour {
     var out: Colour;
     out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
     let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
-    out.t = sample_texture(objects[object_of(t)], uv);
+    out.t = sample_texture(object_texture(t.w), uv);
     out.s = dot(q.g.w, q.shade);
     out.c = min(out.t.c * out.s, vec3<f32>(1.0));
     return out;
@@ -292,6 +292,159 @@ var<workgroup> red: array<vec4<f32>, 2u * TILE_PIXELS>;
 // Row sums of `red` (kept apart: a row's sum must not overwrite a value another row still reads).
 var<workgroup> rows: array<vec4<f32>, 2u * TILE>;
 
+// What every pair of a pixel needs from its forward pass and its loss.
+struct PixelGrad {
+    loss: f32,
+    r: Fwd,
+    a_bar: f32,
+    f_bar: vec3<f32>,
+    z: f32,
+    pp: f32,
+}
+
+fn pixel_grad(px: PixelRef) -> PixelGrad {
+    var pg: PixelGrad;
+    pg.r = forward(px.b, px.p, px.range, px.pix);
+    let pl = pixel_loss(pg.r.c, unpack4x8unorm(observed[px.pix]).rgb);
+    pg.loss = pl.value;
+    pg.a_bar = dot(pl.grad, pg.r.f - pg.r.bg);
+    pg.f_bar = pg.r.a * pl.grad;
+    pg.z = pg.r.se + pg.r.eb;
+    pg.pp = exp(pg.r.log_p);
+    return pg;
+}
+
+// One pair's share of d loss / d theta of its object: (dt, omega), camera axes.
+struct PairGrad {
+    g0: vec3<f32>,
+    g1: vec3<f32>,
+}
+
+fn pair_grad(px: PixelRef, pg: PixelGrad, q: Pair) -> PairGrad {
+    var out: PairGrad;
+    out.g0 = vec3<f32>(0.0);
+    out.g1 = vec3<f32>(0.0);
+    let gamma = params.gamma;
+    let base = px.b * params.vertices;
+    let inv_range = 1.0 / (params.far - params.near);
+    let d = sigmoid(q.x);
+    // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
+    var x_bar = pg.a_bar * pg.pp * d;
+    let blended = q.l - pg.r.m >= params.weight_floor;
+    // Deep inside the silhouette P underflows to 0: a pair outside the blend then
+    // contributes exactly nothing, so skip its adjoint (most pairs of a dense mesh).
+    if (!blended && x_bar == 0.0) {
+        return out;
+    }
+    var w_bar = vec3<f32>(0.0);
+    var zn_bar = vec3<f32>(0.0);
+    var s_bar = vec3<f32>(0.0);
+    if (blended) {
+        let e = exp((q.l - pg.r.m) / gamma);
+        let col = colour(q);
+        let e_bar = dot(pg.f_bar, col.c - pg.r.f) / pg.z;
+        let c_bar = pg.f_bar * (e / pg.z);
+        let l_bar = e_bar * e / gamma;
+        // l = z + gamma k ln sigmoid(x): dl/dz = 1, dl/dx = gamma k (1 - D).
+        x_bar += params.coverage_gamma * l_bar * (1.0 - d);
+        let unclamped = col.t.c * col.s < vec3<f32>(1.0);
+        let t_bar = select(vec3<f32>(0.0), c_bar * col.s, unclamped);
+        let sh_bar = dot(select(vec3<f32>(0.0), c_bar, unclamped), col.t.c);
+        let uv_bar = vec2<f32>(dot(t_bar, col.t.du), dot(t_bar, col.t.dv));
+        // Only differences of the weights' adjoints matter (the weights sum to 1), so take
+        // them relative to vertex 0 from attribute differences: better conditioned in f32.
+        let duv1 = col.uv[1] - col.uv[0];
+        let duv2 = col.uv[2] - col.uv[0];
+        let dzn = q.zn - vec3<f32>(q.zn.x);
+        let dsh = q.shade - vec3<f32>(q.shade.x);
+        w_bar = l_bar * dzn + sh_bar * dsh + vec3<f32>(0.0, dot(uv_bar, duv1), dot(uv_bar, duv2));
+        zn_bar = l_bar * q.g.w;
+        s_bar = sh_bar * q.g.w;
+    }
+    let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.sigma;
+    // Adjoints of the three screen-space vertices.
+    let idx = array<u32, 3>(q.t.x, q.t.y, q.t.z);
+    let v = q.v;
+    // Adjoints of the nearest edge's start and end points, then of the three vertices.
+    let edge = q.g.e;
+    let pa = px.p - q.g.a;
+    let rr = pa - q.g.t * edge;
+    var ea = d2_bar * (-2.0 * (1.0 - q.g.t)) * rr;
+    var eb = d2_bar * (-2.0 * q.g.t) * rr;
+    if (!q.g.inside && !q.g.clamped) {
+        let t_bar = dot(w_bar, q.g.sb - q.g.sa);
+        let m2 = max(dot(edge, edge), 1e-20);
+        ea += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
+        eb += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
+    }
+    let sa = q.g.sa;
+    let sb = q.g.sb;
+    var vb = array<vec2<f32>, 3>(sa.x * ea + sb.x * eb, sa.y * ea + sb.y * eb, sa.z * ea + sb.z * eb);
+    if (q.g.inside) {
+        let n_bar = (w_bar - vec3<f32>(dot(w_bar, q.g.w))) / q.g.area2;
+        let r0 = v[0] - px.p;
+        let r1 = v[1] - px.p;
+        let r2 = v[2] - px.p;
+        vb[1] += n_bar.x * vec2<f32>(r2.y, -r2.x);
+        vb[2] += n_bar.x * vec2<f32>(-r1.y, r1.x);
+        vb[2] += n_bar.y * vec2<f32>(r0.y, -r0.x);
+        vb[0] += n_bar.y * vec2<f32>(-r2.y, r2.x);
+        vb[0] += n_bar.z * vec2<f32>(r1.y, -r1.x);
+        vb[1] += n_bar.z * vec2<f32>(-r0.y, r0.x);
+    }
+    // Screen (u, v) = f (x, y) / z + c and zn = (far - z) / (far - near) of the camera
+    // position; the camera position moves by dt and by omega x q.
+    for (var c = 0u; c < 3u; c++) {
+        let rec = recs[base + idx[c]];
+        let iz = rec.q_iz.w;
+        let ub = vb[c];
+        let uv = v[c] - params.principal;
+        let g = vec3<f32>(
+            params.focal.x * iz * ub.x,
+            params.focal.y * iz * ub.y,
+            -iz * dot(ub, uv) - zn_bar[c] * inv_range,
+        );
+        out.g0 += g;
+        out.g1 += cross(rec.q_iz.xyz, g) + s_bar[c] * rec.m_z.xyz;
+    }
+    return out;
+}
+
+// Sums one object's per-pixel values over the tile and writes them as the tile's share. Called
+// by every invocation (it holds barriers). The next call's writes to `red` come after this
+// one's row sums (the second barrier), and its row sums after the tile sum has read `rows` (its
+// first barrier).
+fn reduce(wg: vec3<u32>, li: u32, o: u32, v0: vec4<f32>, v1: vec4<f32>) {
+    red[li] = v0;
+    red[li + TILE_PIXELS] = v1;
+    // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group on
+    // CPU drivers, so fewer is faster than a tree.
+    workgroupBarrier();
+    if (li < TILE) {
+        var s0 = vec4<f32>(0.0);
+        var s1 = vec4<f32>(0.0);
+        for (var k = 0u; k < TILE; k++) {
+            s0 += red[li * TILE + k];
+            s1 += red[li * TILE + k + TILE_PIXELS];
+        }
+        rows[li] = s0;
+        rows[li + TILE] = s1;
+    }
+    workgroupBarrier();
+    if (li == 0u) {
+        var s0 = vec4<f32>(0.0);
+        var s1 = vec4<f32>(0.0);
+        for (var k = 0u; k < TILE; k++) {
+            s0 += rows[k];
+            s1 += rows[k + TILE];
+        }
+        let out = ((wg.y * params.tiles_x * params.tiles_y + wg.x) * params.objects + o) * 2u;
+        partials[out] = s0;
+        partials[out + 1u] = s1;
+    }
+}
+
+// The loss and gradient of a one-object model.
 @compute @workgroup_size(TILE, TILE)
 fn loss_grad(
     @builtin(workgroup_id) wg: vec3<u32>,
@@ -300,151 +453,61 @@ fn loss_grad(
 ) {
     let px = locate(wg, lid);
     var loss = 0.0;
-    // The gradient of the current object's pose; pairs come in triangle order, so object by
-    // object, and each object's sums are moved to `acc` when the next one starts.
+    var g0 = vec3<f32>(0.0);
+    var g1 = vec3<f32>(0.0);
+    if (px.inside) {
+        let pg = pixel_grad(px);
+        loss = pg.loss;
+        for (var k = 0u; k < px.range.y; k++) {
+            let q = pair(px.b, pool[px.range.x + k], px.p);
+            if (q.ok) {
+                let d = pair_grad(px, pg, q);
+                g0 += d.g0;
+                g1 += d.g1;
+            }
+        }
+    }
+    reduce(wg, li, 0u, vec4<f32>(loss, g0), vec4<f32>(g1, 0.0));
+}
+
+// The loss and the gradient by every object's pose, for a model of several objects.
+@compute @workgroup_size(TILE, TILE)
+fn loss_grad_objects(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let px = locate(wg, lid);
+    var loss = 0.0;
+    // The current object's sums; pairs come in triangle order, so object by object, and each
+    // object's sums move to `acc` when the next one starts.
     var g0 = vec3<f32>(0.0);
     var g1 = vec3<f32>(0.0);
     var cur = 0u;
     var acc: array<vec4<f32>, 2u * MAX_OBJECTS>;
     if (px.inside) {
-        let r = forward(px.b, px.p, px.range, px.pix);
-        let o = unpack4x8unorm(observed[px.pix]).rgb;
-        let pl = pixel_loss(r.c, o);
-        loss = pl.value;
-        let gc = pl.grad;
-        let a_bar = dot(gc, r.f - r.bg);
-        let f_bar = r.a * gc;
-        let z = r.se + r.eb;
-        let pp = exp(r.log_p);
-        let gamma = params.gamma;
-        let base = px.b * params.vertices;
-        let inv_range = 1.0 / (params.far - params.near);
+        let pg = pixel_grad(px);
+        loss = pg.loss;
         for (var k = 0u; k < px.range.y; k++) {
             let q = pair(px.b, pool[px.range.x + k], px.p);
             if (!q.ok) {
                 continue;
             }
-            let o = object_of(q.t);
-            if (o != cur) {
+            if (q.t.w != cur) {
                 acc[2u * cur] += vec4<f32>(g0, 0.0);
                 acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
                 g0 = vec3<f32>(0.0);
                 g1 = vec3<f32>(0.0);
-                cur = o;
+                cur = q.t.w;
             }
-            let d = sigmoid(q.x);
-            // From the silhouette A = 1 - exp(sum -softplus(x)): dA/dx = P D.
-            var x_bar = a_bar * pp * d;
-            let blended = q.l - r.m >= params.weight_floor;
-            // Deep inside the silhouette P underflows to 0: a pair outside the blend then
-            // contributes exactly nothing, so skip its adjoint (most pairs of a dense mesh).
-            if (!blended && x_bar == 0.0) {
-                continue;
-            }
-            var w_bar = vec3<f32>(0.0);
-            var zn_bar = vec3<f32>(0.0);
-            var s_bar = vec3<f32>(0.0);
-            if (blended) {
-                let e = exp((q.l - r.m) / gamma);
-                let col = colour(q);
-                let e_bar = dot(f_bar, col.c - r.f) / z;
-                let c_bar = f_bar * (e / z);
-                let l_bar = e_bar * e / gamma;
-                // l = z + gamma k ln sigmoid(x): dl/dz = 1, dl/dx = gamma k (1 - D).
-                x_bar += params.coverage_gamma * l_bar * (1.0 - d);
-                let unclamped = col.t.c * col.s < vec3<f32>(1.0);
-                let t_bar = select(vec3<f32>(0.0), c_bar * col.s, unclamped);
-                let sh_bar = dot(select(vec3<f32>(0.0), c_bar, unclamped), col.t.c);
-                let uv_bar = vec2<f32>(dot(t_bar, col.t.du), dot(t_bar, col.t.dv));
-                // Only differences of the weights' adjoints matter (the weights sum to 1), so take
-                // them relative to vertex 0 from attribute differences: better conditioned in f32.
-                let duv1 = col.uv[1] - col.uv[0];
-                let duv2 = col.uv[2] - col.uv[0];
-                let dzn = q.zn - vec3<f32>(q.zn.x);
-                let dsh = q.shade - vec3<f32>(q.shade.x);
-                w_bar = l_bar * dzn + sh_bar * dsh + vec3<f32>(0.0, dot(uv_bar, duv1), dot(uv_bar, duv2));
-                zn_bar = l_bar * q.g.w;
-                s_bar = sh_bar * q.g.w;
-            }
-            let d2_bar = select(-x_bar, x_bar, q.g.inside) / params.sigma;
-            // Adjoints of the three screen-space vertices.
-            let idx = array<u32, 3>(q.t.x, q.t.y, q.t.z);
-            let v = q.v;
-            // Adjoints of the nearest edge's start and end points, then of the three vertices.
-            let edge = q.g.e;
-            let pa = px.p - q.g.a;
-            let rr = pa - q.g.t * edge;
-            var ea = d2_bar * (-2.0 * (1.0 - q.g.t)) * rr;
-            var eb = d2_bar * (-2.0 * q.g.t) * rr;
-            if (!q.g.inside && !q.g.clamped) {
-                let t_bar = dot(w_bar, q.g.sb - q.g.sa);
-                let m2 = max(dot(edge, edge), 1e-20);
-                ea += t_bar * (-(edge + pa) + 2.0 * q.g.t * edge) / m2;
-                eb += t_bar * (pa - 2.0 * q.g.t * edge) / m2;
-            }
-            let sa = q.g.sa;
-            let sb = q.g.sb;
-            var vb = array<vec2<f32>, 3>(sa.x * ea + sb.x * eb, sa.y * ea + sb.y * eb, sa.z * ea + sb.z * eb);
-            if (q.g.inside) {
-                let n_bar = (w_bar - vec3<f32>(dot(w_bar, q.g.w))) / q.g.area2;
-                let r0 = v[0] - px.p;
-                let r1 = v[1] - px.p;
-                let r2 = v[2] - px.p;
-                vb[1] += n_bar.x * vec2<f32>(r2.y, -r2.x);
-                vb[2] += n_bar.x * vec2<f32>(-r1.y, r1.x);
-                vb[2] += n_bar.y * vec2<f32>(r0.y, -r0.x);
-                vb[0] += n_bar.y * vec2<f32>(-r2.y, r2.x);
-                vb[0] += n_bar.z * vec2<f32>(r1.y, -r1.x);
-                vb[1] += n_bar.z * vec2<f32>(-r0.y, r0.x);
-            }
-            // Screen (u, v) = f (x, y) / z + c and zn = (far - z) / (far - near) of the camera
-            // position; the camera position moves by dt and by omega x q.
-            for (var c = 0u; c < 3u; c++) {
-                let rec = recs[base + idx[c]];
-                let iz = rec.q_iz.w;
-                let ub = vb[c];
-                let uv = v[c] - params.principal;
-                let g = vec3<f32>(
-                    params.focal.x * iz * ub.x,
-                    params.focal.y * iz * ub.y,
-                    -iz * dot(ub, uv) - zn_bar[c] * inv_range,
-                );
-                g0 += g;
-                g1 += cross(rec.q_iz.xyz, g) + s_bar[c] * rec.m_z.xyz;
-            }
+            let d = pair_grad(px, pg, q);
+            g0 += d.g0;
+            g1 += d.g1;
         }
     }
     acc[2u * cur] += vec4<f32>(g0, 0.0);
     acc[2u * cur + 1u] += vec4<f32>(g1, 0.0);
-    for (var o = 0u; o < OBJECTS; o++) {
-        red[li] = vec4<f32>(select(0.0, loss, o == 0u), acc[2u * o].xyz);
-        red[li + TILE_PIXELS] = acc[2u * o + 1u];
-        // Two levels (rows, then the tile): each barrier costs a context switch per SIMD group
-        // on CPU drivers, so fewer is faster than a tree. The next object's writes to `red` come
-        // after this one's row sums (the second barrier), and its row sums after the tile sum
-        // has read `rows` (its first barrier).
-        workgroupBarrier();
-        if (li < TILE) {
-            var s0 = vec4<f32>(0.0);
-            var s1 = vec4<f32>(0.0);
-            for (var k = 0u; k < TILE; k++) {
-                s0 += red[li * TILE + k];
-                s1 += red[li * TILE + k + TILE_PIXELS];
-            }
-            rows[li] = s0;
-            rows[li + TILE] = s1;
-        }
-        workgroupBarrier();
-        if (li == 0u) {
-            var s0 = vec4<f32>(0.0);
-            var s1 = vec4<f32>(0.0);
-            for (var k = 0u; k < TILE; k++) {
-                s0 += rows[k];
-                s1 += rows[k + TILE];
-            }
-            let out = ((wg.y * params.tiles_x * params.tiles_y + wg.x) * OBJECTS + o) * 2u;
-            partials[out] = s0;
-            partials[out + 1u] = s1;
-        }
+    for (var o = 0u; o < params.objects; o++) {
+        reduce(wg, li, o, vec4<f32>(select(0.0, loss, o == 0u), acc[2u * o].xyz), acc[2u * o + 1u]);
     }
 }

@@ -49,8 +49,10 @@ shader_struct! {
         poses: u32,
         objects: u32,
         pool_capacity: u32,
+        texture_width: u32,
+        texture_height: u32,
         cull_back_faces: u32,
-        _pad: u32,
+        _pad: [u32; 3],
     }
 }
 
@@ -166,8 +168,8 @@ const LOSS_USES: &[&str] = &[
 ];
 
 /// The four passes of a render and of a loss-and-gradient evaluation, in dispatch order;
-/// the last pass is `RENDER` or `LOSS_GRAD`.
-const PASSES: [Pass; 5] = [
+/// the last pass is `RENDER`, `LOSS_GRAD` (one object) or `LOSS_GRAD_OBJECTS`.
+const PASSES: [Pass; 6] = [
     Pass {
         module: &VERTICES,
         entry: "main",
@@ -193,9 +195,15 @@ const PASSES: [Pass; 5] = [
         entry: "loss_grad",
         uses: LOSS_USES,
     },
+    Pass {
+        module: &RASTER,
+        entry: "loss_grad_objects",
+        uses: LOSS_USES,
+    },
 ];
 const RENDER: usize = 3;
 const LOSS_GRAD: usize = 4;
+const LOSS_GRAD_OBJECTS: usize = 5;
 
 /// Every buffer that grows with the batch size and the binning pool.
 struct ScratchBuffers {
@@ -226,7 +234,7 @@ struct Scratch {
     read_image: wgpu::Buffer,
     read_partials: wgpu::Buffer,
     read_head: wgpu::Buffer,
-    groups: [wgpu::BindGroup; 5],
+    groups: [wgpu::BindGroup; 6],
 }
 
 /// The soft renderer on the GPU for one [`SoftModel`]: soft images of a batch of poses, or their
@@ -236,7 +244,7 @@ struct Scratch {
 pub struct SoftRenderer {
     gpu: Arc<Gpu>,
     model: SoftModel,
-    pipelines: [wgpu::ComputePipeline; 5],
+    pipelines: [wgpu::ComputePipeline; 6],
     params: wgpu::Buffer,
     mesh: wgpu::Buffer,
     tris: wgpu::Buffer,
@@ -281,21 +289,15 @@ impl SoftRenderer {
             )));
         }
         let device = &gpu.device;
-        // The raster pass is specialised to the model's object count (`OBJECTS`).
-        let objects = [("OBJECTS", model.objects.len() as f64)];
         let pipeline = |name: &str, src: &str, entry: &str| -> Result<wgpu::ComputePipeline> {
             let module = gpu.shader(name, src)?;
-            let constants: &[(&str, f64)] = if name == RASTER.file { &objects } else { &[] };
             Ok(
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(name),
                     layout: None,
                     module: &module,
                     entry_point: Some(entry),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants,
-                        ..Default::default()
-                    },
+                    compilation_options: Default::default(),
                     cache: None,
                 }),
             )
@@ -303,8 +305,8 @@ impl SoftRenderer {
         let pipelines = PASSES
             .each_ref()
             .map(|p| pipeline(p.module.file, p.module.source, p.entry));
-        let [a, b, c, d, e] = pipelines;
-        let pipelines = [a?, b?, c?, d?, e?];
+        let [a, b, c, d, e, f] = pipelines;
+        let pipelines = [a?, b?, c?, d?, e?, f?];
         let storage = |label: &str, contents: &[u8]| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -626,8 +628,10 @@ impl SoftRenderer {
             poses: batch as u32,
             objects: m.objects.len() as u32,
             pool_capacity: pool.min(u32::MAX as u64) as u32,
+            texture_width: m.objects[0].texture.width,
+            texture_height: m.objects[0].texture.height,
             cull_back_faces: m.cull_back_faces as u32,
-            _pad: 0,
+            _pad: [0; 3],
         };
         self.gpu
             .queue
@@ -814,7 +818,14 @@ impl SoftRenderer {
                 (0, m.positions.len().div_ceil(64) as u32),
                 (1, m.triangles.len().div_ceil(64) as u32),
                 (2, ntiles.div_ceil(64)),
-                (if grad { LOSS_GRAD } else { RENDER }, ntiles),
+                (
+                    match (grad, k) {
+                        (false, _) => RENDER,
+                        (true, 1) => LOSS_GRAD,
+                        (true, _) => LOSS_GRAD_OBJECTS,
+                    },
+                    ntiles,
+                ),
             ];
             let mut enc = self.gpu.device.create_command_encoder(&Default::default());
             {

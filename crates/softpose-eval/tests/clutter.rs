@@ -126,7 +126,7 @@ fn block_mala_improves_offset_starts_and_reproduces() {
     for (x, y) in a.objects.iter().zip(&b.objects) {
         assert_eq!(x.refined, y.refined, "same seed, same answer");
     }
-    let rows = clutter::summarise(&[a.clone()]);
+    let rows = clutter::summarise(std::slice::from_ref(&a));
     assert_eq!(rows.last().unwrap().name, "all");
     let csv = clutter::bop_csv(&[a], bench.camera());
     assert_eq!(csv.lines().count(), 1 + 3, "{csv}");

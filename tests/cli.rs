@@ -1812,3 +1812,122 @@ fn experiment_objects_refines_every_object_and_writes_one_bop_line_each() {
     ]);
     assert!(e.contains("--objects"), "{e}");
 }
+
+#[test]
+fn refine_objects_refines_a_user_image_of_several_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("pile");
+    ok(&[
+        "generate",
+        "--count",
+        "1",
+        "--seed",
+        "9",
+        "--objects",
+        "can,can",
+        "--out",
+        s(&data),
+    ]);
+    let labels = std::fs::read_to_string(data.join("labels.jsonl")).unwrap();
+    let l: serde_json::Value = serde_json::from_str(labels.lines().next().unwrap()).unwrap();
+    let truth: Vec<Vec<f64>> = l["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| {
+            o["pose"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    let join = |poses: &[Vec<f64>]| {
+        poses
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .map(|v| format!("{v}"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect::<Vec<_>>()
+            .join(";")
+    };
+    // Each start 7.2 mm off in the floor's plane.
+    let starts: Vec<Vec<f64>> = truth
+        .iter()
+        .map(|p| {
+            let mut q = p.clone();
+            q[0] += 0.006;
+            q[1] -= 0.004;
+            q
+        })
+        .collect();
+    let (init, want) = (join(&starts), join(&truth));
+    let image = data.join("rgb/000000.png");
+    let out = dir.path().join("joint");
+    let stdout = ok(&[
+        "refine",
+        "--objects",
+        "can,can",
+        "--observed",
+        s(&image),
+        "--init",
+        &init,
+        "--truth",
+        &want,
+        "--sampler",
+        "mala",
+        "--warmup",
+        "10",
+        "--steps",
+        "20",
+        "--out",
+        s(&out),
+    ]);
+    let report = json(&out.join("report.json"));
+    let objs = report["objects"].as_array().unwrap();
+    assert_eq!(objs.len(), 2, "{stdout}");
+    for o in objs {
+        let e = o["errors"]["pose"]["position"].as_f64().unwrap();
+        assert!(
+            e < 0.0072,
+            "position error {e} not below the start's: {stdout}"
+        );
+    }
+    assert!(report["loss"].as_f64().unwrap() < report["loss_start"].as_f64().unwrap());
+    let csv = std::fs::read_to_string(out.join("softpose-mala_user-test.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(out.join("panel.png").exists());
+    for (extra, want) in [
+        (
+            vec!["--init", "auto"],
+            "one pose x,y,z,qw,qx,qy,qz per object",
+        ),
+        (
+            vec!["--init", init.split(';').next().unwrap()],
+            "1 poses for 2 objects",
+        ),
+        (
+            vec!["--init", &init, "--render", "hard"],
+            "soft renderer only",
+        ),
+    ] {
+        let bad = dir.path().join("bad");
+        let mut all = vec![
+            "refine",
+            "--objects",
+            "can,can",
+            "--observed",
+            s(&image),
+            "--force",
+            "--out",
+            s(&bad),
+        ];
+        all.extend(extra);
+        let e = fails(&all);
+        assert!(e.contains(want), "{e}");
+    }
+}

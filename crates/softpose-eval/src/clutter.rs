@@ -131,6 +131,25 @@ pub struct SceneRecord {
     pub acceptance: f64,
 }
 
+/// What a joint refinement found.
+#[derive(Clone, Debug, Serialize)]
+pub struct JointAnswer {
+    /// Every object's answer: the best state's settled poses.
+    pub poses: Vec<Pose>,
+    /// meanL1 of the soft render at the starts (unsettled).
+    pub loss_start: f64,
+    /// meanL1 at the answer.
+    pub loss: f64,
+    /// Scene evaluations the chains made.
+    pub renders: usize,
+    /// Joint settles.
+    pub settles: usize,
+    /// Wall time of the chains (s).
+    pub seconds: f64,
+    /// Share of the draws that accepted their proposal, over all chains.
+    pub acceptance: f64,
+}
+
 /// The kinds' bodies for physics.
 pub fn bodies(kinds: &[ObjectKind], cfg: &SceneConfig) -> Result<Vec<Body>> {
     kinds
@@ -255,6 +274,33 @@ impl ClutterBench {
         self.hard.render_objects(poses)
     }
 
+    /// The object kinds, in order.
+    pub fn kinds(&self) -> &[ObjectKind] {
+        &self.kinds
+    }
+
+    /// Object `o`'s errors at `estimate` against `truth`, and its ADD-S (cans) or ADD (m).
+    pub fn errors(&self, o: usize, estimate: &Pose, truth: &Pose) -> (PoseErrors, f64) {
+        let add = if is_symmetric(&self.kinds[o]) {
+            add_s(estimate, truth, &self.points[o])
+        } else {
+            add(estimate, truth, &self.points[o])
+        };
+        (PoseErrors::between(estimate, truth), add)
+    }
+
+    /// `observed` beside the camera's renders of `starts` and `answer`.
+    pub fn panel_of(
+        &mut self,
+        observed: &softpose_core::RgbaImage,
+        starts: &[Pose],
+        answer: &[Pose],
+    ) -> Result<softpose_core::RgbaImage> {
+        let s = self.hard.render_objects(starts)?;
+        let a = self.hard.render_objects(answer)?;
+        Ok(softpose_core::RgbaImage::hstack(&[observed, &s, &a]))
+    }
+
     /// The camera's renders of a scene's truth, start and answer, side by side.
     pub fn panel(&mut self, r: &SceneRecord) -> Result<softpose_core::RgbaImage> {
         let mut row = vec![];
@@ -296,34 +342,13 @@ impl ClutterBench {
             .iter()
             .map(|t| offset(t, s.start_position, s.start_rotation, &mut r))
             .collect::<Result<_>>()?;
-        let mut soft = self
+        let answer = self.refine(s, &observed, &starts, index)?;
+        let soft = self
             .soft
-            .take()
-            .expect("the soft renderer is back after each scene");
-        soft.set_observation(&observed)?;
-        let losses = soft.loss_scenes(&[truth.as_slice(), starts.as_slice()]);
-        let mut target = SceneTarget::new(
-            self.physics.clone(),
-            self.bodies.clone(),
-            soft,
-            s.tau,
-            starts.clone(),
-        )?;
-        let outcome = losses.and_then(|l| self.chains(s, index, &mut target).map(|c| (l, c)));
-        let stats = target.stats;
-        let mut soft = target.into_renderer();
-        let ((losses, (refined, seconds, acceptance)), soft) = match outcome {
-            Ok(x) => {
-                let l = soft.loss_scenes(&[x.1.0.as_slice()]);
-                (x, l.map(|l| (l[0], soft)))
-            }
-            Err(e) => {
-                self.soft = Some(soft);
-                return Err(e);
-            }
-        };
-        let (loss_refined, soft) = soft?;
-        self.soft = Some(soft);
+            .as_mut()
+            .expect("the soft renderer is back after refine");
+        let loss_truth = soft.loss_scenes(&[truth.as_slice()])?[0];
+        let refined = &answer.poses;
         let objects = (0..truth.len())
             .map(|o| {
                 let k = &self.kinds[o];
@@ -356,15 +381,81 @@ impl ClutterBench {
         Ok(SceneRecord {
             scene: index,
             objects,
-            loss_truth: losses[0],
-            loss_start: losses[1],
-            loss_refined,
-            renders: stats.renders,
-            settles: stats.settles,
+            loss_truth,
+            loss_start: answer.loss_start,
+            loss_refined: answer.loss,
+            renders: answer.renders,
+            settles: answer.settles,
             iterations: s.warmup + s.steps,
-            seconds,
-            acceptance,
+            seconds: answer.seconds,
+            acceptance: answer.acceptance,
         })
+    }
+
+    /// Uses `background` (the empty scene, camera or soft size) for the soft renderer instead
+    /// of the configuration's bin rendered by the camera.
+    pub fn set_background(&mut self, background: &softpose_core::RgbaImage) -> Result<()> {
+        let meshes: Vec<_> = self.kinds.iter().map(|k| k.mesh.clone()).collect();
+        let model = SoftModel::with_objects(&self.cfg, &meshes, background)?;
+        self.soft = Some(SoftRenderer::from_model(self.gpu.clone(), model)?);
+        Ok(())
+    }
+
+    /// Refines every object's pose jointly against `observed` (the camera's image) from
+    /// `starts` (one per object, in the kinds' order); `stream` seeds the chains with
+    /// `s.seed`.
+    pub fn refine(
+        &mut self,
+        s: &ClutterSettings,
+        observed: &softpose_core::RgbaImage,
+        starts: &[Pose],
+        stream: u64,
+    ) -> Result<JointAnswer> {
+        if starts.len() != self.kinds.len() {
+            return Err(Error::Usage(format!(
+                "{} starts for {} objects: give one start pose per object",
+                starts.len(),
+                self.kinds.len()
+            )));
+        }
+        let mut soft = self
+            .soft
+            .take()
+            .expect("the soft renderer is back after each refinement");
+        let start_loss = soft
+            .set_observation(observed)
+            .and_then(|_| soft.loss_scenes(&[starts]));
+        let start_loss = match start_loss {
+            Ok(l) => l[0],
+            Err(e) => {
+                self.soft = Some(soft);
+                return Err(e);
+            }
+        };
+        let mut target = SceneTarget::new(
+            self.physics.clone(),
+            self.bodies.clone(),
+            soft,
+            s.tau,
+            starts.to_vec(),
+        )?;
+        let outcome = self.chains(s, stream, &mut target);
+        let stats = target.stats;
+        let mut soft = target.into_renderer();
+        let answer = outcome.and_then(|(poses, seconds, acceptance)| {
+            let loss = soft.loss_scenes(&[poses.as_slice()])?[0];
+            Ok(JointAnswer {
+                poses,
+                loss_start: start_loss,
+                loss,
+                renders: stats.renders,
+                settles: stats.settles,
+                seconds,
+                acceptance,
+            })
+        });
+        self.soft = Some(soft);
+        answer
     }
 
     /// Runs the chains; returns the best state's settled poses, the wall time and the
@@ -441,6 +532,15 @@ pub struct KindSummary {
     pub start_recall: f64,
     /// Mean distance (m) the true objects move when their scene is settled again.
     pub resettled: f64,
+}
+
+/// [`rotation_error`] for an object of `kind` with errors `e`.
+pub fn rotation_error_of(kind: &ObjectKind, e: &PoseErrors) -> f64 {
+    if is_symmetric(kind) {
+        e.axis
+    } else {
+        e.rotation
+    }
 }
 
 /// The rotation error a user of this object would quote: a can's axis angle (its roll shows

@@ -103,6 +103,15 @@ pub struct Args {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     pub force: bool,
+    /// Several objects in the image, refined jointly (names as for `generate --objects`): give
+    /// one start pose per object, in the same order, with --init 'x,y,z,qw,qx,qy,qz;...' (and
+    /// --truth likewise). Chains move one object per iteration and settle them all together;
+    /// writes report.json, panel.png and a BOP line per object.
+    #[arg(long)]
+    pub objects: Option<String>,
+    /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
+    #[arg(long)]
+    pub ycb: Option<PathBuf>,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -378,6 +387,12 @@ fn report_errors(
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
+    if let Some(names) = &a.objects {
+        return joint(a, names);
+    }
+    if a.ycb.is_some() {
+        anyhow::bail!("--ycb names where YCB objects come from: give --objects too");
+    }
     let settings = settings(a)?;
     // Checked before any work.
     let bop_ids = parse_bop_ids(&a.bop_ids)?;
@@ -572,6 +587,139 @@ fn write_outputs(
     );
     say!(
         "wrote {0}/report.json, {0}/{csv_name} (BOP results) and {0}/panel.png (observed | start | answer)",
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// Poses separated by ';', one per object.
+fn poses_per_object(s: &str, what: &str, objects: usize) -> anyhow::Result<Vec<Pose>> {
+    let poses: Vec<Pose> = s
+        .split(';')
+        .map(|p| Pose::parse(p.trim()).with_context(|| format!("{what} {p:?}")))
+        .collect::<anyhow::Result<_>>()
+        .with_context(|| {
+            format!(
+                "with --objects, {what} takes one pose x,y,z,qw,qx,qy,qz per object, separated \
+                 by ';' (finding several objects without starts is not built yet)"
+            )
+        })?;
+    if poses.len() != objects {
+        anyhow::bail!(
+            "{what} gives {} poses for {objects} objects: one per object, in --objects' order",
+            poses.len()
+        );
+    }
+    Ok(poses)
+}
+
+/// `refine --objects`: joint refinement of several objects from given starts.
+fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
+    use softpose_eval::clutter::{ClutterBench, ClutterSettings, rotation_error_of};
+    if a.render != RenderKind::Soft {
+        anyhow::bail!("--objects scores with the soft renderer only: drop --render hard");
+    }
+    if a.chains == 0 {
+        anyhow::bail!("--chains must be at least 1");
+    }
+    let (scene_id, im_id, _) = parse_bop_ids(&a.bop_ids)?;
+    let ctx = Context::new(&a.scene)?;
+    let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
+    let starts = poses_per_object(&a.init, "--init", kinds.len())?;
+    let truth = a
+        .obs
+        .truth
+        .as_deref()
+        .map(|t| poses_per_object(t, "--truth", kinds.len()))
+        .transpose()?;
+    let observed = a.obs.observed(&ctx)?;
+    let background = a.obs.background(&ctx)?;
+    let settings = ClutterSettings {
+        seed: a.seed,
+        sampler: a.sampler,
+        warmup: a.warmup,
+        steps: a.steps,
+        chains: a.chains,
+        tau: a.tau.unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
+        leapfrog: a.leapfrog,
+        ..ClutterSettings::default()
+    };
+    let _out = super::prepare_output(&a.out, a.force)?;
+    let mut bench = ClutterBench::new(&ctx.config, kinds.clone(), ctx.gpu()?)?;
+    bench.set_background(&background)?;
+    let answer = bench.refine(&settings, &observed, &starts, 0)?;
+    say!(
+        "{} blocks, {} objects ({} warm-up + {} steps, {} chains): meanL1 {:.3} -> {:.3}, \
+         acceptance {:.2}, {} renders in {:.1} s",
+        a.sampler.name(),
+        kinds.len(),
+        a.warmup,
+        a.steps,
+        a.chains,
+        answer.loss_start,
+        answer.loss,
+        answer.acceptance,
+        answer.renders,
+        answer.seconds
+    );
+    let camera = *bench.camera();
+    let mut objects = vec![];
+    let mut csv = format!("{BOP_RESULTS_HEADER}\n");
+    for (o, k) in kinds.iter().enumerate() {
+        let pose = answer.poses[o];
+        let errors = truth.as_ref().map(|t| bench.errors(o, &pose, &t[o]));
+        match &errors {
+            Some((e, add)) => say!(
+                "{:<16} {pose}  position error {:.4} m, rotation error {:.3} rad, ADD(-S) {:.4} m",
+                k.name,
+                e.position,
+                rotation_error_of(k, e),
+                add
+            ),
+            None => say!("{:<16} {pose}", k.name),
+        }
+        objects.push(json!({
+            "name": k.name,
+            "obj_id": k.obj_id,
+            "start": starts[o],
+            "pose": pose,
+            "errors": errors.map(|(e, add)| json!({"pose": e, "add": add})),
+        }));
+        let bop = BopResult {
+            scene_id,
+            im_id,
+            obj_id: k.obj_id,
+            score: (-answer.loss).exp(),
+            gt: BopGt {
+                obj_id: k.obj_id,
+                ..BopGt::new(&camera, &pose)
+            },
+            time: answer.seconds,
+        };
+        csv += &bop.csv_line();
+        csv.push('\n');
+    }
+    let report = json!({
+        "objects": objects,
+        "settings": settings,
+        "loss_start": answer.loss_start,
+        "loss": answer.loss,
+        "renders": answer.renders,
+        "settles": answer.settles,
+        "seconds": answer.seconds,
+        "acceptance": answer.acceptance,
+    });
+    std::fs::write(
+        a.out.join("report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    let panel = bench.panel_of(&observed, &starts, &answer.poses)?;
+    panel.save_png(&a.out.join("panel.png"))?;
+    let csv_name = format!("softpose-{}_user-test.csv", a.sampler.name());
+    std::fs::write(a.out.join(&csv_name), csv)?;
+    say!(
+        "wrote {0}/report.json, {0}/{csv_name} (BOP results, one line per object) and \
+         {0}/panel.png (observed | start | answer)",
         a.out.display()
     );
     Ok(())

@@ -105,8 +105,10 @@ pub struct Args {
     pub force: bool,
     /// Several objects in the image, refined jointly (names as for `generate --objects`): give
     /// one start pose per object, in the same order, with --init 'x,y,z,qw,qx,qy,qz;...' (and
-    /// --truth likewise). Chains move one object per iteration and settle them all together;
-    /// writes report.json, panel.png and a BOP line per object.
+    /// --truth likewise). Chains move one object per iteration in full coordinates and settle
+    /// them all together; writes report.json, panel.png and a BOP line per object (obj_id per
+    /// object; --bop-ids gives scene_id and im_id). The start search, --coordinates, --polish,
+    /// --jump, --proposals and --min-explained do not apply yet.
     #[arg(long)]
     pub objects: Option<String>,
     /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.

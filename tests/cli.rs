@@ -1901,6 +1901,30 @@ fn refine_objects_refines_a_user_image_of_several_objects() {
     let csv = std::fs::read_to_string(out.join("softpose-mala_user-test.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
     assert!(out.join("panel.png").exists());
+    for o in objs {
+        assert_eq!(o["detection"]["found"], true, "{o}");
+    }
+    // The empty bin itself: no object is found, no answer is given.
+    let empty = dir.path().join("empty.png");
+    ok(&["render", "--out", s(&empty)]);
+    let none = dir.path().join("none");
+    let e = fails(&[
+        "refine",
+        "--objects",
+        "can,can",
+        "--observed",
+        s(&empty),
+        "--init",
+        &init,
+        "--steps",
+        "5",
+        "--warmup",
+        "2",
+        "--out",
+        s(&none),
+    ]);
+    assert!(e.contains("no object found"), "{e}");
+    assert!(!none.join("softpose-mh_user-test.csv").exists());
     for (extra, want) in [
         (
             vec!["--init", "auto"],

@@ -289,6 +289,35 @@ impl ClutterBench {
         (PoseErrors::between(estimate, truth), add)
     }
 
+    /// Per object, whether the camera's render of the answer explains `observed` over the pixels
+    /// where that object is in front (see [`crate::detection`]); `background` is the empty
+    /// scene at the camera's size. An object hidden entirely counts as not found.
+    pub fn detect(
+        &mut self,
+        observed: &softpose_core::RgbaImage,
+        background: &softpose_core::RgbaImage,
+        answer: &[Pose],
+        min_explained: f64,
+    ) -> crate::Result<Vec<crate::detection::Detection>> {
+        let render = self
+            .hard
+            .render_objects(answer)
+            .map_err(crate::Error::from)?;
+        let ids = self.hard.object_ids(answer).map_err(crate::Error::from)?;
+        (0..answer.len())
+            .map(|o| {
+                let footprint: Vec<bool> = ids.iter().map(|&i| i as usize == o + 1).collect();
+                crate::detection::Detection::new(
+                    &render,
+                    &footprint,
+                    background,
+                    observed,
+                    min_explained,
+                )
+            })
+            .collect()
+    }
+
     /// `observed` beside the camera's renders of `starts` and `answer`.
     pub fn panel_of(
         &mut self,
@@ -416,6 +445,12 @@ impl ClutterBench {
                 "{} starts for {} objects: give one start pose per object",
                 starts.len(),
                 self.kinds.len()
+            )));
+        }
+        if !(s.tau.is_finite() && s.tau > 0.0) {
+            return Err(Error::Config(format!(
+                "tau must be a positive number, got {}",
+                s.tau
             )));
         }
         let mut soft = self

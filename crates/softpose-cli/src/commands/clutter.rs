@@ -13,7 +13,6 @@ use softpose_core::dataset::{
     self, BopCamera, BopGt, CAMERA_FILE, LABELS_FILE, META_FILE, SCENE_CAMERA_FILE, SCENE_GT_FILE,
     Shard,
 };
-use softpose_physics::Body;
 use softpose_render::HardRenderer;
 
 use crate::Context;
@@ -73,17 +72,7 @@ pub struct ClutterRun<'a> {
 /// visibility), `scene_gt.json`, `scene_gt_info.json`, `scene_camera.json` and the masks.
 pub fn generate(run: &ClutterRun, kinds: &[ObjectKind], ctx: &Context) -> anyhow::Result<PathBuf> {
     let cfg = &ctx.config;
-    let bodies: Vec<Body> = kinds
-        .iter()
-        .map(|k| {
-            Body::new(
-                k.shapes.clone(),
-                k.mass,
-                cfg.object.friction,
-                cfg.object.restitution,
-            )
-        })
-        .collect::<softpose_core::Result<_>>()?;
+    let bodies = softpose_eval::clutter::bodies(kinds, cfg)?;
     let meshes: Vec<_> = kinds.iter().map(|k| k.mesh.clone()).collect();
     let mut renderer = HardRenderer::with_objects(ctx.gpu()?, cfg, &meshes)?;
     let camera = *renderer.camera();

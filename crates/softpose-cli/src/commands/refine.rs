@@ -107,8 +107,10 @@ pub struct Args {
     /// one start pose per object, in the same order, with --init 'x,y,z,qw,qx,qy,qz;...' (and
     /// --truth likewise). Chains move one object per iteration in full coordinates and settle
     /// them all together; writes report.json, panel.png and a BOP line per object (obj_id per
-    /// object; --bop-ids gives scene_id and im_id). The start search, --coordinates, --polish,
-    /// --jump, --proposals and --min-explained do not apply yet.
+    /// object found; --bop-ids gives scene_id and im_id). An object counts as found when its
+    /// visible part explains --min-explained of the image's difference from the empty scene;
+    /// with none found refine exits 1. The start search, --coordinates, --polish, --jump and
+    /// --proposals do not apply yet.
     #[arg(long)]
     pub objects: Option<String>,
     /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
@@ -665,6 +667,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
         answer.seconds
     );
     let camera = *bench.camera();
+    let found = bench.detect(&observed, &background, &answer.poses, a.min_explained)?;
     let mut objects = vec![];
     let mut csv = format!("{BOP_RESULTS_HEADER}\n");
     for (o, k) in kinds.iter().enumerate() {
@@ -686,7 +689,18 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
             "start": starts[o],
             "pose": pose,
             "errors": errors.map(|(e, add)| json!({"pose": e, "add": add})),
+            "detection": found[o],
         }));
+        if !found[o].found {
+            say!(
+                "{:<16} not found: its visible part explains {:.2} of the image's difference \
+                 from the empty scene (--min-explained {}); no BOP line",
+                k.name,
+                found[o].explained,
+                a.min_explained
+            );
+            continue;
+        }
         let bop = BopResult {
             scene_id,
             im_id,
@@ -717,6 +731,16 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     )?;
     let panel = bench.panel_of(&observed, &starts, &answer.poses)?;
     panel.save_png(&a.out.join("panel.png"))?;
+    if !found.iter().any(|d| d.found) {
+        anyhow::bail!(
+            "no object found: no answer explains --min-explained {} of the image's difference \
+             from the empty scene over the pixels it covers (is the object in the image, and \
+             --background its empty scene?); {}/report.json and panel.png were written, no BOP \
+             results",
+            a.min_explained,
+            a.out.display()
+        );
+    }
     let csv_name = format!("softpose-{}_user-test.csv", a.sampler.name());
     std::fs::write(a.out.join(&csv_name), csv)?;
     say!(

@@ -1770,8 +1770,50 @@ fn experiment_objects_refines_every_object_and_writes_one_bop_line_each() {
             .collect::<Vec<_>>(),
         "same poses and scores (times differ)"
     );
+    // From the image alone: the scene search's starts, re-seeding from its candidates.
+    let auto = dir.path().join("auto");
+    ok(&[
+        "experiment",
+        "--objects",
+        "can,can",
+        "--init",
+        "auto",
+        "--proposals",
+        "0.2",
+        "--sampler",
+        "mh",
+        "--trials",
+        "1",
+        "--warmup",
+        "6",
+        "--steps",
+        "6",
+        "--seed",
+        "5",
+        "--out",
+        s(&auto),
+    ]);
+    let scenes = json(&auto.join("scenes.json"));
+    let scene = &scenes["scenes"][0];
+    assert!(scene["search_seconds"].as_f64().unwrap() > 0.0, "{scene}");
+    assert!(scene["search_candidates"].as_u64().unwrap() > 0, "{scene}");
+    for o in scene["objects"].as_array().unwrap() {
+        let e = o["refined_errors"]["position"].as_f64().unwrap();
+        assert!(e < 0.01, "{o}");
+    }
     for (extra, want) in [
-        (vec!["--init", "scored"], "--init perturbed"),
+        (vec!["--init", "network"], "--init auto"),
+        (
+            vec![
+                "--init",
+                "perturbed",
+                "--sampler",
+                "mh",
+                "--proposals",
+                "0.2",
+            ],
+            "give --init auto",
+        ),
         (
             vec!["--init", "perturbed", "--sampler", "all"],
             "one sampler",
@@ -1925,10 +1967,53 @@ fn refine_objects_refines_a_user_image_of_several_objects() {
     ]);
     assert!(e.contains("no object found"), "{e}");
     assert!(!none.join("softpose-mh_user-test.csv").exists());
+    // Without starts the scene search finds both cans, and refuses the empty bin.
+    let auto = dir.path().join("auto");
+    let stdout = ok(&[
+        "refine",
+        "--objects",
+        "can,can",
+        "--observed",
+        s(&image),
+        "--truth",
+        &want,
+        "--proposals",
+        "0.2",
+        "--warmup",
+        "6",
+        "--steps",
+        "10",
+        "--out",
+        s(&auto),
+    ]);
+    assert!(stdout.contains("scene search:"), "{stdout}");
+    let report = json(&auto.join("report.json"));
+    assert!(report["search"]["silhouettes"].as_u64().unwrap() > 0);
+    for o in report["objects"].as_array().unwrap() {
+        let e = o["errors"]["pose"]["position"].as_f64().unwrap();
+        assert!(
+            e < 0.01,
+            "position error {e} from the search's start: {stdout}"
+        );
+    }
+    let e = fails(&[
+        "refine",
+        "--objects",
+        "can,can",
+        "--observed",
+        s(&empty),
+        "--out",
+        s(&dir.path().join("none2")),
+    ]);
+    assert!(e.contains("does not differ from the empty bin"), "{e}");
     for (extra, want) in [
         (
-            vec!["--init", "auto"],
+            vec!["--init", "nowhere"],
             "one pose x,y,z,qw,qx,qy,qz per object",
+        ),
+        (
+            vec!["--init", &init, "--proposals", "0.2"],
+            "give --init auto",
         ),
         (
             vec!["--init", init.split(';').next().unwrap()],

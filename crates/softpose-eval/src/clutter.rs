@@ -2,9 +2,15 @@
 //! (`Physics::generate_together`), the camera's image of them, and chains over every object's
 //! pose at once ([`SceneTarget`], one MALA/HMC/MH block per object), then each object's errors.
 //!
-//! Starts: each object's true pose moved by a fixed distance and turned by a fixed angle, in
-//! seeded random directions (the protocol of softpose's single-object "Full 6-DoF" runs). Finding
-//! the objects without a start is not done here.
+//! Starts ([`ClutterInit`]): each object's true pose moved by a fixed distance and turned by a
+//! fixed angle, in seeded random directions (the protocol of softpose's single-object "Full
+//! 6-DoF" runs), or found from the image alone by the scene search ([`search`]). With the
+//! search's candidates, each object's block may also re-seed that object from them
+//! (`proposals`), an exact data-driven move.
+
+mod search;
+
+pub use search::{RestState, SceneSearch, SceneSearchSettings, parked, rest_states};
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -18,7 +24,7 @@ use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Camera, Error, Pose, Result, SceneConfig, rng};
 use softpose_physics::{Body, Physics};
 use softpose_render::{Gpu, HardRenderer, SoftModel, SoftRenderer};
-use softpose_sampler::{Blocks, Kernel, run_chains};
+use softpose_sampler::{Blocks, DataDriven, GaussianMixture, Kernel, run_chains};
 
 use crate::refine::{SamplerKind, base_kernel};
 use crate::scene_target::{OBJECT_DIM, SceneTarget};
@@ -30,9 +36,26 @@ pub const MIN_VISIBLE: f64 = 0.5;
 const START_SALT: u64 = 0x434c_5554_5354_0000;
 const CHAIN_SALT: u64 = 0x434c_5554_4348_0000;
 
+/// Where a cluttered experiment's chains start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClutterInit {
+    /// Each true pose moved by `start_position` and turned by `start_rotation`.
+    Perturbed,
+    /// The scene search's starts, from the image alone.
+    Auto,
+}
+
 /// How a cluttered experiment runs.
 #[derive(Clone, Debug, Serialize)]
 pub struct ClutterSettings {
+    /// Where the chains start (default perturbed).
+    pub init: ClutterInit,
+    /// The scene search's knobs (with `init` auto).
+    pub search: SceneSearchSettings,
+    /// Probability that a block's step re-seeds its object from the scene search's candidates
+    /// (default 0: local moves only; needs the search's candidates).
+    pub proposals: f64,
     /// Scenes (default 20).
     pub scenes: usize,
     /// Seeds the scenes, the starts and the chains.
@@ -58,6 +81,9 @@ pub struct ClutterSettings {
 impl Default for ClutterSettings {
     fn default() -> Self {
         ClutterSettings {
+            init: ClutterInit::Perturbed,
+            search: SceneSearchSettings::default(),
+            proposals: 0.0,
             scenes: 20,
             seed: 0,
             start_position: 0.01,
@@ -129,6 +155,10 @@ pub struct SceneRecord {
     pub seconds: f64,
     /// Share of the draws that accepted their proposal, over all chains.
     pub acceptance: f64,
+    /// Wall time of the scene search (s; 0 for perturbed starts).
+    pub search_seconds: f64,
+    /// Silhouettes and soft renders the scene search scored (0 for perturbed starts).
+    pub search_candidates: usize,
 }
 
 /// What a joint refinement found.
@@ -220,6 +250,8 @@ pub struct ClutterBench {
     points: Vec<Vec<Point3<f64>>>,
     diameters: Vec<f64>,
     soft: Option<SoftRenderer>,
+    coarse: Option<SoftRenderer>,
+    rests: Option<Vec<Vec<RestState>>>,
 }
 
 impl ClutterBench {
@@ -251,6 +283,8 @@ impl ClutterBench {
             points,
             diameters,
             soft: Some(soft),
+            coarse: None,
+            rests: None,
         })
     }
 
@@ -366,12 +400,27 @@ impl ClutterBench {
             .map(|(seen, alone)| seen as f64 / alone.max(1) as f64)
             .collect();
         let observed = self.hard.render_objects(&truth)?;
-        let mut r = rng::seeded(s.seed ^ START_SALT, index);
-        let starts: Vec<Pose> = truth
-            .iter()
-            .map(|t| offset(t, s.start_position, s.start_rotation, &mut r))
-            .collect::<Result<_>>()?;
-        let answer = self.refine(s, &observed, &starts, index)?;
+        let (starts, found) = match s.init {
+            ClutterInit::Perturbed => {
+                let mut r = rng::seeded(s.seed ^ START_SALT, index);
+                let starts: Vec<Pose> = truth
+                    .iter()
+                    .map(|t| offset(t, s.start_position, s.start_rotation, &mut r))
+                    .collect::<Result<_>>()?;
+                (starts, None)
+            }
+            ClutterInit::Auto => {
+                let found = self.search(&observed, &s.search)?;
+                (found.starts.clone(), Some(found))
+            }
+        };
+        let answer = self.refine_from(
+            s,
+            &observed,
+            &starts,
+            found.as_ref().map(|f| &f.candidates),
+            index,
+        )?;
         let soft = self
             .soft
             .as_mut()
@@ -418,6 +467,8 @@ impl ClutterBench {
             iterations: s.warmup + s.steps,
             seconds: answer.seconds,
             acceptance: answer.acceptance,
+            search_seconds: found.as_ref().map_or(0.0, |f| f.seconds),
+            search_candidates: found.as_ref().map_or(0, |f| f.silhouettes + f.renders),
         })
     }
 
@@ -427,6 +478,7 @@ impl ClutterBench {
         let meshes: Vec<_> = self.kinds.iter().map(|k| k.mesh.clone()).collect();
         let model = SoftModel::with_objects(&self.cfg, &meshes, background)?;
         self.soft = Some(SoftRenderer::from_model(self.gpu.clone(), model)?);
+        self.coarse = None;
         Ok(())
     }
 
@@ -440,6 +492,25 @@ impl ClutterBench {
         starts: &[Pose],
         stream: u64,
     ) -> Result<JointAnswer> {
+        self.refine_from(s, observed, starts, None, stream)
+    }
+
+    /// [`ClutterBench::refine`] with, per object, candidate poses (the scene search's) that its
+    /// block re-seeds it from with probability `s.proposals`.
+    pub fn refine_from(
+        &mut self,
+        s: &ClutterSettings,
+        observed: &softpose_core::RgbaImage,
+        starts: &[Pose],
+        candidates: Option<&Vec<Vec<Pose>>>,
+        stream: u64,
+    ) -> Result<JointAnswer> {
+        if !(s.proposals.is_finite() && (0.0..1.0).contains(&s.proposals)) {
+            return Err(Error::Config(format!(
+                "the re-seeding probability must be in [0, 1), got {}",
+                s.proposals
+            )));
+        }
         if starts.len() != self.kinds.len() {
             return Err(Error::Usage(format!(
                 "{} starts for {} objects: give one start pose per object",
@@ -474,7 +545,13 @@ impl ClutterBench {
             s.tau,
             starts.to_vec(),
         )?;
-        let outcome = self.chains(s, stream, &mut target);
+        let mixtures = candidates
+            .filter(|_| s.proposals > 0.0)
+            .map(|c| reseeding(&target, c));
+        let outcome = match mixtures.transpose() {
+            Ok(m) => self.chains(s, stream, &mut target, m.as_deref()),
+            Err(e) => Err(e),
+        };
         let stats = target.stats;
         let mut soft = target.into_renderer();
         let answer = outcome.and_then(|(poses, seconds, acceptance)| {
@@ -500,12 +577,17 @@ impl ClutterBench {
         s: &ClutterSettings,
         index: u64,
         target: &mut SceneTarget,
+        mixtures: Option<&[GaussianMixture]>,
     ) -> Result<(Vec<Pose>, f64, f64)> {
         let k = target.object_count();
         let mut kernels: Vec<Box<dyn Kernel>> = (0..s.chains)
             .map(|_| {
-                Box::new(Blocks::equal(k, OBJECT_DIM, |_| {
-                    base_kernel(s.sampler, s.leapfrog, Coordinates::Full)
+                Box::new(Blocks::equal(k, OBJECT_DIM, |o| {
+                    let local = base_kernel(s.sampler, s.leapfrog, Coordinates::Full);
+                    match mixtures {
+                        Some(m) => Box::new(DataDriven::new(local, m[o].clone(), s.proposals)),
+                        None => local,
+                    }
                 })) as Box<dyn Kernel>
             })
             .collect();
@@ -539,6 +621,28 @@ impl ClutterBench {
             chains.iter().map(|c| c.acceptance_rate()).sum::<f64>() / chains.len() as f64;
         Ok((settled, seconds, acceptance))
     }
+}
+
+/// Per object, the re-seeding proposal of its block: a Gaussian mixture, of equal weights, at
+/// the block coordinates of each of its candidates, with the scales of refine's data-driven
+/// proposals (4.5 mm per axis, 0.15 rad per rotation axis).
+fn reseeding(target: &SceneTarget, candidates: &[Vec<Pose>]) -> Result<Vec<GaussianMixture>> {
+    if candidates.len() != target.object_count() || candidates.iter().any(|c| c.is_empty()) {
+        return Err(Error::Usage(format!(
+            "re-seeding needs candidates for each of the {} objects",
+            target.object_count()
+        )));
+    }
+    let stds = vec![0.0045, 0.0045, 0.0045, 0.15, 0.15, 0.15];
+    candidates
+        .iter()
+        .enumerate()
+        .map(|(o, c)| {
+            let means: Vec<Vec<f64>> = c.iter().map(|p| target.object_coordinates(o, p)).collect();
+            GaussianMixture::new(vec![1.0; means.len()], means, vec![stds.clone(); c.len()])
+                .map_err(|e| Error::Config(e.to_string()))
+        })
+        .collect()
 }
 
 /// Per object kind (and all), over objects at least [`MIN_VISIBLE`] visible: mean errors before

@@ -116,15 +116,18 @@ impl SceneTarget {
 
     /// Coordinates of the poses (one per object).
     pub fn coordinates(&self, poses: &[Pose]) -> Vec<f64> {
-        self.references
-            .iter()
+        (0..self.references.len())
             .zip(poses)
-            .flat_map(|(r, p)| {
-                let dt = p.translation() - r.translation();
-                let w = (p.rotation() * r.rotation().inverse()).scaled_axis();
-                [dt.x, dt.y, dt.z, w.x, w.y, w.z]
-            })
+            .flat_map(|(o, p)| self.object_coordinates(o, p))
             .collect()
+    }
+
+    /// Object `o`'s six coordinates at `pose`.
+    pub fn object_coordinates(&self, o: usize, pose: &Pose) -> Vec<f64> {
+        let r = &self.references[o];
+        let dt = pose.translation() - r.translation();
+        let w = (pose.rotation() * r.rotation().inverse()).scaled_axis();
+        vec![dt.x, dt.y, dt.z, w.x, w.y, w.z]
     }
 
     /// The settled poses of coordinates `u`, if they were evaluated and every object stayed in

@@ -148,6 +148,26 @@ impl Physics {
         starts: &[Pose],
         seconds: f64,
     ) -> Result<Vec<Settled>> {
+        self.settle_on(bodies, starts, &vec![false; bodies.len()], seconds)
+    }
+
+    /// [`Physics::settle_together_for`] with the bodies marked in `fixed` held where they
+    /// start (they push the others but do not move; each is returned at its start): for
+    /// dropping one object onto others already placed.
+    pub fn settle_on(
+        &self,
+        bodies: &[Body],
+        starts: &[Pose],
+        fixed: &[bool],
+        seconds: f64,
+    ) -> Result<Vec<Settled>> {
+        if fixed.len() != bodies.len() {
+            return Err(Error::Usage(format!(
+                "{} bodies and {} fixed flags: give one flag per body",
+                bodies.len(),
+                fixed.len()
+            )));
+        }
         if bodies.len() != starts.len() || bodies.is_empty() {
             return Err(Error::Usage(format!(
                 "{} bodies and {} start poses: give one pose per body, at least one",
@@ -175,8 +195,13 @@ impl Physics {
         let p = &self.cfg.physics;
         let mut world = self.world();
         let mut handles = Vec::with_capacity(bodies.len());
-        for (body, start) in bodies.iter().zip(starts) {
-            let h = world.insert_body(self.dynamic_body(start));
+        for ((body, start), &fix) in bodies.iter().zip(starts).zip(fixed) {
+            let builder = if fix {
+                rapier3d::prelude::RigidBodyBuilder::fixed().pose(crate::to_rapier(&start.0))
+            } else {
+                self.dynamic_body(start)
+            };
+            let h = world.insert_body(builder);
             let volume: f64 = body.shapes.iter().map(|(_, s)| s.volume()).sum();
             for (place, shape) in &body.shapes {
                 let c = collider(place, shape)
@@ -197,7 +222,10 @@ impl Physics {
         while steps < max_steps {
             world.step();
             steps += 1;
-            asleep = handles.iter().all(|&h| world.bodies[h].is_sleeping());
+            asleep = handles
+                .iter()
+                .zip(fixed)
+                .all(|(&h, &fix)| fix || world.bodies[h].is_sleeping());
             if asleep && p.stop_when_asleep {
                 break;
             }
@@ -207,6 +235,13 @@ impl Physics {
             .enumerate()
             .map(|(i, &h)| {
                 let b = &world.bodies[h];
+                if fixed[i] {
+                    return Ok(Settled {
+                        pose: starts[i],
+                        steps,
+                        asleep: true,
+                    });
+                }
                 let pose = crate::pose_of(b)?;
                 if !self.cfg.inside_bin(&pose.translation()) {
                     return Err(Error::OutOfBin(format!(
@@ -412,6 +447,43 @@ mod tests {
         assert!((alone.translation().xy() - can_start.translation().xy()).norm() < 0.005);
         // (Neither sleeps within the default second: a pushed can rolls on, rapier having no
         // rolling resistance.)
+    }
+
+    /// A box dropped onto a can held still rests on it, and the can does not move, where the
+    /// same drop with the can free moves the can.
+    #[test]
+    fn a_body_held_still_does_not_move_under_one_dropped_on_it() {
+        let ph = physics();
+        let cfg = ph.config().clone();
+        let can = Body::can(&cfg.object);
+        let can_start = Pose::lying(0.0, 0.0, cfg.resting_height() + 0.005, 0.3).unwrap();
+        let box_start = Pose::from_parts(
+            Vector3::new(0.01, 0.0, 0.17),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+        )
+        .unwrap();
+        let bodies = [can.clone(), crate_box()];
+        let starts = [can_start, box_start];
+        let held = ph
+            .settle_on(&bodies, &starts, &[true, false], cfg.physics.duration)
+            .unwrap();
+        assert_eq!(held[0].pose, can_start);
+        let low = lowest_of_box(&held[1].pose, [0.16, 0.21, 0.066]);
+        assert!(
+            low > cfg.bin.floor_top - 0.002,
+            "box corner {low} under the floor"
+        );
+        assert!(held[1].pose.translation().z < box_start.translation().z - 0.03);
+        let free = ph.settle_together(&bodies, &starts).unwrap();
+        assert!(
+            (free[0].pose.translation() - can_start.translation()).norm() > 1e-3,
+            "the free can should have been pushed"
+        );
+        let e = ph
+            .settle_on(&bodies, &starts, &[true], 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("one flag per body"), "{e}");
     }
 
     #[test]

@@ -430,3 +430,73 @@ fn data_driven_proposals_jump_between_modes_and_keep_their_weights() {
         assert_eq!(share, if start > 0.0 { 1.0 } else { 0.0 });
     }
 }
+
+/// Two independent coordinates, each [`TwoModes`].
+struct TwoByTwoModes;
+
+impl Density for TwoByTwoModes {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn log_density(&mut self, x: &[f64]) -> f64 {
+        TwoModes.log_density(&x[..1]) + TwoModes.log_density(&x[1..])
+    }
+    fn log_density_and_grad(&mut self, x: &[f64]) -> (f64, Vec<f64>) {
+        let (a, ga) = TwoModes.log_density_and_grad(&x[..1]);
+        let (b, gb) = TwoModes.log_density_and_grad(&x[1..]);
+        (a + b, vec![ga[0], gb[0]])
+    }
+}
+
+/// Re-seeding one object of a scene: blocks whose kernels each mix a local walk with a
+/// data-driven proposal for their own coordinate keep each coordinate's mode weights (within 4
+/// MCSE) and jump between the modes in both blocks.
+#[test]
+fn blocks_of_data_driven_kernels_keep_each_block_s_mode_weights() {
+    let q = GaussianMixture::new(
+        vec![0.8, 0.2],
+        vec![vec![-5.5], vec![6.5]],
+        vec![vec![1.0], vec![0.8]],
+    )
+    .unwrap();
+    let steps = 40_000;
+    let mut per_block: Vec<Vec<Vec<f64>>> = vec![vec![], vec![]];
+    let mut switches = [0usize; 2];
+    for c in 0..4 {
+        let mut r = rng::seeded(77, c);
+        let mut k = Blocks::equal(2, 1, |_| {
+            Box::new(DataDriven::new(
+                Box::new(Mh::isotropic(vec![0.5])),
+                q.clone(),
+                0.2,
+            ))
+        });
+        let start = if c % 2 == 0 {
+            vec![-6.0, 6.0]
+        } else {
+            vec![6.0, -6.0]
+        };
+        let ch = run(&mut k, &mut TwoByTwoModes, start, 500, steps, &mut r).unwrap();
+        for (b, blocks) in per_block.iter_mut().enumerate() {
+            let xs = ch.coordinate(b);
+            switches[b] += xs
+                .windows(2)
+                .filter(|w| (w[0] > 0.0) != (w[1] > 0.0))
+                .count();
+            blocks.push(xs.iter().map(|x| f64::from(u8::from(*x > 0.0))).collect());
+        }
+    }
+    for (b, chains) in per_block.iter().enumerate() {
+        let all: Vec<f64> = chains.concat();
+        let p = all.iter().sum::<f64>() / all.len() as f64;
+        let mcse = (p * (1.0 - p) / ess(chains)).sqrt();
+        eprintln!(
+            "block {b}: right-mode share {p:.4} (truth {}, mcse {mcse:.4}), {} switches",
+            1.0 - MODE_W,
+            switches[b]
+        );
+        assert!((p - (1.0 - MODE_W)).abs() < 4.0 * mcse, "block {b}: {p}");
+        assert!(mcse < 0.03, "block {b}: mcse {mcse}");
+        assert!(switches[b] > 200, "block {b}: {} switches", switches[b]);
+    }
+}

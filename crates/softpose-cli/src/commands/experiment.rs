@@ -118,11 +118,19 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
 
 /// `experiment --objects`: joint inference on cluttered scenes.
 fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
-    use softpose_eval::clutter::{self, ClutterBench, ClutterSettings};
-    if a.trial.init != "perturbed" {
+    use softpose_eval::clutter::{self, ClutterBench, ClutterInit, ClutterSettings};
+    let init = match a.trial.init.as_str() {
+        "perturbed" => ClutterInit::Perturbed,
+        "scored" | "auto" => ClutterInit::Auto,
+        o => anyhow::bail!(
+            "--objects takes --init auto (the scene search from the image alone; scored is the \
+             same) or perturbed (every object's true pose moved 10 mm and turned 20 degrees), \
+             not {o:?}"
+        ),
+    };
+    if a.trial.proposals > 0.0 && init != ClutterInit::Auto {
         anyhow::bail!(
-            "--objects starts every object from its true pose moved 10 mm and turned 20 degrees: \
-             give --init perturbed (finding several objects without a start is not built yet)"
+            "--proposals re-seeds objects from the scene search's candidates: give --init auto"
         );
     }
     let samplers = SamplerKind::parse_list(&a.sampler)?;
@@ -138,6 +146,8 @@ fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
     let ctx = Context::new(&a.scene)?;
     let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
     let settings = ClutterSettings {
+        init,
+        proposals: a.trial.proposals,
         scenes: a.trials,
         seed: a.trial.seed,
         sampler,

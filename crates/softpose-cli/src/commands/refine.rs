@@ -103,14 +103,17 @@ pub struct Args {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     pub force: bool,
-    /// Several objects in the image, refined jointly (names as for `generate --objects`): give
-    /// one start pose per object, in the same order, with --init 'x,y,z,qw,qx,qy,qz;...' (and
-    /// --truth likewise). Chains move one object per iteration in full coordinates and settle
-    /// them all together; writes report.json, panel.png and a BOP line per object (obj_id per
-    /// object found; --bop-ids gives scene_id and im_id). An object counts as found when its
-    /// visible part explains --min-explained of the image's difference from the empty scene;
-    /// with none found refine exits 1. The start search, --coordinates, --polish, --jump and
-    /// --proposals do not apply yet.
+    /// Several objects in the image, refined jointly (names as for `generate --objects`). Starts:
+    /// --init auto (the default) finds every object from the image (each kind's rest states
+    /// from physics, placed one at a time, largest first, by silhouette, soft render and
+    /// settling, in two passes), or give one start pose per object, in the same order, with
+    /// --init 'x,y,z,qw,qx,qy,qz;...' (and --truth likewise). Chains move one object per
+    /// iteration in full coordinates and settle them all together; with --init auto,
+    /// --proposals re-seeds an object from its search candidates. Writes report.json,
+    /// panel.png and a BOP line per object (obj_id per object found; --bop-ids gives scene_id
+    /// and im_id). An object counts as found when its visible part explains --min-explained of
+    /// the image's difference from the empty scene; with none found refine exits 1.
+    /// --coordinates, --polish and --jump do not apply.
     #[arg(long)]
     pub objects: Option<String>,
     /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
@@ -605,7 +608,7 @@ fn poses_per_object(s: &str, what: &str, objects: usize) -> anyhow::Result<Vec<P
         .with_context(|| {
             format!(
                 "with --objects, {what} takes one pose x,y,z,qw,qx,qy,qz per object, separated \
-                 by ';' (finding several objects without starts is not built yet)"
+                 by ';' (or --init auto to find them from the image)"
             )
         })?;
     if poses.len() != objects {
@@ -619,7 +622,9 @@ fn poses_per_object(s: &str, what: &str, objects: usize) -> anyhow::Result<Vec<P
 
 /// `refine --objects`: joint refinement of several objects from given starts.
 fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
-    use softpose_eval::clutter::{ClutterBench, ClutterSettings, rotation_error_of};
+    use softpose_eval::clutter::{
+        ClutterBench, ClutterSettings, SceneSearchSettings, rotation_error_of,
+    };
     if a.render != RenderKind::Soft {
         anyhow::bail!("--objects scores with the soft renderer only: drop --render hard");
     }
@@ -629,7 +634,18 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     let (scene_id, im_id, _) = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
-    let starts = poses_per_object(&a.init, "--init", kinds.len())?;
+    let auto = a.init == "auto";
+    if !auto && a.proposals > 0.0 {
+        anyhow::bail!(
+            "with --objects, --proposals re-seeds objects from the scene search's candidates: \
+             give --init auto"
+        );
+    }
+    let given = if auto {
+        None
+    } else {
+        Some(poses_per_object(&a.init, "--init", kinds.len())?)
+    };
     let truth = a
         .obs
         .truth
@@ -646,12 +662,35 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
         chains: a.chains,
         tau: a.tau.unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
         leapfrog: a.leapfrog,
+        proposals: a.proposals,
         ..ClutterSettings::default()
     };
     let _out = super::prepare_output(&a.out, a.force)?;
     let mut bench = ClutterBench::new(&ctx.config, kinds.clone(), ctx.gpu()?)?;
     bench.set_background(&background)?;
-    let answer = bench.refine(&settings, &observed, &starts, 0)?;
+    let (starts, search) = match given {
+        Some(g) => (g, None),
+        None => {
+            let found = bench.search(&observed, &SceneSearchSettings::default())?;
+            say!(
+                "scene search: {} silhouettes, {} soft renders, {} settles in {:.1} s; meanL1 at \
+                 the starts {:.3}",
+                found.silhouettes,
+                found.renders,
+                found.settles,
+                found.seconds,
+                found.loss
+            );
+            (found.starts.clone(), Some(found))
+        }
+    };
+    let answer = bench.refine_from(
+        &settings,
+        &observed,
+        &starts,
+        search.as_ref().map(|f| &f.candidates),
+        0,
+    )?;
     say!(
         "{} blocks, {} objects ({} warm-up + {} steps, {} chains): meanL1 {:.3} -> {:.3}, \
          acceptance {:.2}, {} renders in {:.1} s",
@@ -718,6 +757,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     let report = json!({
         "objects": objects,
         "settings": settings,
+        "search": search,
         "loss_start": answer.loss_start,
         "loss": answer.loss,
         "renders": answer.renders,

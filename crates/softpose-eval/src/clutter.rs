@@ -10,7 +10,7 @@
 
 mod search;
 
-pub use search::{RestState, SceneSearch, SceneSearchSettings, parked, rest_states};
+pub use search::{RestState, SceneSearch, SceneSearchSettings, rest_states};
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -23,6 +23,7 @@ use softpose_core::dataset::{BOP_RESULTS_HEADER, BopGt, BopResult};
 use softpose_core::metrics::{PoseErrors, add, add_s};
 use softpose_core::{Camera, Error, Pose, Result, SceneConfig, rng};
 use softpose_physics::{Body, Physics};
+use softpose_render::soft::SoftVisibility;
 use softpose_render::{Gpu, HardRenderer, SoftModel, SoftRenderer};
 use softpose_sampler::{Blocks, DataDriven, GaussianMixture, Kernel, run_chains};
 
@@ -109,6 +110,9 @@ pub struct ObjectRecord {
     pub symmetric: bool,
     /// Share of it the camera sees (BOP's visib_fract).
     pub visible: f64,
+    /// The same share from the soft renderer (its blurred coverage; see
+    /// `softpose_render::soft::visibility`).
+    pub soft_visible: f64,
     /// Whether it had come to rest (fallen asleep) when the scene's simulated time ran out.
     pub at_rest: bool,
     /// The true settled pose.
@@ -251,6 +255,7 @@ pub struct ClutterBench {
     diameters: Vec<f64>,
     soft: Option<SoftRenderer>,
     coarse: Option<SoftRenderer>,
+    visibility: Option<SoftVisibility>,
     rests: Option<Vec<Vec<RestState>>>,
 }
 
@@ -284,6 +289,7 @@ impl ClutterBench {
             diameters,
             soft: Some(soft),
             coarse: None,
+            visibility: None,
             rests: None,
         })
     }
@@ -306,6 +312,21 @@ impl ClutterBench {
     /// The camera's image of a scene's poses (one per object).
     pub fn observe(&mut self, poses: &[Pose]) -> Result<softpose_core::RgbaImage> {
         self.hard.render_objects(poses)
+    }
+
+    /// Each object's visible share of its soft coverage in the scene of `poses` (see
+    /// `softpose_render::soft::visibility`).
+    pub fn soft_visibility(&mut self, poses: &[Pose]) -> Result<Vec<f64>> {
+        if self.visibility.is_none() {
+            let model = self
+                .soft
+                .as_ref()
+                .expect("the soft renderer is back after each refinement")
+                .model();
+            self.visibility = Some(SoftVisibility::new(self.gpu.clone(), model)?);
+        }
+        let v = self.visibility.as_mut().expect("just built");
+        Ok(v.visibility(&[poses])?.remove(0))
     }
 
     /// The object kinds, in order.
@@ -399,6 +420,7 @@ impl ClutterBench {
             .into_iter()
             .map(|(seen, alone)| seen as f64 / alone.max(1) as f64)
             .collect();
+        let soft_visible = self.soft_visibility(&truth)?;
         let observed = self.hard.render_objects(&truth)?;
         let (starts, found) = match s.init {
             ClutterInit::Perturbed => {
@@ -443,6 +465,7 @@ impl ClutterBench {
                     obj_id: k.obj_id,
                     symmetric: sym,
                     visible: visible[o],
+                    soft_visible: soft_visible[o],
                     at_rest: scene.settled[o].asleep,
                     truth: truth[o],
                     start: starts[o],
@@ -479,6 +502,7 @@ impl ClutterBench {
         let model = SoftModel::with_objects(&self.cfg, &meshes, background)?;
         self.soft = Some(SoftRenderer::from_model(self.gpu.clone(), model)?);
         self.coarse = None;
+        self.visibility = None;
         Ok(())
     }
 

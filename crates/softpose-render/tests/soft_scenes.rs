@@ -267,3 +267,43 @@ fn scenes_check_their_input() {
     let last = two.render_scenes(&scenes[69..]).unwrap().remove(0);
     assert!(imgs[69].max_abs_diff(&last) < 1e-6);
 }
+
+/// The soft renderer's per-object visibility: 1 for an object nothing covers, 0 out of view,
+/// and for the lower of two stacked cans near the camera renderer's count of its pixels.
+#[test]
+fn soft_visibility_follows_the_camera_renderer() {
+    use softpose_render::HardRenderer;
+    use softpose_render::soft::{SoftVisibility, parked};
+    let cfg = SceneConfig::default();
+    let meshes = [default_can::mesh(), recoloured_can()];
+    let mut hard = HardRenderer::with_objects(gpu(), &cfg, &meshes).unwrap();
+    let bg = hard.render(None).unwrap();
+    let model = SoftModel::with_objects(&cfg, &meshes, &bg).unwrap();
+    let mut vis = SoftVisibility::new(gpu(), &model).unwrap();
+    let pile = stacked(&cfg, 0.4);
+    let apart = [
+        Pose::lying(-0.08, 0.0, cfg.resting_height(), 0.0).unwrap(),
+        Pose::lying(0.08, 0.05, cfg.resting_height(), 1.0).unwrap(),
+    ];
+    let away = [apart[0], parked(&model.camera)];
+    let v = vis.visibility(&[pile, apart, away]).unwrap();
+    let h = hard.visibility(&pile).unwrap();
+    let hv: Vec<f64> = h.iter().map(|(s, a)| *s as f64 / *a as f64).collect();
+    eprintln!(
+        "stacked: soft {:.3?}, camera {hv:.3?}; apart {:.3?}; away {:.3?}",
+        v[0], v[1], v[2]
+    );
+    assert!(hv[0] < 0.9, "the lower can should be partly hidden: {hv:?}");
+    for o in 0..2 {
+        assert!(
+            (v[0][o] - hv[o]).abs() < 0.1,
+            "object {o}: {} vs {}",
+            v[0][o],
+            hv[o]
+        );
+        assert!((v[1][o] - 1.0).abs() < 0.01, "apart: {:?}", v[1]);
+    }
+    assert!((v[2][0] - 1.0).abs() < 0.01 && v[2][1] == 0.0, "{:?}", v[2]);
+    let e = vis.visibility(&[&pile[..1]]).unwrap_err().to_string();
+    assert!(e.contains("one pose per object"), "{e}");
+}

@@ -26,6 +26,7 @@ use rand::Rng as _;
 use softpose_core::{Camera, Error, Pose, Result, RgbaImage, rng};
 use softpose_physics::Body;
 use softpose_physics::bodies::PILE_SETTLE_SECONDS;
+use softpose_render::soft::parked;
 use softpose_render::{Light, SoftRenderer};
 
 use super::ClutterBench;
@@ -300,14 +301,6 @@ struct Textured {
     triangles: Vec<[u32; 3]>,
     texture: RgbaImage,
     base_color: [f32; 4],
-}
-
-/// A pose out of every view of `camera`: in front of it, four image widths to the side.
-pub fn parked(camera: &Camera) -> Pose {
-    let k = &camera.intrinsics;
-    let side = 4.0 * k.width as f64 / k.fx;
-    let p = camera.world_from_camera * Point3::new(side, 0.0, 1.0);
-    Pose(Isometry3::translation(p.x, p.y, p.z))
 }
 
 /// The rest states of `body` on the floor of `physics`' bin (see the module docs), the most

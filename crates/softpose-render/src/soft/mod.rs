@@ -27,9 +27,11 @@ mod gpu;
 pub mod loss;
 mod model;
 pub mod reference;
+pub mod visibility;
 
 pub use gpu::{MAX_OBJECTS, SoftRenderer};
 pub use model::{Light, SoftModel, SoftObject, WEIGHT_CUTOFF};
+pub use visibility::{SoftVisibility, parked};
 
 use softpose_core::RgbaImage;
 

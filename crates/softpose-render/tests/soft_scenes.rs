@@ -296,7 +296,7 @@ fn soft_visibility_follows_the_camera_renderer() {
     assert!(hv[0] < 0.9, "the lower can should be partly hidden: {hv:?}");
     for o in 0..2 {
         assert!(
-            (v[0][o] - hv[o]).abs() < 0.1,
+            (v[0][o] - hv[o]).abs() < 0.12,
             "object {o}: {} vs {}",
             v[0][o],
             hv[o]

@@ -1,4 +1,4 @@
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use softpose_eval::experiment::{self, ExperimentConfig, TrialImages};
@@ -116,6 +116,26 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `scenes.json` of a cluttered experiment: the settings, the summary and every scene's record.
+fn write_scenes(
+    out: &Path,
+    names: &[String],
+    settings: &softpose_eval::clutter::ClutterSettings,
+    records: &[softpose_eval::clutter::SceneRecord],
+) -> anyhow::Result<()> {
+    let json = serde_json::json!({
+        "objects": names,
+        "settings": settings,
+        "summary": softpose_eval::clutter::summarise(records),
+        "scenes": records,
+    });
+    std::fs::write(
+        out.join("scenes.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    Ok(())
+}
+
 /// `experiment --objects`: joint inference on cluttered scenes.
 fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
     use softpose_eval::clutter::{self, ClutterBench, ClutterInit, ClutterSettings};
@@ -167,11 +187,21 @@ fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
     let bar = super::progress(a.trials as u64, "scenes");
     let (mut records, mut panels) = (vec![], vec![]);
     for i in 0..a.trials as u64 {
-        let r = bench.run_scene(&settings, i)?;
+        let r = match bench.run_scene(&settings, i) {
+            Ok(r) => r,
+            Err(e) => {
+                // What is done stays in scenes.json (written after every scene).
+                return Err(anyhow::Error::new(e).context(format!(
+                    "scene {i}; scenes 0..{i} are in {}/scenes.json",
+                    a.out.display()
+                )));
+            }
+        };
         if panels.len() < 6 {
             panels.push(bench.panel(&r)?);
         }
         records.push(r);
+        write_scenes(&a.out, &names, &settings, &records)?;
         let rows = clutter::summarise(&records);
         let all = rows.last().expect("the all row");
         bar.inc(1);
@@ -188,16 +218,7 @@ fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
     let table = clutter::table(&rows);
     say!("{table}");
     std::fs::write(a.out.join("table.md"), &table)?;
-    let json = serde_json::json!({
-        "objects": names,
-        "settings": settings,
-        "summary": rows,
-        "scenes": records,
-    });
-    std::fs::write(
-        a.out.join("scenes.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
+    write_scenes(&a.out, &names, &settings, &records)?;
     softpose_eval::workbench::vstack(&panels).save_png(&a.out.join("figure.png"))?;
     let csv_name = format!("softpose-{}_clutter-test.csv", sampler.name());
     std::fs::write(

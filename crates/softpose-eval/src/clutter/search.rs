@@ -1019,12 +1019,6 @@ impl ClutterBench {
                     scene[o] = settled[own].pose;
                     settled_scenes.push(scene);
                 }
-                if settled_scenes.is_empty() {
-                    return Err(Error::OutOfBin(format!(
-                        "every candidate of object {o} ({}) left the bin when settled",
-                        self.kinds[o].name
-                    )));
-                }
                 // And the best unsettled: physics drops an object onto the floor when what it
                 // rests on is not placed yet (the chains settle every object together).
                 for (_, p) in ranked.iter().take(s.settled) {

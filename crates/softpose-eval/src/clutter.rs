@@ -4,7 +4,7 @@
 //!
 //! Starts ([`ClutterInit`]): each object's true pose moved by a fixed distance and turned by a
 //! fixed angle, in seeded random directions (the protocol of softpose's single-object "Full
-//! 6-DoF" runs), or found from the image alone by the scene search ([`search`]). With the
+//! 6-DoF" runs), or found from the image alone by the scene search ([`ClutterBench::search`]). With the
 //! search's candidates, each object's block may also re-seed that object from them
 //! (`proposals`), an exact data-driven move.
 

@@ -573,13 +573,13 @@ impl CpuScene {
                     {
                         continue;
                     }
-                    let r = (0..refs.len())
-                        .min_by(|&a, &bb| {
-                            let d =
-                                |k: usize| (refs[k].0 - c.x).powi(2) + (refs[k].1 - c.y).powi(2);
-                            d(a).total_cmp(&d(bb))
-                        })
-                        .expect("nine references");
+                    // The nearest reference point the camera sees the object at.
+                    let Some(r) = (0..refs.len()).filter(|&k| sp[k].w > 0).min_by(|&a, &bb| {
+                        let d = |k: usize| (refs[k].0 - c.x).powi(2) + (refs[k].1 - c.y).powi(2);
+                        d(a).total_cmp(&d(bb))
+                    }) else {
+                        continue;
+                    };
                     let depth = (cam_from_world * c).z;
                     let Some(score) = sp[r].gain(&scene, u, v, depth, &self.observed) else {
                         continue;
@@ -929,19 +929,20 @@ impl ClutterBench {
                 // the most: a small object's best place is often a larger one's (the soup can
                 // on the gelatin box), which that object then lacks.
                 let mut chosen: Option<(usize, Vec<Scored>)> = None;
+                let best_of = |c: &[Scored]| c.first().map_or(f64::NEG_INFINITY, |b| b.score);
                 for &o in if pass == 0 { &todo[..] } else { &todo[..1] } {
                     let (sil, n) = stage_one(&cpu, o, &placed, &light, &mut sprites, s)?;
                     n_sil += n;
-                    let better = match (&chosen, sil.first()) {
-                        (_, None) => false,
-                        (None, Some(_)) => true,
-                        (Some((_, c)), Some(b)) => b.score > c[0].score,
-                    };
-                    if better || chosen.is_none() && o == todo[todo.len() - 1] {
+                    if chosen
+                        .as_ref()
+                        .is_none_or(|(_, c)| best_of(&sil) > best_of(c))
+                    {
                         chosen = Some((o, sil));
                     }
                 }
-                let (o, mut best_sil) = chosen.expect("an object to place");
+                let Some((o, mut best_sil)) = chosen else {
+                    break;
+                };
                 todo.retain(|&j| j != o);
                 if pass == 0 {
                     sequence.push(o);

@@ -774,11 +774,13 @@ impl Sprite {
                 if !dz.is_finite() {
                     continue;
                 }
+                // Drawn in the image, hidden or not: a candidate entirely behind placed objects
+                // scores 0 (an object may be hidden), not "nothing".
+                any = true;
                 let q = y * scene.w + x;
                 if depth as f32 + dz > scene.z[q] {
                     continue;
                 }
-                any = true;
                 let wrong = l1(&self.rgb[k], &observed[q]).min(MAX_PENALTY);
                 score += (l1(&scene.rgb[q], &observed[q]) - wrong) as f64;
             }

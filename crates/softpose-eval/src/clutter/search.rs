@@ -303,6 +303,19 @@ struct Textured {
     base_color: [f32; 4],
 }
 
+impl Textured {
+    fn of(mesh: softpose_assets::Mesh) -> Textured {
+        Textured {
+            positions: mesh.positions,
+            normals: mesh.normals,
+            uvs: mesh.uvs,
+            triangles: mesh.triangles,
+            texture: mesh.texture,
+            base_color: mesh.base_color,
+        }
+    }
+}
+
 /// The rest states of `body` on the floor of `physics`' bin (see the module docs), the most
 /// frequent first. An error when no drop came to rest in the bin.
 pub fn rest_states(
@@ -418,17 +431,7 @@ impl CpuScene {
     ) -> Result<CpuScene> {
         let m = coarse.model();
         let geometry = (0..m.object_count())
-            .map(|o| {
-                let mesh = m.object_mesh(o);
-                Textured {
-                    positions: mesh.positions,
-                    normals: mesh.normals,
-                    uvs: mesh.uvs,
-                    triangles: mesh.triangles,
-                    texture: mesh.texture,
-                    base_color: mesh.base_color,
-                }
-            })
+            .map(|o| Textured::of(m.object_mesh(o)))
             .collect();
         let count = foreground.iter().filter(|&&f| f).count();
         Ok(CpuScene {
@@ -1186,16 +1189,7 @@ mod tests {
         let mut canvas = Canvas::of_background(&m.background);
         let light = light_hypotheses(&cfg)[0];
         for (o, p) in truth.iter().enumerate() {
-            let mesh = m.object_mesh(o);
-            let t = Textured {
-                positions: mesh.positions,
-                normals: mesh.normals,
-                uvs: mesh.uvs,
-                triangles: mesh.triangles,
-                texture: mesh.texture,
-                base_color: mesh.base_color,
-            };
-            canvas.draw(&t, o, p, &m.camera, &light);
+            canvas.draw(&Textured::of(m.object_mesh(o)), o, p, &m.camera, &light);
         }
         let cpu: Vec<u8> = canvas
             .rgb

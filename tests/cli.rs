@@ -2040,3 +2040,158 @@ fn refine_objects_refines_a_user_image_of_several_objects() {
         assert!(e.contains(want), "{e}");
     }
 }
+
+/// The BOP columns of a results CSV but the time (wall-clock seconds differ between runs).
+fn bop_without_time(p: &Path) -> Vec<String> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |x| x.0).to_owned())
+        .collect()
+}
+
+#[test]
+fn bop_refines_a_dataset_in_shards_that_merge_into_the_whole_and_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    ok(&[
+        "generate",
+        "--count",
+        "4",
+        "--seed",
+        "21",
+        "--out",
+        s(&data),
+    ]);
+    let quick = [
+        "--sampler",
+        "mala",
+        "--steps",
+        "8",
+        "--warmup",
+        "4",
+        "--polish",
+        "0",
+    ];
+    let bop = |extra: &[&str]| {
+        let mut a = vec!["bop", "--dataset", s(&data)];
+        a.extend_from_slice(&quick);
+        a.extend_from_slice(extra);
+        a.iter().map(|x| x.to_string()).collect::<Vec<_>>()
+    };
+    let whole = d.join("whole.csv");
+    let stdout = ok(&argv(&bop(&["--out", s(&whole)])));
+    assert!(stdout.contains("4 targets: 4 found"), "{stdout}");
+    assert!(
+        stdout.contains("against scene_gt.json (4 targets): recall at 0.1 d: ADD-S"),
+        "{stdout}"
+    );
+    let lines = bop_without_time(&whole);
+    assert_eq!(lines.len(), 5, "{lines:?}");
+    assert_eq!(
+        lines[0], "scene_id,im_id,obj_id,score,R,t",
+        "the BOP header"
+    );
+    for (i, l) in lines[1..].iter().enumerate() {
+        assert!(l.starts_with(&format!("0,{i},1,")), "{l}");
+    }
+
+    // Two shards, merged: the unsharded CSV (but for the time column).
+    let (s0, s1) = (d.join("s0.csv"), d.join("s1.csv"));
+    ok(&argv(&bop(&["--shard", "0/2", "--out", s(&s0)])));
+    let out1 = ok(&argv(&bop(&["--shard", "1/2", "--out", s(&s1)])));
+    assert!(out1.contains("holds 2 of 4 targets"), "{out1}");
+    let merged = d.join("merged.csv");
+    let m = ok(&["bop-merge", s(&s0), s(&s1), "--out", s(&merged)]);
+    assert!(m.contains("4 targets: 4 found"), "{m}");
+    assert_eq!(bop_without_time(&merged), lines);
+    let e = fails(&["bop-merge", s(&s0), s(&s0), "--out", s(&merged)]);
+    assert!(e.contains("more than one shard"), "{e}");
+
+    // Interrupted during its second image: one image done, the next one's line cut short.
+    let progress = d.join("s1.csv.progress.jsonl");
+    let text = std::fs::read_to_string(&progress).unwrap();
+    let kept: Vec<&str> = text.lines().collect();
+    std::fs::write(
+        &progress,
+        format!("{}\n{}\n{}", kept[0], kept[1], &kept[2][..30]),
+    )
+    .unwrap();
+    let e = fails(&["bop-merge", s(&s0), s(&s1), "--out", s(&merged)]);
+    assert!(e.contains("1 of its 2 targets done"), "{e}");
+    let again = ok(&argv(&bop(&["--shard", "1/2", "--out", s(&s1)])));
+    assert!(again.contains("1 done before, 1 to refine"), "{again}");
+    ok(&["bop-merge", s(&s0), s(&s1), "--out", s(&merged)]);
+    assert_eq!(bop_without_time(&merged), lines);
+    // Another seed is another run: refused, not mixed in.
+    let e = fails(&argv(&bop(&[
+        "--shard",
+        "1/2",
+        "--seed",
+        "9",
+        "--out",
+        s(&s1),
+    ])));
+    assert!(e.contains("another run") && e.contains("--force"), "{e}");
+
+    // BOP's own layout: DIR/test/000003/ with a targets file, no camera pose in
+    // scene_camera.json (BOP's datasets often have none): --camera gives it.
+    let bop_dir = d.join("bop");
+    let scene = bop_dir.join("test/000003");
+    std::fs::create_dir_all(scene.join("rgb")).unwrap();
+    for f in [
+        "rgb/000001.png",
+        "rgb/000002.png",
+        "background.png",
+        "scene_gt.json",
+    ] {
+        std::fs::copy(data.join(f), scene.join(f)).unwrap();
+    }
+    let cams = json(&data.join("scene_camera.json"));
+    let k_only: serde_json::Map<String, serde_json::Value> = cams
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| {
+            (
+                k.clone(),
+                serde_json::json!({"cam_K": v["cam_K"], "depth_scale": 1.0}),
+            )
+        })
+        .collect();
+    std::fs::write(
+        scene.join("scene_camera.json"),
+        serde_json::to_string(&k_only).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(
+        bop_dir.join("test_targets_bop19.json"),
+        r#"[{"im_id": 2, "inst_count": 1, "obj_id": 1, "scene_id": 3},
+            {"im_id": 1, "inst_count": 1, "obj_id": 1, "scene_id": 3}]"#,
+    )
+    .unwrap();
+    let real = d.join("real.csv");
+    let mut a = vec!["bop", "--dataset", s(&bop_dir), "--out", s(&real)];
+    a.extend_from_slice(&quick);
+    let e = fails(&a);
+    assert!(e.contains("cam_R_w2c") && e.contains("--camera"), "{e}");
+    let camera = data.join("camera.json");
+    a.extend_from_slice(&["--camera", s(&camera), "--force"]);
+    let stdout = ok(&a);
+    assert!(stdout.contains("2 targets: 2 found"), "{stdout}");
+    let got = bop_without_time(&real);
+    assert_eq!(got.len(), 3);
+    assert!(
+        got[1].starts_with("3,1,1,") && got[2].starts_with("3,2,1,"),
+        "{got:?}"
+    );
+    let e = fails(&[
+        "bop",
+        "--dataset",
+        s(&d.join("nowhere")),
+        "--out",
+        s(&d.join("x.csv")),
+    ]);
+    assert!(e.contains("neither a scene folder"), "{e}");
+}

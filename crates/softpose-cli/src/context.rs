@@ -62,6 +62,22 @@ impl Context {
         })
     }
 
+    /// This scene seen by another camera: the same mesh, physics and GPU.
+    pub fn with_camera(&self, camera: &softpose_core::CameraFile) -> anyhow::Result<Context> {
+        let mut config = self.config.clone();
+        camera.apply(&mut config)?;
+        let gpu = OnceLock::new();
+        if let Some(g) = self.gpu.get() {
+            let _ = gpu.set(g.clone());
+        }
+        Ok(Context {
+            config,
+            mesh: self.mesh.clone(),
+            physics: self.physics.clone(),
+            gpu,
+        })
+    }
+
     /// The GPU, opened at first use.
     pub fn gpu(&self) -> anyhow::Result<Arc<Gpu>> {
         if let Some(g) = self.gpu.get() {

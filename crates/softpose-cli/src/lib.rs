@@ -121,6 +121,11 @@ pub enum Command {
     Experiment(commands::experiment::Args),
     /// Samplers at equal budgets on the same scenes and starts: traces, summary and plots.
     Compare(commands::compare::Args),
+    /// Refine every target of a BOP-layout dataset (or one shard of it) into a BOP results CSV;
+    /// resumes where an interrupted run stopped.
+    Bop(commands::bop::Args),
+    /// Join the CSVs of `bop` shards into one, checking that every shard is finished.
+    BopMerge(commands::bop::MergeArgs),
     /// Settle a pose with physics and print the resting pose.
     Settle {
         /// x,y,z,qw,qx,qy,qz (metres, unit quaternion).
@@ -161,5 +166,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(args) => commands::experiment::run(&args),
         Command::Compare(args) => commands::compare::run(&args),
         Command::Estimate(args) => commands::estimate::run(&args),
+        Command::Bop(args) => commands::bop::run(&args),
+        Command::BopMerge(args) => commands::bop::merge(&args),
     }
 }

@@ -58,6 +58,18 @@ impl PoseErrors {
     }
 }
 
+/// The largest distance between two of `points` (a model's diameter, BOP's d of ADD(-S) recall
+/// at 0.1 d).
+pub fn diameter(points: &[nalgebra::Point3<f64>]) -> f64 {
+    let mut d: f64 = 0.0;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            d = d.max((a - b).norm());
+        }
+    }
+    d
+}
+
 /// ADD (BOP toolkit, Hinterstoisser et al.): the mean distance between the model's points moved
 /// by the estimate and by the truth. `points` are in the object frame (metres).
 pub fn add(estimate: &Pose, truth: &Pose, points: &[nalgebra::Point3<f64>]) -> f64 {

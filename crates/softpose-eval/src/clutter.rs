@@ -213,16 +213,6 @@ fn model_points(mesh: &softpose_assets::Mesh) -> Vec<Point3<f64>> {
         .collect()
 }
 
-fn diameter(points: &[Point3<f64>]) -> f64 {
-    let mut d: f64 = 0.0;
-    for (i, a) in points.iter().enumerate() {
-        for b in &points[i + 1..] {
-            d = d.max((a - b).norm());
-        }
-    }
-    d
-}
-
 /// `truth` moved by `distance` and turned by `angle`, in directions drawn from `r`.
 fn offset(truth: &Pose, distance: f64, angle: f64, r: &mut rng::Rng) -> Result<Pose> {
     let unit = |r: &mut rng::Rng| loop {
@@ -275,7 +265,10 @@ impl ClutterBench {
         let mut hard = HardRenderer::with_objects(gpu.clone(), cfg, &meshes)?;
         let background = hard.render(None)?;
         let points: Vec<_> = kinds.iter().map(|k| model_points(&k.mesh)).collect();
-        let diameters = points.iter().map(|p| diameter(p)).collect();
+        let diameters = points
+            .iter()
+            .map(|p| softpose_core::metrics::diameter(p))
+            .collect();
         let model = SoftModel::with_objects(cfg, &meshes, &background)?;
         let soft = SoftRenderer::from_model(gpu.clone(), model)?;
         Ok(ClutterBench {

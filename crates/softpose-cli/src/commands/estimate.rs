@@ -61,25 +61,7 @@ impl ObservationArgs {
         let k = ctx.config.camera()?.intrinsics;
         match self.background.as_deref() {
             None => Ok(ctx.hard_renderer()?.render(None)?),
-            Some(c) if c.starts_with('#') => {
-                let rgb = parse_colour(c)?;
-                Ok(RgbaImage::filled(
-                    k.width,
-                    k.height,
-                    [rgb[0], rgb[1], rgb[2], 255],
-                ))
-            }
-            Some(p) => {
-                let img = RgbaImage::load_png(Path::new(p))?;
-                img.check_size(k.width, k.height).with_context(|| {
-                    format!(
-                        "--background {p} is {}x{} but the camera is {}x{}; it must be the empty \
-                         scene seen by the same camera",
-                        img.width, img.height, k.width, k.height
-                    )
-                })?;
-                Ok(img)
-            }
+            Some(b) => Background::parse(b)?.image(k.width, k.height),
         }
     }
 
@@ -88,6 +70,48 @@ impl ObservationArgs {
             .as_deref()
             .map(|t| Pose::parse(t).context("--truth"))
             .transpose()
+    }
+}
+
+/// `--background`: the empty scene as a PNG, or a colour.
+pub enum Background {
+    /// A uniform colour.
+    Colour([u8; 3]),
+    /// An image file and its pixels.
+    Image(String, RgbaImage),
+}
+
+impl Background {
+    /// `#rrggbb`, or a PNG's path (read now).
+    pub fn parse(s: &str) -> anyhow::Result<Background> {
+        if s.starts_with('#') {
+            return Ok(Background::Colour(parse_colour(s)?));
+        }
+        Ok(Background::Image(
+            s.to_owned(),
+            RgbaImage::load_png(Path::new(s))?,
+        ))
+    }
+
+    /// The empty scene at the camera's size: a PNG of another size is an error.
+    pub fn image(&self, width: u32, height: u32) -> anyhow::Result<RgbaImage> {
+        match self {
+            Background::Colour(rgb) => Ok(RgbaImage::filled(
+                width,
+                height,
+                [rgb[0], rgb[1], rgb[2], 255],
+            )),
+            Background::Image(p, img) => {
+                img.check_size(width, height).with_context(|| {
+                    format!(
+                        "--background {p} is {}x{} but the camera is {width}x{height}; it must be \
+                         the empty scene seen by the same camera",
+                        img.width, img.height
+                    )
+                })?;
+                Ok(img.clone())
+            }
+        }
     }
 }
 
@@ -182,13 +206,37 @@ pub fn with_random_yaw(estimate: &Pose, rng: &mut impl rand::Rng) -> anyhow::Res
     )?)
 }
 
+/// The pose network, loaded at first use and kept (a `bop` run refines many images).
+pub struct Network {
+    checkpoint: Option<PathBuf>,
+    loaded: Option<PoseEstimator>,
+}
+
+impl Network {
+    /// The network at `checkpoint` (None: the shipped one), not yet loaded.
+    pub fn new(checkpoint: Option<PathBuf>) -> Self {
+        Network {
+            checkpoint,
+            loaded: None,
+        }
+    }
+
+    /// The network, loaded on the first call.
+    pub fn get(&mut self) -> anyhow::Result<&PoseEstimator> {
+        if self.loaded.is_none() {
+            self.loaded = Some(load_estimator(self.checkpoint.as_ref())?);
+        }
+        Ok(self.loaded.as_ref().expect("loaded above"))
+    }
+}
+
 /// Candidate starts for `init`: auto (the silhouette's and, when a checkpoint loads, the
 /// network's candidates), silhouette (its candidates), network (its estimate alone) or a pose.
 /// An observation in which the silhouette finds no object is an error, not an answer.
 pub fn candidates_for(
     init: &str,
     settings: &SearchSettings,
-    obs: &ObservationArgs,
+    network: &mut Network,
     ctx: &Context,
     observed: &RgbaImage,
     background: &RgbaImage,
@@ -197,7 +245,7 @@ pub fn candidates_for(
     match init {
         "auto" | "silhouette" => {
             let estimator = match init {
-                "auto" => Some(load_estimator(obs.checkpoint.as_ref())?),
+                "auto" => Some(network.get()?),
                 _ => None,
             };
             let camera = ctx.config.camera()?;
@@ -207,7 +255,7 @@ pub fn candidates_for(
                 Some(background),
                 &camera,
                 &ctx.physics,
-                estimator.as_ref(),
+                estimator,
                 settings,
             );
             if p.silhouette.is_none() {
@@ -219,7 +267,7 @@ pub fn candidates_for(
             Ok(p.candidates)
         }
         "network" => {
-            let e = load_estimator(obs.checkpoint.as_ref())?;
+            let e = network.get()?;
             Ok(vec![one(
                 Source::Network,
                 e.predict_one(observed)?.best_pose()?,
@@ -232,8 +280,8 @@ pub fn candidates_for(
     }
 }
 
-/// The soft renderer for `background` and the start search over `candidates` (printed): what
-/// `refine` and `estimate` share.
+/// The soft renderer for `background` and the start search over `candidates` (printed on
+/// stderr when `verbose`): what `refine` and `estimate` share.
 pub fn search_starts(
     ctx: &Context,
     observed: &RgbaImage,
@@ -241,6 +289,7 @@ pub fn search_starts(
     candidates: Vec<Candidate>,
     chains: usize,
     settings: &SearchSettings,
+    verbose: bool,
 ) -> anyhow::Result<(softpose_render::SoftRenderer, Found)> {
     let mut soft = ctx.soft_renderer(background)?;
     let mut coarse = coarse_renderer(&soft, settings)?;
@@ -254,7 +303,9 @@ pub fn search_starts(
         chains,
         settings,
     )?;
-    print_search(&found);
+    if verbose {
+        print_search(&found);
+    }
     Ok((soft, found))
 }
 
@@ -342,8 +393,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 _ => "silhouette",
             };
             let settings = SearchSettings::default();
-            let cands = candidates_for(init, &settings, &args.obs, &ctx, &observed, &background)?;
-            let (_, found) = search_starts(&ctx, &observed, &background, cands, 1, &settings)?;
+            let mut network = Network::new(args.obs.checkpoint.clone());
+            let cands =
+                candidates_for(init, &settings, &mut network, &ctx, &observed, &background)?;
+            let (_, found) =
+                search_starts(&ctx, &observed, &background, cands, 1, &settings, true)?;
             found.starts[0].settled.unwrap_or(found.starts[0].pose)
         }
     };

@@ -1,3 +1,4 @@
+pub mod bop;
 pub mod clutter;
 pub mod compare;
 pub mod demo;

@@ -23,6 +23,41 @@ pub struct Args {
     /// x,y,z,qw,qx,qy,qz.
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     pub init: String,
+    #[command(flatten)]
+    pub flags: RefineFlags,
+    /// BOP ids of the image and object in the results CSV: scene_id,im_id,obj_id.
+    #[arg(long, default_value = "0,0,1")]
+    pub bop_ids: String,
+    #[arg(long, default_value = "softpose-refine")]
+    pub out: PathBuf,
+    /// Overwrite a non-empty output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Several objects in the image, refined jointly (names as for `generate --objects`). Starts:
+    /// --init auto (the default) finds every object from the image (each kind's rest states
+    /// from physics, placed one at a time, largest first, by silhouette, soft render and
+    /// settling, in two passes), or give one start pose per object, in the same order, with
+    /// --init 'x,y,z,qw,qx,qy,qz;...' (and --truth likewise). Chains move one object per
+    /// iteration in full coordinates and settle them all together; with --init auto,
+    /// --proposals re-seeds an object from its search candidates. Writes report.json,
+    /// panel.png and a BOP line per object (obj_id per object found; --bop-ids gives scene_id
+    /// and im_id). An object counts as found when its visible part explains --min-explained of
+    /// the image's difference from the empty scene; with none found refine exits 1.
+    /// --coordinates, --polish and --jump do not apply.
+    #[arg(long)]
+    pub objects: Option<String>,
+    /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
+    #[arg(long)]
+    pub ycb: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
+}
+
+/// How one object is refined: the sampler, its chains, the likelihood, the start search and the
+/// detection (what `refine` and `bop` share; [`Default`] gives the command line's defaults).
+#[derive(clap::Args, Debug, Clone)]
+pub struct RefineFlags {
+    /// The sampler: mh (the write-up's random walk), mala or hmc.
     #[arg(long, value_enum, default_value_t = SamplerKind::Mh)]
     pub sampler: SamplerKind,
     /// Sampling steps per chain after warm-up (the write-up's chain has 100).
@@ -70,13 +105,9 @@ pub struct Args {
     /// 4 mm, the full size to about 1.5 mm (docs/RESULTS.md).
     #[arg(long, default_value_t = 30)]
     pub polish: usize,
+    /// Seeds the chains (and nothing else: the start search is deterministic).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// BOP ids of the image and object in the results CSV: scene_id,im_id,obj_id.
-    #[arg(long, default_value = "0,0,1")]
-    pub bop_ids: String,
-    #[arg(long, default_value = "softpose-refine")]
-    pub out: PathBuf,
     /// The start search scores every candidate at the soft size divided by this first (1: all
     /// at full soft size; see `SearchSettings::coarse`).
     #[arg(long, default_value_t = 2)]
@@ -100,27 +131,20 @@ pub struct Args {
     /// refine reports that no object was found, exits 1 and writes no BOP line.
     #[arg(long, default_value_t = softpose_eval::detection::DEFAULT_MIN_EXPLAINED)]
     pub min_explained: f64,
-    /// Overwrite a non-empty output folder.
-    #[arg(long)]
-    pub force: bool,
-    /// Several objects in the image, refined jointly (names as for `generate --objects`). Starts:
-    /// --init auto (the default) finds every object from the image (each kind's rest states
-    /// from physics, placed one at a time, largest first, by silhouette, soft render and
-    /// settling, in two passes), or give one start pose per object, in the same order, with
-    /// --init 'x,y,z,qw,qx,qy,qz;...' (and --truth likewise). Chains move one object per
-    /// iteration in full coordinates and settle them all together; with --init auto,
-    /// --proposals re-seeds an object from its search candidates. Writes report.json,
-    /// panel.png and a BOP line per object (obj_id per object found; --bop-ids gives scene_id
-    /// and im_id). An object counts as found when its visible part explains --min-explained of
-    /// the image's difference from the empty scene; with none found refine exits 1.
-    /// --coordinates, --polish and --jump do not apply.
-    #[arg(long)]
-    pub objects: Option<String>,
-    /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
-    #[arg(long)]
-    pub ycb: Option<PathBuf>,
-    #[command(flatten)]
-    pub scene: SceneArgs,
+}
+
+impl Default for RefineFlags {
+    fn default() -> Self {
+        #[derive(clap::Parser)]
+        struct Wrap {
+            #[command(flatten)]
+            flags: RefineFlags,
+        }
+        use clap::Parser as _;
+        Wrap::try_parse_from(["softpose"])
+            .expect("every refinement flag has a default")
+            .flags
+    }
 }
 
 /// Whether the soft render of `answer` explains `corrected` over its footprint (see
@@ -158,31 +182,36 @@ fn parse_bop_ids(s: &str) -> anyhow::Result<(u64, u64, u32)> {
     ))
 }
 
+/// Checks the flags before anything is read or written.
+pub fn check(f: &RefineFlags) -> anyhow::Result<()> {
+    settings(f).map(|_| ())
+}
+
 /// The chains' settings these flags give, validated before anything is read or written.
-fn settings(a: &Args) -> anyhow::Result<softpose_eval::RefineSettings> {
+fn settings(f: &RefineFlags) -> anyhow::Result<softpose_eval::RefineSettings> {
     let settings = softpose_eval::RefineSettings {
-        sampler: a.sampler,
-        warmup: a.warmup,
-        steps: a.steps,
-        chains: a.chains,
-        tau: a
+        sampler: f.sampler,
+        warmup: f.warmup,
+        steps: f.steps,
+        chains: f.chains,
+        tau: f
             .tau
-            .unwrap_or_else(|| softpose_eval::refine::default_tau(a.coordinates)),
-        leapfrog: a.leapfrog,
-        jump: a.jump,
-        proposals: a.proposals,
-        coordinates: a.coordinates,
+            .unwrap_or_else(|| softpose_eval::refine::default_tau(f.coordinates)),
+        leapfrog: f.leapfrog,
+        jump: f.jump,
+        proposals: f.proposals,
+        coordinates: f.coordinates,
     };
     settings
         .validate()
         .context("check --steps, --warmup, --chains, --leapfrog, --tau, --jump and --proposals")?;
-    if !(0.0..1.0).contains(&a.min_explained) {
+    if !(0.0..1.0).contains(&f.min_explained) {
         anyhow::bail!(
             "--min-explained must be a share in [0, 1), got {}",
-            a.min_explained
+            f.min_explained
         );
     }
-    if a.render == RenderKind::Hard && a.sampler != SamplerKind::Mh {
+    if f.render == RenderKind::Hard && f.sampler != SamplerKind::Mh {
         anyhow::bail!(
             "--render hard scores raster images, which have no gradient: use it with --sampler mh"
         );
@@ -193,7 +222,8 @@ fn settings(a: &Args) -> anyhow::Result<softpose_eval::RefineSettings> {
 /// The polish stage: short chains at the camera's size (up to 320x240) from the answer, which
 /// they replace; with the detection made at that size. None when it does not run.
 fn polish(
-    a: &Args,
+    f: &RefineFlags,
+    verbose: bool,
     ctx: &Context,
     settings: &softpose_eval::RefineSettings,
     found: &Found,
@@ -212,8 +242,8 @@ fn polish(
         .map(|k| (full.width / k, full.height / k));
     let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
     if let Some((fw, fh)) = fine_size
-        && a.polish > 0
-        && a.render == RenderKind::Soft
+        && f.polish > 0
+        && f.render == RenderKind::Soft
         && (fw, fh) != soft_size
     {
         let mut cfg = ctx.config.clone();
@@ -229,30 +259,32 @@ fn polish(
             settings.coordinates,
             refined.answer,
         )?;
-        let steps = a.polish.min(a.steps);
+        let steps = f.polish.min(f.steps);
         let polish = softpose_eval::RefineSettings {
             warmup: steps.div_ceil(3),
             steps,
             ..settings.clone()
         };
-        let starts = vec![refined.answer; a.chains];
+        let starts = vec![refined.answer; f.chains];
         let fine_run = softpose_eval::refine::refine(
             &mut fine_target,
             &starts,
             &[],
             &polish,
-            a.seed ^ 0x504f,
+            f.seed ^ 0x504f,
             &mut |_| false,
         )?;
-        say!(
-            "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
-            a.chains,
-            polish.warmup,
-            polish.steps,
-            fine_run.start_mean_l1,
-            fine_run.answer_mean_l1,
-            fine_run.seconds
-        );
+        if verbose {
+            say!(
+                "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
+                f.chains,
+                polish.warmup,
+                polish.steps,
+                fine_run.start_mean_l1,
+                fine_run.answer_mean_l1,
+                fine_run.seconds
+            );
+        }
         refined.answer = fine_run.answer;
         refined.answer_mean_l1 = fine_run.answer_mean_l1;
         refined.seconds += fine_run.seconds;
@@ -261,7 +293,7 @@ fn polish(
                 fine,
                 &refined.answer,
                 &found.corrected,
-                a.min_explained,
+                f.min_explained,
             )?));
         }
     }
@@ -269,14 +301,14 @@ fn polish(
 }
 
 /// The answer, the chains' diagnostics and the target's counters, on stdout.
-fn print_run(
-    a: &Args,
-    tau: f64,
-    refined: &Refined,
-    names: &[&str],
-    ess: &[f64],
-    rhat: &[Option<f64>],
-) {
+fn print_run(f: &RefineFlags, solved: &Solved) {
+    let (refined, tau, names, ess, rhat) = (
+        &solved.refined,
+        solved.tau,
+        solved.coordinates,
+        &solved.ess,
+        &solved.rhat,
+    );
     let (answer, chains, seconds, stats) = (
         refined.answer,
         &refined.chains,
@@ -292,10 +324,10 @@ fn print_run(
     );
     say!(
         "sampler {:?}: {} chain(s) x ({} warm-up + {} steps)",
-        a.sampler,
-        a.chains,
-        a.warmup,
-        a.steps
+        f.sampler,
+        f.chains,
+        f.warmup,
+        f.steps
     );
     for (c, ch) in chains.iter().enumerate() {
         say!(
@@ -369,14 +401,8 @@ fn stats_json(refined: &Refined) -> serde_json::Value {
     })
 }
 
-/// The start's and the answer's errors against `truth`, printed and added to the report.
-fn report_errors(
-    report: &mut serde_json::Value,
-    ctx: &Context,
-    start: &Pose,
-    answer: &Pose,
-    truth: &Pose,
-) {
+/// The start's and the answer's errors against `truth`, on stdout.
+fn print_errors(ctx: &Context, start: &Pose, answer: &Pose, truth: &Pose) {
     let points = super::estimate::model_points(&ctx.mesh);
     say!(
         "error of the start:  {}",
@@ -386,11 +412,6 @@ fn report_errors(
         "error of the answer: {}",
         super::estimate::errors_line(answer, truth, &points)
     );
-    report["truth"] = json!(truth);
-    report["errors"] = json!({
-        "start": super::estimate::errors_json(start, truth, &points),
-        "answer": super::estimate::errors_json(answer, truth, &points),
-    });
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
@@ -400,34 +421,89 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.ycb.is_some() {
         anyhow::bail!("--ycb names where YCB objects come from: give --objects too");
     }
-    let settings = settings(a)?;
+    let f = &a.flags;
+    settings(f)?;
     // Checked before any work.
     let bop_ids = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let observed = a.obs.observed(&ctx)?;
     let truth = a.obs.truth()?;
     let background = a.obs.background(&ctx)?;
-    let settings_search = search_settings(a);
+    let mut network = super::estimate::Network::new(a.obs.checkpoint.clone());
     let candidates = super::estimate::candidates_for(
         &a.init,
-        &settings_search,
-        &a.obs,
+        &search_settings(f),
+        &mut network,
         &ctx,
         &observed,
         &background,
     )?;
     let _out = super::prepare_output(&a.out, a.force)?;
-    let (soft, found) = super::estimate::search_starts(
+    let solved = solve(
+        f,
         &ctx,
         &observed,
         &background,
         candidates,
-        a.chains,
-        &settings_search,
+        truth.as_ref(),
+        true,
+    )?;
+    print_run(f, &solved);
+    if let Some(t) = &truth {
+        print_errors(&ctx, &solved.start, &solved.refined.answer, t);
+    }
+    write_outputs(a, &ctx, &solved, bop_ids)
+}
+
+/// What refining one image gives: the answer and its chains, whether it shows the object, the
+/// report (report.json) and the observed | start | answer panel.
+pub struct Solved {
+    /// The answer, the chains, the target's counters.
+    pub refined: Refined,
+    /// The settled start of the first chain.
+    pub start: Pose,
+    /// Whether the answer explains the image (a "no object found" answer is not a result).
+    pub detection: Detection,
+    /// The sampled coordinates' names, in the chains' order.
+    pub coordinates: &'static [&'static str],
+    /// Bulk ESS per coordinate.
+    pub ess: Vec<f64>,
+    /// Split R-hat per coordinate (with more than one chain).
+    pub rhat: Vec<Option<f64>>,
+    /// Likelihood temperature the chains ran at.
+    pub tau: f64,
+    /// Everything above as report.json holds it, with the start search's choices.
+    pub report: serde_json::Value,
+    /// Observed | settled start | answer, rendered by the camera renderer.
+    pub panel: RgbaImage,
+}
+
+/// Refines one object in `observed` from `candidates` (see
+/// [`candidates_for`](super::estimate::candidates_for)): the start search, the chains, the
+/// polish stage and the detection. `truth` adds the errors to the report; `verbose` prints the
+/// search's choices and the polish stage.
+pub fn solve(
+    f: &RefineFlags,
+    ctx: &Context,
+    observed: &RgbaImage,
+    background: &RgbaImage,
+    candidates: Vec<softpose_eval::candidates::Candidate>,
+    truth: Option<&Pose>,
+    verbose: bool,
+) -> anyhow::Result<Solved> {
+    let settings = settings(f)?;
+    let (soft, found) = super::estimate::search_starts(
+        ctx,
+        observed,
+        background,
+        candidates,
+        f.chains,
+        &search_settings(f),
+        verbose,
     )?;
     let init = found.starts[0].pose;
     let init_method = found.starts[0].source.name();
-    warn_if_tilted(a, &init);
+    warn_if_tilted(f, &init);
     let start = ctx
         .physics
         .settle(&init)
@@ -436,12 +512,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     // --coordinates auto: lying chains for a start on its side, full ones otherwise.
     let settings = settings.for_start(&init);
     let (tau, coords) = (settings.tau, settings.coordinates);
-    if a.coordinates == Coordinates::Auto {
+    if verbose && f.coordinates == Coordinates::Auto {
         say!("coordinates: {coords:?} (auto, from the start)");
     }
 
     let mut hard = ctx.hard_renderer()?;
-    let likelihood = match a.render {
+    let likelihood = match f.render {
         RenderKind::Soft => Likelihood::Soft(soft),
         RenderKind::Hard => Likelihood::Hard {
             renderer: ctx.hard_renderer()?,
@@ -458,32 +534,31 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         &starts,
         &modes,
         &settings,
-        a.seed,
+        f.seed,
         &mut |_| false,
     )?;
-    let detection = polish(a, &ctx, &settings, &found, &background, &mut refined)?;
-    let (answer, chains) = (refined.answer, &refined.chains);
+    let detection = polish(f, verbose, ctx, &settings, &found, background, &mut refined)?;
+    let answer = refined.answer;
     let detection = match detection {
         Some(d) => d,
         None => detect(
             &mut target,
             &answer,
             &found,
-            &background,
-            &observed,
-            a.min_explained,
+            background,
+            observed,
+            f.min_explained,
         )?,
     };
     let names = coordinate_names(coords);
-    let (ess, rhat) = diagnostics(chains, names.len());
-    print_run(a, tau, &refined, names, &ess, &rhat);
+    let (ess, rhat) = diagnostics(&refined.chains, names.len());
     let mut report = json!({
-        "sampler": format!("{:?}", a.sampler).to_lowercase(),
-        "render": format!("{:?}", a.render).to_lowercase(),
+        "sampler": f.sampler.name(),
+        "render": format!("{:?}", f.render).to_lowercase(),
         "tau": tau,
-        "seed": a.seed,
-        "steps": a.steps,
-        "warmup": a.warmup,
+        "seed": f.seed,
+        "steps": f.steps,
+        "warmup": f.warmup,
         "coordinates": names,
         "init": init,
         "init_method": init_method,
@@ -494,39 +569,74 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         "start_mean_l1": refined.start_mean_l1,
         "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },
         "stats": stats_json(&refined),
-        "chains": chains,
+        "chains": refined.chains,
     });
-    if let Some(t) = &truth {
-        report_errors(&mut report, &ctx, &start.pose, &answer, t);
+    if let Some(t) = truth {
+        let points = super::estimate::model_points(&ctx.mesh);
+        report["truth"] = json!(t);
+        report["errors"] = json!({
+            "start": super::estimate::errors_json(&start.pose, t, &points),
+            "answer": super::estimate::errors_json(&answer, t, &points),
+        });
     }
     let panel = RgbaImage::hstack(&[
-        &observed,
+        observed,
         &hard.render(Some(&start.pose))?,
         &hard.render(Some(&answer))?,
     ]);
-    write_outputs(a, &ctx, &report, &panel, &detection, &refined, bop_ids)
+    Ok(Solved {
+        refined,
+        start: start.pose,
+        detection,
+        coordinates: names,
+        ess,
+        rhat,
+        tau,
+        report,
+        panel,
+    })
+}
+
+/// The BOP results line of a found answer.
+pub fn bop_line(
+    ctx: &Context,
+    solved: &Solved,
+    bop_ids: (u64, u64, u32),
+) -> anyhow::Result<BopResult> {
+    let camera = ctx.config.camera()?;
+    Ok(BopResult {
+        scene_id: bop_ids.0,
+        im_id: bop_ids.1,
+        obj_id: bop_ids.2,
+        score: (-solved.refined.answer_mean_l1).exp(),
+        gt: BopGt {
+            obj_id: bop_ids.2,
+            ..BopGt::new(&camera, &solved.refined.answer)
+        },
+        time: solved.refined.seconds,
+    })
 }
 
 /// The start search's settings these flags give.
-fn search_settings(a: &Args) -> SearchSettings {
+pub(crate) fn search_settings(f: &RefineFlags) -> SearchSettings {
     SearchSettings {
-        coarse: a.search_coarse.max(1),
-        light_at: a.search_light_at.max(1),
-        profile_lights: a.search_profile_lights,
-        cull_back_faces: !a.search_back_faces,
-        lying_only: matches!(a.coordinates, Coordinates::Lying | Coordinates::Planar),
+        coarse: f.search_coarse.max(1),
+        light_at: f.search_light_at.max(1),
+        profile_lights: f.search_profile_lights,
+        cull_back_faces: !f.search_back_faces,
+        lying_only: matches!(f.coordinates, Coordinates::Lying | Coordinates::Planar),
         ..SearchSettings::default()
     }
 }
 
 /// A note on stderr when lying coordinates start from a tilted can (they cannot represent it).
-fn warn_if_tilted(a: &Args, init: &Pose) {
-    if matches!(a.coordinates, Coordinates::Lying | Coordinates::Planar) && init.tilt() > 0.3 {
+fn warn_if_tilted(f: &RefineFlags, init: &Pose) {
+    if matches!(f.coordinates, Coordinates::Lying | Coordinates::Planar) && init.tilt() > 0.3 {
         eprintln!(
             "note: the start's axis is tilted {:.2} rad from the floor but --coordinates {:?} keeps \
              the can on its side; use --coordinates full for upright or leaning cans",
             init.tilt(),
-            a.coordinates
+            f.coordinates
         );
     }
 }
@@ -547,17 +657,15 @@ fn search_json(found: &Found) -> serde_json::Value {
 fn write_outputs(
     a: &Args,
     ctx: &Context,
-    report: &serde_json::Value,
-    panel: &RgbaImage,
-    detection: &Detection,
-    refined: &Refined,
+    solved: &Solved,
     bop_ids: (u64, u64, u32),
 ) -> anyhow::Result<()> {
+    let detection = &solved.detection;
     softpose_core::dataset::write_atomic(
         &a.out.join("report.json"),
-        serde_json::to_string_pretty(report)?.as_bytes(),
+        serde_json::to_string_pretty(&solved.report)?.as_bytes(),
     )?;
-    panel.save_png(&a.out.join("panel.png"))?;
+    solved.panel.save_png(&a.out.join("panel.png"))?;
     if !detection.found {
         anyhow::bail!(
             "{headline}: {reason}. Check that the image shows the object, that --background \
@@ -569,19 +677,8 @@ fn write_outputs(
             out = a.out.display()
         );
     }
-    let camera = ctx.config.camera()?;
-    let bop = BopResult {
-        scene_id: bop_ids.0,
-        im_id: bop_ids.1,
-        obj_id: bop_ids.2,
-        score: (-refined.answer_mean_l1).exp(),
-        gt: BopGt::new(&camera, &refined.answer),
-        time: refined.seconds,
-    };
-    let csv_name = format!(
-        "softpose-{}_user-test.csv",
-        format!("{:?}", a.sampler).to_lowercase()
-    );
+    let bop = bop_line(ctx, solved, bop_ids)?;
+    let csv_name = format!("softpose-{}_user-test.csv", a.flags.sampler.name());
     softpose_core::dataset::write_atomic(
         &a.out.join(&csv_name),
         format!("{BOP_RESULTS_HEADER}\n{}\n", bop.csv_line()).as_bytes(),
@@ -625,17 +722,17 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     use softpose_eval::clutter::{
         ClutterBench, ClutterSettings, SceneSearchSettings, rotation_error_of,
     };
-    if a.render != RenderKind::Soft {
+    if a.flags.render != RenderKind::Soft {
         anyhow::bail!("--objects scores with the soft renderer only: drop --render hard");
     }
-    if a.chains == 0 {
+    if a.flags.chains == 0 {
         anyhow::bail!("--chains must be at least 1");
     }
     let (scene_id, im_id, _) = parse_bop_ids(&a.bop_ids)?;
     let ctx = Context::new(&a.scene)?;
     let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
     let auto = a.init == "auto";
-    if !auto && a.proposals > 0.0 {
+    if !auto && a.flags.proposals > 0.0 {
         anyhow::bail!(
             "with --objects, --proposals re-seeds objects from the scene search's candidates: \
              give --init auto"
@@ -655,14 +752,17 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     let observed = a.obs.observed(&ctx)?;
     let background = a.obs.background(&ctx)?;
     let settings = ClutterSettings {
-        seed: a.seed,
-        sampler: a.sampler,
-        warmup: a.warmup,
-        steps: a.steps,
-        chains: a.chains,
-        tau: a.tau.unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
-        leapfrog: a.leapfrog,
-        proposals: a.proposals,
+        seed: a.flags.seed,
+        sampler: a.flags.sampler,
+        warmup: a.flags.warmup,
+        steps: a.flags.steps,
+        chains: a.flags.chains,
+        tau: a
+            .flags
+            .tau
+            .unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
+        leapfrog: a.flags.leapfrog,
+        proposals: a.flags.proposals,
         ..ClutterSettings::default()
     };
     let _out = super::prepare_output(&a.out, a.force)?;
@@ -694,11 +794,11 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     say!(
         "{} blocks, {} objects ({} warm-up + {} steps, {} chains): meanL1 {:.3} -> {:.3}, \
          acceptance {:.2}, {} renders in {:.1} s",
-        a.sampler.name(),
+        a.flags.sampler.name(),
         kinds.len(),
-        a.warmup,
-        a.steps,
-        a.chains,
+        a.flags.warmup,
+        a.flags.steps,
+        a.flags.chains,
         answer.loss_start,
         answer.loss,
         answer.acceptance,
@@ -706,7 +806,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
         answer.seconds
     );
     let camera = *bench.camera();
-    let found = bench.detect(&observed, &background, &answer.poses, a.min_explained)?;
+    let found = bench.detect(&observed, &background, &answer.poses, a.flags.min_explained)?;
     let mut objects = vec![];
     let mut csv = format!("{BOP_RESULTS_HEADER}\n");
     for (o, k) in kinds.iter().enumerate() {
@@ -736,7 +836,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
                  from the empty scene (--min-explained {}); no BOP line",
                 k.name,
                 found[o].explained,
-                a.min_explained
+                a.flags.min_explained
             );
             continue;
         }
@@ -777,11 +877,11 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
              from the empty scene over the pixels it covers (is the object in the image, and \
              --background its empty scene?); {}/report.json and panel.png were written, no BOP \
              results",
-            a.min_explained,
+            a.flags.min_explained,
             a.out.display()
         );
     }
-    let csv_name = format!("softpose-{}_user-test.csv", a.sampler.name());
+    let csv_name = format!("softpose-{}_user-test.csv", a.flags.sampler.name());
     std::fs::write(a.out.join(&csv_name), csv)?;
     say!(
         "wrote {0}/report.json, {0}/{csv_name} (BOP results, one line per object) and \

@@ -13,6 +13,13 @@ macro_rules! say {
 mod commands;
 mod context;
 
+/// One image's refinement as a library (what `refine` and `bop` run, and the Python package's
+/// door): the flags, the candidate starts, the pipeline.
+pub mod pipeline {
+    pub use crate::commands::estimate::{Background, Network, candidates_for};
+    pub use crate::commands::refine::{RefineFlags, Solved, check, search_settings, solve};
+}
+
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
@@ -37,17 +44,29 @@ impl Cli {
     /// (`--tau -1`, `--count -3`), so a bad sign gets the value's own error, not "unexpected
     /// argument".
     pub fn parse_args() -> Cli {
+        Cli::try_parse_args(std::env::args_os()).unwrap_or_else(|e| e.exit())
+    }
+
+    /// Parses `args` (the program's name first) as [`Cli::parse_args`] does, returning clap's
+    /// error instead of exiting.
+    pub fn try_parse_args<I, T>(args: I) -> Result<Cli, clap::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
         use clap::{CommandFactory, FromArgMatches};
-        let negative = |a: clap::Arg| {
-            if a.get_action().takes_values() {
-                a.allow_negative_numbers(true)
-            } else {
-                a
-            }
-        };
-        let cmd = Cli::command().mut_subcommands(|sc| sc.mut_args(negative));
-        let mut matches = cmd.get_matches();
-        Cli::from_arg_matches_mut(&mut matches).unwrap_or_else(|e| e.exit())
+        let cmd = Cli::command().mut_subcommands(|sc| sc.mut_args(allow_negative));
+        let mut matches = cmd.try_get_matches_from(args)?;
+        Cli::from_arg_matches_mut(&mut matches)
+    }
+}
+
+/// Lets an option that takes a value accept a negative number.
+pub fn allow_negative(a: clap::Arg) -> clap::Arg {
+    if a.get_action().takes_values() {
+        a.allow_negative_numbers(true)
+    } else {
+        a
     }
 }
 

@@ -475,17 +475,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let range = shard.range(all.len() as u64);
     let mine = &all[range.start as usize..range.end as usize];
     if a.scene.camera.is_none() {
-        let scenes_by_id: BTreeMap<u64, &SceneDir> =
-            scene_dirs.iter().map(|s| (s.id, s)).collect();
+        let scenes_by_id: BTreeMap<u64, &SceneDir> = scene_dirs.iter().map(|s| (s.id, s)).collect();
         if let Some(t) = mine.iter().find(|t| {
             let c = &scenes_by_id[&t.scene_id].cameras[&t.im_id];
             c.cam_R_w2c.is_none() || c.cam_t_w2c.is_none()
         }) {
-            anyhow::bail!(
-                "scene {} image {}: {NO_CAMERA_POSE}",
-                t.scene_id,
-                t.im_id
-            );
+            anyhow::bail!("scene {} image {}: {NO_CAMERA_POSE}", t.scene_id, t.im_id);
         }
     }
     let header = Header {

@@ -618,7 +618,7 @@ pub fn bop_line(
 }
 
 /// The start search's settings these flags give.
-pub(crate) fn search_settings(f: &RefineFlags) -> SearchSettings {
+pub fn search_settings(f: &RefineFlags) -> SearchSettings {
     SearchSettings {
         coarse: f.search_coarse.max(1),
         light_at: f.search_light_at.max(1),

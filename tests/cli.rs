@@ -2124,6 +2124,34 @@ fn bop_refines_a_dataset_in_shards_that_merge_into_the_whole_and_resume() {
     assert!(again.contains("1 done before, 1 to refine"), "{again}");
     ok(&["bop-merge", s(&s0), s(&s1), "--out", s(&merged)]);
     assert_eq!(bop_without_time(&merged), lines);
+    // deploy/slurm-bop.sh as a job array's two tasks would run it: the same shards.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/slurm-bop.sh");
+    let slurm = d.join("slurm");
+    for task in ["0", "1"] {
+        let out = Command::new("bash")
+            .arg(&script)
+            .args([s(&data), s(&slurm)])
+            .env("SOFTPOSE", env!("CARGO_BIN_EXE_softpose"))
+            .env("SOFTPOSE_FLAGS", quick.join(" "))
+            .env("SLURM_ARRAY_TASK_COUNT", "2")
+            .env("SLURM_ARRAY_TASK_ID", task)
+            .env("SLURM_ARRAY_TASK_MIN", "0")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    ok(&[
+        "bop-merge",
+        s(&slurm.join("shard-0000.csv")),
+        s(&slurm.join("shard-0001.csv")),
+        "--out",
+        s(&merged),
+    ]);
+    assert_eq!(bop_without_time(&merged), lines);
     // Another seed is another run: refused, not mixed in.
     let e = fails(&argv(&bop(&[
         "--shard",

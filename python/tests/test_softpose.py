@@ -82,6 +82,12 @@ def test_refine_matches_the_cli_for_the_same_seed(data, tmp_path):
     report = json.loads((cli_out / "report.json").read_text())
     np.testing.assert_array_equal(result.pose7, report["answer"]["pose"])
     assert result.mean_l1 == report["answer"]["mean_l1"]
+    # The camera as a pair of arrays, or as the file: the same answer.
+    for camera in [(s.camera.K, s.camera.world_from_camera), out / "camera.json"]:
+        again = softpose.refine(
+            s.image, camera, background=s.background, sampler="mala", seed=3, **QUICK
+        )
+        np.testing.assert_array_equal(again.pose7, result.pose7)
     # Another seed, another chain.
     other = softpose.refine(s.image, s.camera, background=s.background, seed=4, **QUICK)
     assert not np.array_equal(other.chains, result.chains)

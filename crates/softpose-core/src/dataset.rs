@@ -309,8 +309,29 @@ fn pid_alive(pid: u32) -> bool {
 
 /// Takes `dir/.softpose-lock` (a lock left by a process that no longer runs is taken over).
 fn take_lock(dir: &Path) -> Result<PathBuf> {
+    lock_at(&dir.join(LOCK_FILE), dir)
+}
+
+/// A lock file held while a command writes `what`, removed when dropped (see [`lock_file`]).
+#[derive(Debug)]
+pub struct FileLock(PathBuf);
+
+impl Drop for FileLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Takes the lock file `lock` for writing `what`: it holds this process's id, and a second run
+/// finds it and stops with an error. A lock whose process no longer runs on this machine is
+/// taken over.
+pub fn lock_file(lock: &Path, what: &Path) -> Result<FileLock> {
+    lock_at(lock, what).map(FileLock)
+}
+
+fn lock_at(lock: &Path, dir: &Path) -> Result<PathBuf> {
     use std::io::Write as _;
-    let lock = dir.join(LOCK_FILE);
+    let lock = lock.to_owned();
     for _ in 0..2 {
         match std::fs::OpenOptions::new()
             .write(true)

@@ -360,7 +360,10 @@ struct Header {
     /// Targets in the whole dataset.
     total: usize,
     obj_id: u32,
-    /// Everything else that decides the answers (the flags, the scene arguments, the targets).
+    /// What decides the answers besides the targets: the flags and the scene's arguments (the
+    /// same in every shard of a run).
+    run: String,
+    /// This shard's targets.
     identity: String,
 }
 
@@ -489,12 +492,19 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         targets: mine.len(),
         total: all.len(),
         obj_id,
-        identity: format!(
-            "{:?} {:?} {:?} {:?} {:?}",
-            a.flags, a.scene, a.background, a.checkpoint, mine
+        run: format!(
+            "{:?} {:?} {:?} {:?}",
+            a.flags, a.scene, a.background, a.checkpoint
         ),
+        identity: format!("{mine:?}"),
     };
     let progress = progress_path(&a.out);
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut lock_path = a.out.as_os_str().to_owned();
+    lock_path.push(".lock");
+    let _lock = softpose_core::dataset::lock_file(Path::new(&lock_path), &a.out)?;
     if a.force {
         for p in [&a.out, &progress] {
             if p.exists() {
@@ -729,6 +739,42 @@ fn refine_target(
     Ok(done)
 }
 
+/// The shards of one run, each once, all of them (unless `partial`).
+fn check_shards(headers: &[(PathBuf, Header)], partial: bool) -> anyhow::Result<()> {
+    let Some((first_path, first)) = headers.first() else {
+        return Ok(());
+    };
+    let mut seen = BTreeSet::new();
+    for (p, h) in headers {
+        if h.run != first.run || h.shard.count != first.shard.count || h.obj_id != first.obj_id {
+            anyhow::bail!(
+                "{} and {} were written by different runs (other flags, scene, object or number \
+                 of shards): merge the shards of one run",
+                first_path.display(),
+                p.display()
+            );
+        }
+        if !seen.insert(h.shard.index) {
+            anyhow::bail!(
+                "shard {}/{} is given twice ({})",
+                h.shard.index,
+                h.shard.count,
+                p.display()
+            );
+        }
+    }
+    let missing: Vec<u64> = (0..first.shard.count)
+        .filter(|i| !seen.contains(i))
+        .collect();
+    if !missing.is_empty() && !partial {
+        anyhow::bail!(
+            "shards {missing:?} of {} are missing: give every shard's CSV, or --partial",
+            first.shard.count
+        );
+    }
+    Ok(())
+}
+
 /// The key of a BOP results line: scene_id, im_id, obj_id.
 fn line_key(line: &str) -> Option<(u64, u64, u32)> {
     let mut f = line.split(',');
@@ -742,10 +788,12 @@ fn line_key(line: &str) -> Option<(u64, u64, u32)> {
 pub fn merge(a: &MergeArgs) -> anyhow::Result<()> {
     let mut lines: BTreeMap<(u64, u64, u32), String> = BTreeMap::new();
     let mut dones: Vec<Done> = vec![];
+    let mut headers: Vec<(PathBuf, Header)> = vec![];
     for path in &a.shards {
         let progress = progress_path(path);
         if progress.exists() {
             let (h, d) = read_progress(&progress)?;
+            headers.push((path.clone(), h.clone()));
             let finished = d.values().filter(|d| d.status != Status::Failed).count();
             if finished < h.targets && !a.partial {
                 anyhow::bail!(
@@ -759,6 +807,9 @@ pub fn merge(a: &MergeArgs) -> anyhow::Result<()> {
             }
             dones.extend(d.into_values());
         }
+    }
+    check_shards(&headers, a.partial)?;
+    for path in &a.shards {
         let text = softpose_core::files::read_text(path)?;
         let mut it = text.lines();
         if it.next().map(str::trim) != Some(BOP_RESULTS_HEADER) {
@@ -834,6 +885,7 @@ mod tests {
             targets: 2,
             total: 2,
             obj_id: 1,
+            run: "flags".into(),
             identity: "x".into(),
         };
         let d = |im, status| Done {

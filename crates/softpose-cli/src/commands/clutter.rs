@@ -22,6 +22,43 @@ pub const SCENE_GT_INFO_FILE: &str = "scene_gt_info.json";
 /// The `format` of a clutter dataset's `dataset.json`.
 pub const FORMAT: &str = "softpose-clutter";
 
+/// The scene search's knobs on the command line (`--objects --init auto`); the rest keep
+/// `SceneSearchSettings`' defaults.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SearchArgs {
+    /// The scene search's weight of a pixel whose colour misses by the cap or more (1: as much
+    /// as a matching pixel; lower: covering other objects' pixels in the wrong colours pays
+    /// less; see `SceneSearchSettings::misfit_weight`).
+    #[arg(long, default_value_t = softpose_eval::clutter::SceneSearchSettings::default().misfit_weight)]
+    pub search_misfit: f32,
+    /// Placement passes of the scene search.
+    #[arg(long, default_value_t = softpose_eval::clutter::SceneSearchSettings::default().passes)]
+    pub search_passes: usize,
+}
+
+impl SearchArgs {
+    /// The search's settings these flags give, checked.
+    pub fn settings(&self) -> anyhow::Result<softpose_eval::clutter::SceneSearchSettings> {
+        if !(0.0..=1.0).contains(&self.search_misfit) {
+            anyhow::bail!(
+                "--search-misfit must be in [0, 1], got {}",
+                self.search_misfit
+            );
+        }
+        if self.search_passes == 0 || self.search_passes > 10 {
+            anyhow::bail!(
+                "--search-passes must be 1 to 10, got {}",
+                self.search_passes
+            );
+        }
+        Ok(softpose_eval::clutter::SceneSearchSettings {
+            misfit_weight: self.search_misfit,
+            passes: self.search_passes,
+            ..Default::default()
+        })
+    }
+}
+
 /// The object kinds of `--objects` (comma-separated names, repeats for several of a kind).
 pub fn object_kinds(
     names: &str,

@@ -33,6 +33,9 @@ pub struct Args {
     /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
     #[arg(long)]
     pub ycb: Option<PathBuf>,
+    /// With --objects --init auto.
+    #[command(flatten)]
+    pub search: super::clutter::SearchArgs,
     #[command(flatten)]
     pub trial: super::TrialArgs,
     #[command(flatten)]
@@ -179,6 +182,7 @@ fn clutter(a: &Args, names: &str) -> anyhow::Result<()> {
             .tau
             .unwrap_or(softpose_eval::refine::DEFAULT_TAU_FULL),
         leapfrog: a.trial.leapfrog,
+        search: a.search.settings()?,
         ..ClutterSettings::default()
     };
     let names: Vec<String> = kinds.iter().map(|k| k.name.clone()).collect();

@@ -49,6 +49,9 @@ pub struct Args {
     /// Drake's models folder for YCB objects (e.g. ../shared/ycb); with --objects.
     #[arg(long)]
     pub ycb: Option<PathBuf>,
+    /// With --objects and --init auto.
+    #[command(flatten)]
+    pub search: super::clutter::SearchArgs,
     #[command(flatten)]
     pub scene: SceneArgs,
 }
@@ -719,9 +722,7 @@ fn poses_per_object(s: &str, what: &str, objects: usize) -> anyhow::Result<Vec<P
 
 /// `refine --objects`: joint refinement of several objects from given starts.
 fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
-    use softpose_eval::clutter::{
-        ClutterBench, ClutterSettings, SceneSearchSettings, rotation_error_of,
-    };
+    use softpose_eval::clutter::{ClutterBench, ClutterSettings, rotation_error_of};
     if a.flags.render != RenderKind::Soft {
         anyhow::bail!("--objects scores with the soft renderer only: drop --render hard");
     }
@@ -729,6 +730,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
         anyhow::bail!("--chains must be at least 1");
     }
     let (scene_id, im_id, _) = parse_bop_ids(&a.bop_ids)?;
+    let search_settings = a.search.settings()?;
     let ctx = Context::new(&a.scene)?;
     let kinds = super::clutter::object_kinds(names, a.ycb.as_deref(), &ctx)?;
     let auto = a.init == "auto";
@@ -771,7 +773,7 @@ fn joint(a: &Args, names: &str) -> anyhow::Result<()> {
     let (starts, search) = match given {
         Some(g) => (g, None),
         None => {
-            let found = bench.search(&observed, &SceneSearchSettings::default())?;
+            let found = bench.search(&observed, &search_settings)?;
             say!(
                 "scene search: {} silhouettes, {} soft renders, {} settles in {:.1} s; meanL1 at \
                  the starts {:.3}",

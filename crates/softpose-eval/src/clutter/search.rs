@@ -77,7 +77,7 @@ pub struct SceneSearchSettings {
     pub fit_light: bool,
     /// Weight of a misfit pixel's gain (one whose colour error reaches the cap): 1 counts it as
     /// a fitting one, lower weights make covering another object's pixels in the wrong colours
-    /// pay less than matching the object's own (see [`pixel_gain`]; default 0.25).
+    /// pay less than matching the object's own (see `pixel_gain`; default 0.25).
     pub misfit_weight: f32,
 }
 

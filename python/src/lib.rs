@@ -88,16 +88,8 @@ fn background_for(
     let k = ctx.config.camera()?.intrinsics;
     match (pixels, colour_or_path) {
         (Some((b, w, h)), _) => {
-            let img = rgba(b, w, h)?;
-            img.check_size(k.width, k.height).map_err(|_| {
-                anyhow::anyhow!(
-                    "the background is {w}x{h} but the camera is {}x{}; it must be the empty \
-                     scene seen by the same camera",
-                    k.width,
-                    k.height
-                )
-            })?;
-            Ok(img)
+            softpose_cli::pipeline::Background::Image("(the array given)".into(), rgba(b, w, h)?)
+                .image(k.width, k.height)
         }
         (None, Some(b)) => softpose_cli::pipeline::Background::parse(b)?.image(k.width, k.height),
         (None, None) => Ok(ctx.hard_renderer()?.render(None)?),

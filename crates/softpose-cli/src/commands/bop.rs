@@ -276,20 +276,20 @@ fn camera_of(
     ctx: &Context,
     given_camera: bool,
 ) -> anyhow::Result<CameraFile> {
-    let world_from_camera = match (c.cam_R_w2c, c.cam_t_w2c) {
+    // Inverted from the raw R and t (not through a quaternion), so a cam_R_w2c that is not a
+    // rotation reaches CameraFile::validate as it is and is refused there.
+    let m = match (c.cam_R_w2c, c.cam_t_w2c) {
         (Some(r), Some(t)) => {
-            let rot =
-                nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_row_slice(&r));
-            let w2c = nalgebra::Isometry3::from_parts(
-                nalgebra::Translation3::new(t[0] / 1000.0, t[1] / 1000.0, t[2] / 1000.0),
-                nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
-            );
-            w2c.inverse()
+            let rt = nalgebra::Matrix3::from_row_slice(&r).transpose();
+            let pos = -(rt * nalgebra::Vector3::from(t)) / 1000.0;
+            let mut m = nalgebra::Matrix4::identity();
+            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+            m.fixed_view_mut::<3, 1>(0, 3).copy_from(&pos);
+            m
         }
-        _ if given_camera => ctx.config.camera()?.world_from_camera,
+        _ if given_camera => ctx.config.camera()?.world_from_camera.to_homogeneous(),
         _ => anyhow::bail!("{NO_CAMERA_POSE}"),
     };
-    let m = world_from_camera.to_homogeneous();
     let k = &c.cam_K;
     let file = CameraFile {
         width: image.width,
@@ -477,14 +477,14 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     let (all, obj_id) = targets(a, &scene_dirs)?;
     let range = shard.range(all.len() as u64);
     let mine = &all[range.start as usize..range.end as usize];
-    if a.scene.camera.is_none() {
-        let scenes_by_id: BTreeMap<u64, &SceneDir> = scene_dirs.iter().map(|s| (s.id, s)).collect();
-        if let Some(t) = mine.iter().find(|t| {
+    let scenes_by_id: BTreeMap<u64, &SceneDir> = scene_dirs.iter().map(|s| (s.id, s)).collect();
+    if a.scene.camera.is_none()
+        && let Some(t) = mine.iter().find(|t| {
             let c = &scenes_by_id[&t.scene_id].cameras[&t.im_id];
             c.cam_R_w2c.is_none() || c.cam_t_w2c.is_none()
-        }) {
-            anyhow::bail!("scene {} image {}: {NO_CAMERA_POSE}", t.scene_id, t.im_id);
-        }
+        })
+    {
+        anyhow::bail!("scene {} image {}: {NO_CAMERA_POSE}", t.scene_id, t.im_id);
     }
     let header = Header {
         softpose_bop: PROGRESS_VERSION,
@@ -558,7 +558,6 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         .as_deref()
         .map(super::estimate::Background::parse)
         .transpose()?;
-    let scenes_by_id: BTreeMap<u64, &SceneDir> = scene_dirs.iter().map(|s| (s.id, s)).collect();
     let mut network = super::estimate::Network::new(a.checkpoint.clone());
     let mut journal = std::fs::OpenOptions::new()
         .append(true)

@@ -14,6 +14,7 @@ use crate::{Result, stats};
 /// Starts further than this from the truth are counted apart in the table, as in the write-up.
 pub const FAR_START_M: f64 = 0.1;
 const CHAIN_SALT: u64 = 0x4348_4149_4e00_0000;
+const POLISH_SALT: u64 = 0x504f_4c49_5348;
 
 /// Which scenes an experiment keeps, by how the can came to rest (see
 /// `softpose_physics::scene::RestKind`).
@@ -68,6 +69,14 @@ pub struct ExperimentConfig {
     /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
     #[serde(flatten)]
     pub refine: RefineSettings,
+    /// Steps of the polish stage after the chains (see [`crate::refine::polish`]; default 0,
+    /// none: the write-up's protocol has none).
+    #[serde(default)]
+    pub polish: usize,
+    /// Turns of the polish stage's scan at both ends (see [`crate::refine::turn_scan`]; 0: no
+    /// scan).
+    #[serde(default)]
+    pub polish_turns: usize,
 }
 
 impl Default for ExperimentConfig {
@@ -79,6 +88,8 @@ impl Default for ExperimentConfig {
             init: InitMode::NetworkPosition,
             rest: RestFilter::Any,
             refine: RefineSettings::default(),
+            polish: 0,
+            polish_turns: crate::refine::DEFAULT_POLISH_TURNS,
         }
     }
 }
@@ -118,8 +129,20 @@ pub struct TrialRecord {
     /// Soft meanL1 (0-255) of the first chain's start against the chains' observation (infinite if
     /// it settles outside the bin).
     pub start_mean_l1: f64,
-    /// Soft meanL1 (0-255) of the answer; the BOP score is exp(-refined_mean_l1).
+    /// Soft meanL1 (0-255) of the answer; the BOP score is exp(-refined_mean_l1). At the polish
+    /// stage's size when it ran.
     pub refined_mean_l1: f64,
+    /// Soft meanL1 (0-255) of the truth under the answer's likelihood (its size, light and
+    /// observation): above `refined_mean_l1`, the likelihood prefers the answer to the truth;
+    /// below it, the search and the chains missed a better state.
+    #[serde(default)]
+    pub truth_mean_l1: Option<f64>,
+    /// The chains' answer before the polish stage, and its errors; `None` without one.
+    #[serde(default)]
+    pub unpolished: Option<Pose>,
+    /// Errors of `unpolished`.
+    #[serde(default)]
+    pub unpolished_errors: Option<PoseErrors>,
     /// Wall time of the sampling (s), the start search not included.
     pub seconds: f64,
     /// Which scored candidate started the first chain, and how long the search took (s).
@@ -225,14 +248,37 @@ pub fn run(
                 sampler,
                 ..cfg.refine.clone()
             };
-            let r = bench.refine(
+            let chain_seed = cfg.seed ^ CHAIN_SALT ^ trial as u64;
+            let mut r = bench.refine(
                 &chain_observation,
                 &starts,
                 &modes,
                 &settings,
-                cfg.seed ^ CHAIN_SALT ^ trial as u64,
+                chain_seed,
                 &mut |_| false,
             )?;
+            let unpolished = r.answer;
+            let polished = if cfg.polish > 0 {
+                let resolved = settings.for_start(&starts[0]);
+                bench.polish(
+                    &chain_observation,
+                    &r.answer,
+                    &resolved,
+                    cfg.polish,
+                    cfg.polish_turns,
+                    chain_seed ^ POLISH_SALT,
+                )?
+            } else {
+                None
+            };
+            if let Some(p) = &polished {
+                r.answer = p.answer;
+                r.answer_mean_l1 = p.answer_mean_l1;
+                r.seconds += p.seconds;
+                r.stats.renders += p.stats.renders;
+                r.stats.gradients += p.stats.gradients;
+            }
+            let truth_mean_l1 = bench.mean_l1(&chain_observation, &truth, polished.is_some())?;
             let rec = TrialRecord {
                 trial,
                 sampler,
@@ -250,6 +296,11 @@ pub fn run(
                 refined_add_s: add_s(&r.answer, &truth, &bench.model_points),
                 start_mean_l1: r.start_mean_l1,
                 refined_mean_l1: r.answer_mean_l1,
+                truth_mean_l1: Some(truth_mean_l1),
+                unpolished: polished.as_ref().map(|_| unpolished),
+                unpolished_errors: polished
+                    .as_ref()
+                    .map(|_| PoseErrors::between(&unpolished, &truth)),
                 seconds: r.seconds,
                 start_source: start_source.clone(),
                 search_seconds,

@@ -461,10 +461,132 @@ pub fn refine(
     })
 }
 
+/// Largest soft size of the polish stage: its renders cost about four times the first stage's
+/// at the default 160x120.
+pub const POLISH_MAX: (u32, u32) = (320, 240);
+
+/// The polish stage's soft size: the camera's size divided by the smallest whole number that
+/// gives at most [`POLISH_MAX`]; `None` when no divisor does.
+pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u32)> {
+    (1..=64u32)
+        .find(|k| {
+            camera.width.is_multiple_of(*k)
+                && camera.height.is_multiple_of(*k)
+                && camera.width / k <= POLISH_MAX.0
+                && camera.height / k <= POLISH_MAX.1
+        })
+        .map(|k| (camera.width / k, camera.height / k))
+}
+
+/// Turns of the polish stage's scan (see [`turn_scan`]): 10 degrees apart. The start search
+/// places candidates 30 degrees apart at its size, and its chains do not always cross the
+/// label's local optima in between (docs/RESULTS.md, "Any orientation").
+pub const DEFAULT_POLISH_TURNS: usize = 36;
+
+/// `pose` turned about the object's own axis (its z) by 2 pi k / `turns`, k = 0..`turns`, then
+/// the same flipped end for end (half a turn about its x): 2 `turns` poses, `pose` first. The
+/// shape of a body of revolution is the same in all of them, so they differ by the texture.
+pub fn turned(pose: &Pose, turns: usize) -> Vec<Pose> {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let mut out = Vec::with_capacity(2 * turns);
+    for end in [UnitQuaternion::identity(), flip] {
+        for k in 0..turns {
+            let turn = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                std::f64::consts::TAU * k as f64 / turns as f64,
+            );
+            let q = pose.rotation() * end * turn;
+            out.push(Pose::from_parts(pose.translation(), q).expect("a finite pose turned"));
+        }
+    }
+    out
+}
+
+/// Scores [`turned`]`(answer, turns)` on `target` in one batched forward render: the settled
+/// poses and their meanL1 (0-255), best first; those that left the bin are left out.
+pub fn turn_scan(target: &mut PoseTarget, answer: &Pose, turns: usize) -> Vec<(Pose, f64)> {
+    let us: Vec<Vec<f64>> = turned(answer, turns.max(1))
+        .iter()
+        .map(|p| target.coordinates(p))
+        .collect();
+    let scores = softpose_sampler::Density::evaluate_batch(target, &us, false);
+    let tau = target.tau();
+    let mut out: Vec<(Pose, f64)> = us
+        .iter()
+        .zip(scores)
+        .filter(|(_, (lp, _))| lp.is_finite())
+        .filter_map(|(u, (lp, _))| target.settled(u).map(|p| (p, -lp * tau)))
+        .collect();
+    out.sort_by(|a, b| a.1.total_cmp(&b.1));
+    out
+}
+
+/// The polish stage on `target`, the first stage's likelihood at a finer size: a
+/// [`turn_scan`] of `turns` turns at both ends from `answer` (none when `turns` is 0), then
+/// `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up steps,
+/// no data-driven proposals): the first from the scan's best, the others from `answer`, so a
+/// scan misled by the answer's position error cannot take the stage away from it (all from
+/// `answer` without a scan). The answer is the best state seen, the scan's best included, so it
+/// never scores worse than `answer` under the finer likelihood; its `start_mean_l1` is the
+/// scan's best.
+pub fn polish(
+    target: &mut PoseTarget,
+    answer: &Pose,
+    s: &RefineSettings,
+    steps: usize,
+    turns: usize,
+    seed: u64,
+) -> Result<Refined> {
+    let best = if turns > 0 {
+        turn_scan(target, answer, turns)
+            .first()
+            .map_or(*answer, |(p, _)| *p)
+    } else {
+        *answer
+    };
+    let mut starts = vec![*answer; s.chains];
+    starts[0] = best;
+    target.recentre(best);
+    let steps = steps.min(s.steps).max(1);
+    let settings = RefineSettings {
+        warmup: steps.div_ceil(3),
+        steps,
+        proposals: 0.0,
+        ..s.clone()
+    };
+    refine(target, &starts, &[], &settings, seed, &mut |_| false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn turned_poses_spin_about_the_own_axis_at_both_ends() {
+        let p = Pose::lying_rolled(0.01, -0.02, 0.049, 0.7, 0.3).unwrap();
+        let all = turned(&p, 8);
+        assert_eq!(all.len(), 16);
+        assert!(all[0].rotation().angle_to(&p.rotation()) < 1e-12);
+        for (i, q) in all.iter().enumerate() {
+            assert_eq!(q.translation(), p.translation());
+            let along = q.axis().dot(&p.axis());
+            // The first half keeps the axis, the second flips it end for end.
+            let want = if i < 8 { 1.0 } else { -1.0 };
+            assert!(
+                (along - want).abs() < 1e-12,
+                "pose {i}: axis . axis {along}"
+            );
+            // Within each half, pose k is turned 2 pi k / 8 from the half's first.
+            let first = &all[8 * (i / 8)];
+            let k = (i % 8) as f64;
+            let angle = std::f64::consts::TAU * k / 8.0;
+            let want = angle.min(std::f64::consts::TAU - angle);
+            let got = q.rotation().angle_to(&first.rotation());
+            assert!((got - want).abs() < 1e-9, "pose {i}: {got} against {want}");
+        }
+    }
 
     #[test]
     fn auto_coordinates_follow_the_start_and_scale_tau_for_full() {

@@ -191,6 +191,14 @@ impl PoseTarget {
         self.renderer.has_gradient()
     }
 
+    /// Moves the reference to `reference`: full coordinates are then the tangent at it (so a
+    /// chain far from the old reference starts at zero). The cache is emptied, since every
+    /// coordinate means another pose; `stats` are kept.
+    pub fn recentre(&mut self, reference: Pose) {
+        self.reference = reference;
+        self.cache.clear();
+    }
+
     /// The renderer back, to score another observation without building it again.
     pub fn into_likelihood(self) -> Likelihood {
         self.renderer

@@ -120,6 +120,10 @@ pub struct Workbench {
     soft: Option<SoftRenderer>,
     /// `soft` at the start search's coarse size (see `candidates::coarse_renderer`).
     coarse: Option<SoftRenderer>,
+    /// The polish stage's renderer (see [`crate::refine::polish_size`]), made when first used.
+    fine: Option<SoftRenderer>,
+    mesh: Mesh,
+    gpu: Arc<Gpu>,
     /// The camera's image of the empty bin.
     pub background: RgbaImage,
     /// The pose network: each trial's network estimate and the start search's network candidates.
@@ -140,7 +144,7 @@ impl Workbench {
         let physics = Physics::new(config)?;
         let mut hard = HardRenderer::new(gpu.clone(), config, mesh)?;
         let background = hard.render(None)?;
-        let soft = SoftRenderer::new(gpu, config, mesh, &background)?;
+        let soft = SoftRenderer::new(gpu.clone(), config, mesh, &background)?;
         let coarse = crate::candidates::coarse_renderer(
             &soft,
             &crate::candidates::SearchSettings::default(),
@@ -151,6 +155,9 @@ impl Workbench {
             hard,
             soft: Some(soft),
             coarse,
+            fine: None,
+            mesh: mesh.clone(),
+            gpu,
             background,
             estimator,
             model_points,
@@ -305,6 +312,90 @@ impl Workbench {
             self.soft = Some(r);
         }
         out
+    }
+
+    /// The polish stage (see [`crate::refine::polish`]) after [`Workbench::refine`]: a scan
+    /// of `turns` turns, then `steps` steps of `s.chains` chains from `answer` at
+    /// [`crate::refine::polish_size`] of the camera, under the light the first stage used,
+    /// against `observed` (the first stage's observation). `None` when the camera gives no
+    /// finer size than the first stage's.
+    pub fn polish(
+        &mut self,
+        observed: &RgbaImage,
+        answer: &Pose,
+        s: &RefineSettings,
+        steps: usize,
+        turns: usize,
+        seed: u64,
+    ) -> Result<Option<Refined>> {
+        let Some(mut fine) = self.fine_renderer()? else {
+            return Ok(None);
+        };
+        let light = self
+            .soft
+            .as_ref()
+            .ok_or_else(|| Error::Usage("soft renderer lost by an earlier failure".into()))?
+            .model()
+            .light;
+        let out = (|| {
+            fine.set_lighting(light.ambient, light.directional, light.direction)?;
+            fine.set_observation(observed)?;
+            Ok::<_, Error>(())
+        })();
+        if let Err(e) = out {
+            self.fine = Some(fine);
+            return Err(e);
+        }
+        let s = &s.for_start(answer);
+        let mut target = PoseTarget::new(
+            self.physics.clone(),
+            Likelihood::Soft(fine),
+            s.tau,
+            s.coordinates,
+            *answer,
+        )?;
+        let out = crate::refine::polish(&mut target, answer, s, steps, turns, seed);
+        if let Likelihood::Soft(r) = target.into_likelihood() {
+            self.fine = Some(r);
+        }
+        out.map(Some)
+    }
+
+    /// Soft meanL1 (0-255) of `pose` as it is (not settled) against `observed`, under the light
+    /// of the last refinement: at the polish stage's size when `fine`, else the chains'.
+    pub fn mean_l1(&mut self, observed: &RgbaImage, pose: &Pose, fine: bool) -> Result<f64> {
+        let soft = if fine {
+            self.fine.as_mut()
+        } else {
+            self.soft.as_mut()
+        }
+        .ok_or_else(|| Error::Usage("no soft renderer of that size made yet".into()))?;
+        soft.set_observation(observed)?;
+        Ok(soft.loss(std::slice::from_ref(pose))?[0])
+    }
+
+    /// The polish stage's renderer, taken out (made on first use); `None` when the camera's
+    /// polish size is the soft size.
+    fn fine_renderer(&mut self) -> Result<Option<SoftRenderer>> {
+        if let Some(f) = self.fine.take() {
+            return Ok(Some(f));
+        }
+        let config = self.physics.config();
+        let camera = config.camera()?.intrinsics;
+        let Some((w, h)) = crate::refine::polish_size(&camera) else {
+            return Ok(None);
+        };
+        if (w, h) == (config.soft.width, config.soft.height) {
+            return Ok(None);
+        }
+        let mut cfg = config.clone();
+        (cfg.soft.width, cfg.soft.height) = (w, h);
+        Ok(Some(SoftRenderer::new(
+            self.gpu.clone(),
+            &cfg,
+            &self.mesh,
+            &self.background,
+        )?))
     }
 
     /// Seconds per evaluation of the soft likelihood at batch 1 on `observed` near `pose`:

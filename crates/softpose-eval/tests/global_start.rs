@@ -69,3 +69,102 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
         .to_string();
     assert!(err.contains("--poses full"), "{err}");
 }
+
+/// The polish stage starts at the chains' answer, so under its finer likelihood its answer
+/// scores no worse; the truth's and the answer's meanL1 in the record are that likelihood's.
+#[test]
+fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood() {
+    use softpose_eval::Coordinates;
+    use softpose_eval::experiment::{self, ExperimentConfig};
+    use softpose_eval::refine::{RefineSettings, SamplerKind, default_tau};
+    let cfg = SceneConfig::default();
+    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(
+        &cfg,
+        &default_can::mesh(),
+        gpu,
+        PoseEstimator::load(&ck).unwrap(),
+    )
+    .unwrap();
+    let exp = ExperimentConfig {
+        trials: 1,
+        samplers: vec![SamplerKind::Mala],
+        seed: 0,
+        init: InitMode::Scored,
+        refine: RefineSettings {
+            warmup: 3,
+            steps: 6,
+            tau: default_tau(Coordinates::Lying),
+            ..RefineSettings::default()
+        },
+        polish: 6,
+        ..ExperimentConfig::default()
+    };
+    let records = experiment::run(&exp, &mut bench, |_, _| {}).unwrap();
+    let r = &records[0];
+    let unpolished = r
+        .unpolished
+        .expect("the default camera is finer than the soft size");
+    // The record's meanL1 are the polish likelihood's: scoring again at that size gives them.
+    let trial = bench.trial(0, 0, InitMode::Scored, 2).unwrap();
+    let obs = &trial.chain_observation;
+    let again = bench.mean_l1(obs, &r.refined, true).unwrap();
+    assert!(
+        (again - r.refined_mean_l1).abs() < 1e-3 * r.refined_mean_l1,
+        "{again} against {}",
+        r.refined_mean_l1
+    );
+    let truth = bench.mean_l1(obs, &r.truth, true).unwrap();
+    assert!((truth - r.truth_mean_l1.unwrap()).abs() < 1e-3 * truth);
+    let before = bench.mean_l1(obs, &unpolished, true).unwrap();
+    assert!(
+        r.refined_mean_l1 <= before + 1e-9,
+        "polished {} against its start {before}",
+        r.refined_mean_l1
+    );
+    // At the chains' size the same pose scores differently: the sizes are not mixed up.
+    let coarse = bench.mean_l1(obs, &r.refined, false).unwrap();
+    assert!((coarse - r.refined_mean_l1).abs() > 1e-6, "{coarse}");
+}
+
+/// An answer half a turn off about the can's own axis has the right silhouette, so local moves
+/// keep it; the polish stage's turn scan brings it back, and without the scan it stays.
+#[test]
+fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use softpose_core::metrics::PoseErrors;
+    use softpose_eval::Coordinates;
+    use softpose_eval::refine::{RefineSettings, default_tau};
+    let cfg = SceneConfig::default();
+    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(
+        &cfg,
+        &default_can::mesh(),
+        gpu,
+        PoseEstimator::load(&ck).unwrap(),
+    )
+    .unwrap();
+    let (scene, observed) = bench.scene(0, 1).unwrap();
+    let truth = scene.settled.pose;
+    let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);
+    let wrong =
+        softpose_core::Pose::from_parts(truth.translation(), truth.rotation() * half).unwrap();
+    let s = RefineSettings {
+        warmup: 2,
+        steps: 4,
+        tau: default_tau(Coordinates::Lying),
+        ..RefineSettings::default()
+    };
+    let mut rotation = |turns| {
+        let p = bench
+            .polish(&observed, &wrong, &s, 4, turns, 7)
+            .unwrap()
+            .expect("the default camera is finer than the soft size");
+        PoseErrors::between(&p.answer, &truth).rotation
+    };
+    let (scanned, unscanned) = (rotation(24), rotation(0));
+    assert!(scanned < 0.2, "scanned: {scanned} rad");
+    assert!(unscanned > 2.0, "without the scan: {unscanned} rad");
+}

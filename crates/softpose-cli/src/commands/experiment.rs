@@ -20,6 +20,15 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub force: bool,
+    /// Steps of a polish stage after the chains, as `refine --polish`: every chain restarted at
+    /// the answer with soft renders at the camera's size (up to 320x240); 0, the default, runs
+    /// none (the write-up's protocol). Each polish render costs about four first-stage ones at
+    /// the default sizes; `renders` counts them as one.
+    #[arg(long, default_value_t = 0)]
+    pub polish: usize,
+    /// Turns of the polish stage's scan, as `refine --polish-turns`.
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_POLISH_TURNS)]
+    pub polish_turns: usize,
     /// Which scenes are trials: any (scene i is trial i), or the first --trials scenes whose can
     /// rests on its side, upright (either end) or leaning on a wall (with --poses full).
     #[arg(long, value_enum, default_value_t = softpose_eval::experiment::RestFilter::Any)]
@@ -60,6 +69,8 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         seed: a.trial.seed,
         init: a.trial.init()?,
         rest: a.rest,
+        polish: a.polish,
+        polish_turns: a.polish_turns,
     };
     let ctx = Context::new(&a.scene)?;
     let estimator = super::estimate::load_estimator(a.trial.checkpoint.as_ref())?;

@@ -108,6 +108,11 @@ pub struct RefineFlags {
     /// 4 mm, the full size to about 1.5 mm (docs/RESULTS.md).
     #[arg(long, default_value_t = 30)]
     pub polish: usize,
+    /// The polish stage first scores the answer turned about the object's own axis at this many
+    /// evenly spaced angles, at both ends, in one batched render at the camera's size, and its
+    /// chains start from the best (0: no scan; see `softpose_eval::refine::turn_scan`).
+    #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_POLISH_TURNS)]
+    pub polish_turns: usize,
     /// Seeds the chains (and nothing else: the start search is deterministic).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -233,16 +238,7 @@ fn polish(
     background: &RgbaImage,
     refined: &mut Refined,
 ) -> anyhow::Result<Option<Detection>> {
-    let full = ctx.config.camera()?.intrinsics;
-    // The camera's size divided by the smallest whole number that gives at most 320x240.
-    let fine_size = (1..=64u32)
-        .find(|k| {
-            full.width % k == 0
-                && full.height % k == 0
-                && full.width / k <= 320
-                && full.height / k <= 240
-        })
-        .map(|k| (full.width / k, full.height / k));
+    let fine_size = softpose_eval::refine::polish_size(&ctx.config.camera()?.intrinsics);
     let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
     if let Some((fw, fh)) = fine_size
         && f.polish > 0
@@ -262,27 +258,25 @@ fn polish(
             settings.coordinates,
             refined.answer,
         )?;
-        let steps = f.polish.min(f.steps);
-        let polish = softpose_eval::RefineSettings {
-            warmup: steps.div_ceil(3),
-            steps,
-            ..settings.clone()
-        };
-        let starts = vec![refined.answer; f.chains];
-        let fine_run = softpose_eval::refine::refine(
+        let fine_run = softpose_eval::refine::polish(
             &mut fine_target,
-            &starts,
-            &[],
-            &polish,
+            &refined.answer,
+            &softpose_eval::RefineSettings {
+                chains: f.chains,
+                ..settings.clone()
+            },
+            f.polish,
+            f.polish_turns,
             f.seed ^ 0x504f,
-            &mut |_| false,
         )?;
+        let polish = &fine_run.chains[0];
         if verbose {
             say!(
-                "polish at {fw}x{fh}: {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
+                "polish at {fw}x{fh}: {} turns scanned, then {} chain(s) x ({} warm-up + {} steps) from the best, meanL1 {:.3} -> {:.3} ({:.1} s)",
+                2 * f.polish_turns,
                 f.chains,
-                polish.warmup,
-                polish.steps,
+                polish.warmup.len(),
+                polish.draws.len(),
                 fine_run.start_mean_l1,
                 fine_run.answer_mean_l1,
                 fine_run.seconds

@@ -7,7 +7,8 @@
 //! full soft size under the best 3 lights with its own appearance each), the same without that
 //! full-size profile (`profile_lights: 0`: the nuisance's cost), at full size only (`coarse: 1`,
 //! the baseline), with the config's light only, with every back face rendered (`cull_back_faces:
-//! false`), that and every roll in the first scoring (session 8's search), and its parts.
+//! false`), that and every roll in the first scoring (session 8's search), and its parts; and
+//! the polish stage's turn scan at the camera's size against the same scan at the soft size.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -62,7 +63,7 @@ fn starts(c: &mut Criterion) {
     let gpu = Arc::new(Gpu::new().unwrap());
     let physics = Physics::new(&cfg).unwrap();
     let camera = cfg.camera().unwrap();
-    let mut soft = SoftRenderer::new(gpu, &cfg, &mesh, &background).unwrap();
+    let mut soft = SoftRenderer::new(gpu.clone(), &cfg, &mesh, &background).unwrap();
     // As `refine` runs by default: lying coordinates, lying candidates.
     let settings = SearchSettings {
         lying_only: true,
@@ -251,6 +252,37 @@ fn starts(c: &mut Criterion) {
         ),
         |b| b.iter(|| coarse.render_lit(&poses, &lights).unwrap()),
     );
+    // The polish stage's turn scan (`refine::turn_scan`, 36 turns at both ends) at the camera's
+    // size, and the same scan at the chains' soft size as the baseline; the target is emptied
+    // before each scan so nothing comes from its cache.
+    let mut fine_cfg = cfg.clone();
+    let (fw, fh) = softpose_eval::refine::polish_size(&camera.intrinsics).unwrap();
+    (fine_cfg.soft.width, fine_cfg.soft.height) = (fw, fh);
+    let fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &background).unwrap();
+    let turns = softpose_eval::refine::DEFAULT_POLISH_TURNS;
+    for (size, mut r) in [
+        (format!("{fw}x{fh}"), fine),
+        (
+            format!("{}x{}", cfg.soft.width, cfg.soft.height),
+            SoftRenderer::new(gpu.clone(), &cfg, &mesh, &background).unwrap(),
+        ),
+    ] {
+        r.set_observation(&matched).unwrap();
+        let mut target = softpose_eval::PoseTarget::new(
+            physics.clone(),
+            r,
+            softpose_eval::refine::DEFAULT_TAU,
+            softpose_eval::Coordinates::Lying,
+            best,
+        )
+        .unwrap();
+        group.bench_function(format!("turn_scan_{}_at_{size}", 2 * turns), |b| {
+            b.iter(|| {
+                target.recentre(best);
+                softpose_eval::refine::turn_scan(&mut target, &best, turns)
+            })
+        });
+    }
     group.finish();
 }
 

@@ -7,7 +7,10 @@ Groups the trials by how the true can rests (side: axis within 10 degrees of hor
 upright: within 10 degrees of vertical, either end; leaning: between) and prints one markdown
 row per kind and one for all: trials, mean and median geodesic rotation error (rad), mean axis
 error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
-per trial and median start-search seconds. Standard library only.
+per trial and median start-search seconds. Records with `truth_mean_l1` (softpose since
+session 14) add, for the trials over 0.5 rad, how many have a truth that scores lower than the
+answer under the answer's likelihood (the search and the chains missed it) against higher (the
+likelihood prefers the answer). Standard library only.
 """
 
 import json
@@ -32,13 +35,21 @@ def median(v):
     return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
+def misses(trials):
+    wrong = [t for t in trials if t["refined_errors"]["rotation"] >= 0.5]
+    if any(t.get("truth_mean_l1") is None for t in wrong):
+        return "-"
+    lower = sum(t["truth_mean_l1"] < t["refined_mean_l1"] for t in wrong)
+    return f"{lower} / {len(wrong) - lower}"
+
+
 def main():
     path, label = sys.argv[1], sys.argv[2]
     if "--header" in sys.argv:
         print("| run | rest | n | mean rotation (rad) | median rotation (rad) | mean axis (rad) "
               "| mean position (mm) | mean ADD-S (mm) | rotation < 0.5 rad | median s/trial "
-              "| median search (s) |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|")
+              "| median search (s) | over 0.5 rad: truth lower / higher |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     trials = json.load(open(path))["trials"]
     groups = {}
     for t in trials:
@@ -56,7 +67,7 @@ def main():
         print(f"| {label} | {k} | {n} | {sum(rot) / n:.3f} | {median(rot):.3f} | "
               f"{sum(axis) / n:.3f} | {1e3 * sum(pos) / n:.1f} | {1e3 * sum(adds) / n:.1f} | "
               f"{sum(r < 0.5 for r in rot)}/{n} | {median([t['seconds'] for t in v]):.1f} | "
-              f"{median([t.get('search_seconds') or 0 for t in v]):.2f} |")
+              f"{median([t.get('search_seconds') or 0 for t in v]):.2f} | {misses(v)} |")
 
 
 if __name__ == "__main__":

@@ -266,11 +266,17 @@ pub fn run(
                     &resolved,
                     cfg.polish,
                     cfg.polish_turns,
+                    search.is_some().then_some(&observed),
                     chain_seed ^ POLISH_SALT,
                 )?
             } else {
                 None
             };
+            let final_observation = polished
+                .as_ref()
+                .and_then(|p| p.corrected.clone())
+                .unwrap_or_else(|| chain_observation.clone());
+            let polished = polished.map(|p| p.refined);
             if let Some(p) = &polished {
                 r.answer = p.answer;
                 r.answer_mean_l1 = p.answer_mean_l1;
@@ -278,7 +284,7 @@ pub fn run(
                 r.stats.renders += p.stats.renders;
                 r.stats.gradients += p.stats.gradients;
             }
-            let truth_mean_l1 = bench.mean_l1(&chain_observation, &truth, polished.is_some())?;
+            let truth_mean_l1 = bench.mean_l1(&final_observation, &truth, polished.is_some())?;
             let rec = TrialRecord {
                 trial,
                 sampler,

@@ -7,7 +7,7 @@ use softpose_sampler::{
 };
 
 use crate::candidates::Mode;
-use crate::target::{Coordinates, PoseTarget, TargetStats};
+use crate::target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
 
@@ -522,29 +522,81 @@ pub fn turn_scan(target: &mut PoseTarget, answer: &Pose, turns: usize) -> Vec<(P
     out
 }
 
-/// The polish stage on `target`, the first stage's likelihood at a finer size: a
-/// [`turn_scan`] of `turns` turns at both ends from `answer` (none when `turns` is 0), then
-/// `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up steps,
-/// no data-driven proposals): the first from the scan's best, the others from `answer`, so a
-/// scan misled by the answer's position error cannot take the stage away from it (all from
-/// `answer` without a scan). The answer is the best state seen, the scan's best included, so it
-/// never scores worse than `answer` under the finer likelihood; its `start_mean_l1` is the
-/// scan's best.
+/// What the polish stage needs to fit the object's appearance again at its scan's turns: the
+/// exposure-matched observation and the empty scene, both at the camera's size (see
+/// [`crate::appearance::match_background`]).
+#[derive(Clone, Copy)]
+pub struct Refit<'a> {
+    /// The observation with the whole image's exposure undone.
+    pub observed: &'a softpose_core::RgbaImage,
+    /// The empty scene.
+    pub background: &'a softpose_core::RgbaImage,
+}
+
+/// What [`polish`] returns.
+pub struct Polished {
+    /// The polish chains' run; its answer is the stage's.
+    pub refined: Refined,
+    /// The observation the chains scored against when the appearance was fitted again (the
+    /// exposure-matched observation with the new appearance undone); `None` when the target's
+    /// was kept.
+    pub corrected: Option<softpose_core::RgbaImage>,
+}
+
+/// The polish stage on `target`, the first stage's likelihood at a finer size:
+///
+/// 1. a [`turn_scan`] of `turns` turns at both ends from `answer` (none when `turns` is 0);
+/// 2. with `refit`, every scanned turn rendered again under the target's light with its own
+///    appearance fitted (see [`crate::candidates::fitted_renders`]): the best turn by that
+///    score is the first chain's start, and the target's observation becomes the observation
+///    corrected by its appearance (the empirical-Bayes plug-in of the start search, made again
+///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
+///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
+///    chain;
+/// 3. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
+///    steps, no data-driven proposals): the first from the scan's best, the others from
+///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
+///    it (all from `answer` without a scan).
+///
+/// The answer is the best state seen under the stage's likelihood, the scan's best included;
+/// its `start_mean_l1` is the scan's best.
 pub fn polish(
     target: &mut PoseTarget,
     answer: &Pose,
     s: &RefineSettings,
     steps: usize,
     turns: usize,
+    refit: Option<Refit<'_>>,
     seed: u64,
-) -> Result<Refined> {
-    let best = if turns > 0 {
-        turn_scan(target, answer, turns)
-            .first()
-            .map_or(*answer, |(p, _)| *p)
-    } else {
-        *answer
-    };
+) -> Result<Polished> {
+    let mut best = *answer;
+    let mut corrected = None;
+    if turns > 0 {
+        let scanned = turn_scan(target, answer, turns);
+        if let Some((p, _)) = scanned.first() {
+            best = *p;
+        }
+        if let (Some(r), Likelihood::Soft(soft)) = (refit, target.likelihood_mut())
+            && !scanned.is_empty()
+        {
+            let poses: Vec<Pose> = scanned.iter().map(|(p, _)| *p).collect();
+            let light = soft.model().light;
+            let (obs, bg) = (
+                soft.model().fit_observation(r.observed)?,
+                soft.model().background.clone(),
+            );
+            let fitted = crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
+            if let Some(k) =
+                (0..fitted.len()).min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
+            {
+                let c =
+                    crate::appearance::corrected(r.observed, r.background, &fitted[k].appearance)?;
+                soft.set_observation(&c)?;
+                best = poses[k];
+                corrected = Some(c);
+            }
+        }
+    }
     let mut starts = vec![*answer; s.chains];
     starts[0] = best;
     target.recentre(best);
@@ -555,7 +607,8 @@ pub fn polish(
         proposals: 0.0,
         ..s.clone()
     };
-    refine(target, &starts, &[], &settings, seed, &mut |_| false)
+    let refined = refine(target, &starts, &[], &settings, seed, &mut |_| false)?;
+    Ok(Polished { refined, corrected })
 }
 
 #[cfg(test)]

@@ -317,8 +317,11 @@ impl Workbench {
     /// The polish stage (see [`crate::refine::polish`]) after [`Workbench::refine`]: a scan
     /// of `turns` turns, then `steps` steps of `s.chains` chains from `answer` at
     /// [`crate::refine::polish_size`] of the camera, under the light the first stage used,
-    /// against `observed` (the first stage's observation). `None` when the camera gives no
-    /// finer size than the first stage's.
+    /// against `observed` (the first stage's observation); `s` as the chains ran (an `Auto`
+    /// left in it is resolved by `answer`). With `refit` (the camera's raw image of a trial
+    /// whose starts were scored) every scanned turn gets its own appearance, as the start
+    /// search's profile does. `None` when the camera gives no finer size than the first stage's.
+    #[allow(clippy::too_many_arguments)]
     pub fn polish(
         &mut self,
         observed: &RgbaImage,
@@ -326,8 +329,9 @@ impl Workbench {
         s: &RefineSettings,
         steps: usize,
         turns: usize,
+        refit: Option<&RgbaImage>,
         seed: u64,
-    ) -> Result<Option<Refined>> {
+    ) -> Result<Option<crate::refine::Polished>> {
         let Some(mut fine) = self.fine_renderer()? else {
             return Ok(None);
         };
@@ -346,6 +350,14 @@ impl Workbench {
             self.fine = Some(fine);
             return Err(e);
         }
+        let matched = match refit {
+            Some(raw) => Some(crate::appearance::match_background(raw, &self.background)?.0),
+            None => None,
+        };
+        let refit = matched.as_ref().map(|m| crate::refine::Refit {
+            observed: m,
+            background: &self.background,
+        });
         let s = &s.for_start(answer);
         let mut target = PoseTarget::new(
             self.physics.clone(),
@@ -354,7 +366,7 @@ impl Workbench {
             s.coordinates,
             *answer,
         )?;
-        let out = crate::refine::polish(&mut target, answer, s, steps, turns, seed);
+        let out = crate::refine::polish(&mut target, answer, s, steps, turns, refit, seed);
         if let Likelihood::Soft(r) = target.into_likelihood() {
             self.fine = Some(r);
         }

@@ -71,7 +71,8 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
 }
 
 /// The polish stage starts at the chains' answer, so under its finer likelihood its answer
-/// scores no worse; the truth's and the answer's meanL1 in the record are that likelihood's.
+/// scores no worse; with the appearance fitted again the stage says what it scored against, and
+/// the experiment's record carries the truth's score beside the answer's.
 #[test]
 fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood() {
     use softpose_eval::Coordinates;
@@ -87,45 +88,54 @@ fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood
         PoseEstimator::load(&ck).unwrap(),
     )
     .unwrap();
+    let s = RefineSettings {
+        warmup: 3,
+        steps: 6,
+        tau: default_tau(Coordinates::Lying),
+        ..RefineSettings::default()
+    };
+    let trial = bench.trial(0, 0, InitMode::Scored, 2).unwrap();
+    let obs = &trial.chain_observation;
+    let first = bench
+        .refine(obs, &trial.starts, &[], &s, 1, &mut |_| false)
+        .unwrap();
+    let p = bench
+        .polish(obs, &first.answer, &s, 6, 36, Some(&trial.observed), 2)
+        .unwrap()
+        .expect("the default camera is finer than the soft size");
+    let corrected = p
+        .corrected
+        .as_ref()
+        .expect("the appearance was fitted again");
+    assert_ne!(
+        corrected, obs,
+        "a new appearance changes the object's pixels"
+    );
+    // The stage's meanL1 is its own likelihood's: scoring again at that size gives it.
+    let again = bench.mean_l1(corrected, &p.refined.answer, true).unwrap();
+    let got = p.refined.answer_mean_l1;
+    assert!((again - got).abs() < 1e-3 * got, "{again} against {got}");
+    let before = bench.mean_l1(corrected, &first.answer, true).unwrap();
+    assert!(
+        got <= before + 1e-9,
+        "polished {got} against its start {before}"
+    );
+    // At the chains' size the same pose scores differently: the sizes are not mixed up.
+    let coarse = bench.mean_l1(corrected, &p.refined.answer, false).unwrap();
+    assert!((coarse - got).abs() > 1e-6, "{coarse}");
+    // The experiment's record: the polished answer, the chains' one kept apart, the truth scored.
     let exp = ExperimentConfig {
         trials: 1,
         samplers: vec![SamplerKind::Mala],
-        seed: 0,
         init: InitMode::Scored,
-        refine: RefineSettings {
-            warmup: 3,
-            steps: 6,
-            tau: default_tau(Coordinates::Lying),
-            ..RefineSettings::default()
-        },
+        refine: s.clone(),
         polish: 6,
         ..ExperimentConfig::default()
     };
-    let records = experiment::run(&exp, &mut bench, |_, _| {}).unwrap();
-    let r = &records[0];
-    let unpolished = r
-        .unpolished
-        .expect("the default camera is finer than the soft size");
-    // The record's meanL1 are the polish likelihood's: scoring again at that size gives them.
-    let trial = bench.trial(0, 0, InitMode::Scored, 2).unwrap();
-    let obs = &trial.chain_observation;
-    let again = bench.mean_l1(obs, &r.refined, true).unwrap();
-    assert!(
-        (again - r.refined_mean_l1).abs() < 1e-3 * r.refined_mean_l1,
-        "{again} against {}",
-        r.refined_mean_l1
-    );
-    let truth = bench.mean_l1(obs, &r.truth, true).unwrap();
-    assert!((truth - r.truth_mean_l1.unwrap()).abs() < 1e-3 * truth);
-    let before = bench.mean_l1(obs, &unpolished, true).unwrap();
-    assert!(
-        r.refined_mean_l1 <= before + 1e-9,
-        "polished {} against its start {before}",
-        r.refined_mean_l1
-    );
-    // At the chains' size the same pose scores differently: the sizes are not mixed up.
-    let coarse = bench.mean_l1(obs, &r.refined, false).unwrap();
-    assert!((coarse - r.refined_mean_l1).abs() > 1e-6, "{coarse}");
+    let r = &experiment::run(&exp, &mut bench, |_, _| {}).unwrap()[0];
+    assert!(r.unpolished.is_some() && r.unpolished_errors.is_some());
+    let truth = r.truth_mean_l1.unwrap();
+    assert!(truth.is_finite() && truth > 0.0 && truth != r.refined_mean_l1);
 }
 
 /// An answer half a turn off about the can's own axis has the right silhouette, so local moves
@@ -159,10 +169,10 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
     };
     let mut rotation = |turns| {
         let p = bench
-            .polish(&observed, &wrong, &s, 4, turns, 7)
+            .polish(&observed, &wrong, &s, 4, turns, None, 7)
             .unwrap()
             .expect("the default camera is finer than the soft size");
-        PoseErrors::between(&p.answer, &truth).rotation
+        PoseErrors::between(&p.refined.answer, &truth).rotation
     };
     let (scanned, unscanned) = (rotation(24), rotation(0));
     assert!(scanned < 0.2, "scanned: {scanned} rad");

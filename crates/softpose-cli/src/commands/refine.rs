@@ -227,14 +227,17 @@ fn settings(f: &RefineFlags) -> anyhow::Result<softpose_eval::RefineSettings> {
     Ok(settings)
 }
 
-/// The polish stage: short chains at the camera's size (up to 320x240) from the answer, which
+/// The polish stage (see `softpose_eval::refine::polish`): a turn scan with the appearance
+/// fitted again, then short chains at the camera's size (up to 320x240) from the answer, which
 /// they replace; with the detection made at that size. None when it does not run.
+#[allow(clippy::too_many_arguments)]
 fn polish(
     f: &RefineFlags,
     verbose: bool,
     ctx: &Context,
     settings: &softpose_eval::RefineSettings,
     found: &Found,
+    observed: &RgbaImage,
     background: &RgbaImage,
     refined: &mut Refined,
 ) -> anyhow::Result<Option<Detection>> {
@@ -258,7 +261,8 @@ fn polish(
             settings.coordinates,
             refined.answer,
         )?;
-        let fine_run = softpose_eval::refine::polish(
+        let (matched, _) = softpose_eval::appearance::match_background(observed, background)?;
+        let polished = softpose_eval::refine::polish(
             &mut fine_target,
             &refined.answer,
             &softpose_eval::RefineSettings {
@@ -267,13 +271,24 @@ fn polish(
             },
             f.polish,
             f.polish_turns,
+            Some(softpose_eval::refine::Refit {
+                observed: &matched,
+                background,
+            }),
             f.seed ^ 0x504f,
         )?;
+        let fine_run = &polished.refined;
+        let corrected = polished.corrected.as_ref().unwrap_or(&found.corrected);
         let polish = &fine_run.chains[0];
         if verbose {
             say!(
-                "polish at {fw}x{fh}: {} turns scanned, then {} chain(s) x ({} warm-up + {} steps) from the best, meanL1 {:.3} -> {:.3} ({:.1} s)",
+                "polish at {fw}x{fh}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
                 2 * f.polish_turns,
+                if polished.corrected.is_some() {
+                    " (each with its own appearance; the best's kept)"
+                } else {
+                    ""
+                },
                 f.chains,
                 polish.warmup.len(),
                 polish.draws.len(),
@@ -289,7 +304,7 @@ fn polish(
             return Ok(Some(soft_detection(
                 fine,
                 &refined.answer,
-                &found.corrected,
+                corrected,
                 f.min_explained,
             )?));
         }
@@ -534,7 +549,16 @@ pub fn solve(
         f.seed,
         &mut |_| false,
     )?;
-    let detection = polish(f, verbose, ctx, &settings, &found, background, &mut refined)?;
+    let detection = polish(
+        f,
+        verbose,
+        ctx,
+        &settings,
+        &found,
+        observed,
+        background,
+        &mut refined,
+    )?;
     let answer = refined.answer;
     let detection = match detection {
         Some(d) => d,

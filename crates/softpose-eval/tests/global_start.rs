@@ -57,17 +57,23 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
         }
     }
     // Lying scenes hold no upright can: the filter says so instead of scanning forever.
-    let lying = Workbench::new(
-        &SceneConfig::default(),
-        &default_can::mesh(),
-        Arc::new(Gpu::new().unwrap()),
-        PoseEstimator::load(&ck).unwrap(),
-    )
-    .unwrap();
+    let lying = lying_bench();
     let err = scene_indices(0, 1, RestFilter::Upright, &lying.physics)
         .unwrap_err()
         .to_string();
     assert!(err.contains("--poses full"), "{err}");
+}
+
+/// The default config (lying scenes), the default can and the shipped network.
+fn lying_bench() -> Workbench {
+    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
+    Workbench::new(
+        &SceneConfig::default(),
+        &default_can::mesh(),
+        Arc::new(Gpu::new().expect("a wgpu adapter")),
+        PoseEstimator::load(&ck).unwrap(),
+    )
+    .unwrap()
 }
 
 /// The polish stage starts at the chains' answer, so under its finer likelihood its answer
@@ -78,16 +84,7 @@ fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood
     use softpose_eval::Coordinates;
     use softpose_eval::experiment::{self, ExperimentConfig};
     use softpose_eval::refine::{RefineSettings, SamplerKind, default_tau};
-    let cfg = SceneConfig::default();
-    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(
-        &cfg,
-        &default_can::mesh(),
-        gpu,
-        PoseEstimator::load(&ck).unwrap(),
-    )
-    .unwrap();
+    let mut bench = lying_bench();
     let s = RefineSettings {
         warmup: 3,
         steps: 6,
@@ -146,16 +143,7 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
     use softpose_core::metrics::PoseErrors;
     use softpose_eval::Coordinates;
     use softpose_eval::refine::{RefineSettings, default_tau};
-    let cfg = SceneConfig::default();
-    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(
-        &cfg,
-        &default_can::mesh(),
-        gpu,
-        PoseEstimator::load(&ck).unwrap(),
-    )
-    .unwrap();
+    let mut bench = lying_bench();
     let (scene, observed) = bench.scene(0, 1).unwrap();
     let truth = scene.settled.pose;
     let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);

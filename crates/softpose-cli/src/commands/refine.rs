@@ -109,8 +109,9 @@ pub struct RefineFlags {
     #[arg(long, default_value_t = 30)]
     pub polish: usize,
     /// The polish stage first scores the answer turned about the object's own axis at this many
-    /// evenly spaced angles, at both ends, in one batched render at the camera's size, and its
-    /// chains start from the best (0: no scan; see `softpose_eval::refine::turn_scan`).
+    /// evenly spaced angles, at both ends, in one batched render at the camera's size, each turn
+    /// with its own appearance fitted; the best turn's appearance is kept and its first chain
+    /// starts there (0: no scan; see `softpose_eval::refine::polish`).
     #[arg(long, default_value_t = softpose_eval::refine::DEFAULT_POLISH_TURNS)]
     pub polish_turns: usize,
     /// Seeds the chains (and nothing else: the start search is deterministic).

@@ -417,7 +417,14 @@ pub fn refine(
         .max()
         .unwrap_or(0);
     let mut trace = Vec::with_capacity(iterations);
-    let mut best: Option<(f64, Vec<f64>)> = start_lp.is_finite().then(|| (start_lp, u0.clone()));
+    // Every chain's start is a state seen (already evaluated, so these are cache hits).
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for u in &starts {
+        let lp = softpose_sampler::Density::log_density(target, u);
+        if lp.is_finite() && best.as_ref().is_none_or(|(b, _)| lp > *b) {
+            best = Some((lp, u.clone()));
+        }
+    }
     for it in 0..iterations {
         let (mut de, mut ge, mut secs) = (0, 0, 0.0f64);
         for c in &chains {
@@ -558,8 +565,9 @@ pub struct Polished {
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
 ///    it (all from `answer` without a scan).
 ///
-/// The answer is the best state seen under the stage's likelihood, the scan's best included;
-/// its `start_mean_l1` is the scan's best.
+/// The answer is the best state seen under the stage's likelihood, every chain's start
+/// included, so with two or more chains it never scores worse than `answer` there; its
+/// `start_mean_l1` is the scan's best.
 pub fn polish(
     target: &mut PoseTarget,
     answer: &Pose,

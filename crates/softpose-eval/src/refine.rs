@@ -567,7 +567,7 @@ pub struct Polished {
 ///
 /// The answer is the best state seen under the stage's likelihood, every chain's start
 /// included, so with two or more chains it never scores worse than `answer` there; its
-/// `start_mean_l1` is the scan's best.
+/// `start_mean_l1` is the scan's best, and its `seconds` the whole stage's.
 pub fn polish(
     target: &mut PoseTarget,
     answer: &Pose,
@@ -577,31 +577,48 @@ pub fn polish(
     refit: Option<Refit<'_>>,
     seed: u64,
 ) -> Result<Polished> {
+    let t0 = std::time::Instant::now();
     let mut best = *answer;
     let mut corrected = None;
     if turns > 0 {
-        let scanned = turn_scan(target, answer, turns);
-        if let Some((p, _)) = scanned.first() {
-            best = *p;
-        }
-        if let (Some(r), Likelihood::Soft(soft)) = (refit, target.likelihood_mut())
-            && !scanned.is_empty()
-        {
-            let poses: Vec<Pose> = scanned.iter().map(|(p, _)| *p).collect();
-            let light = soft.model().light;
-            let (obs, bg) = (
-                soft.model().fit_observation(r.observed)?,
-                soft.model().background.clone(),
-            );
-            let fitted = crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
-            if let Some(k) =
-                (0..fitted.len()).min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
-            {
-                let c =
-                    crate::appearance::corrected(r.observed, r.background, &fitted[k].appearance)?;
-                soft.set_observation(&c)?;
-                best = poses[k];
-                corrected = Some(c);
+        match refit {
+            // The plain scan's scores would be thrown away: settle the turns and render them
+            // once, each with its appearance fitted.
+            Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
+                let poses: Vec<Pose> = turned(answer, turns)
+                    .iter()
+                    .filter_map(|p| {
+                        let u = target.coordinates(p);
+                        target.settle(&u)
+                    })
+                    .collect();
+                if let (Likelihood::Soft(soft), false) = (target.likelihood_mut(), poses.is_empty())
+                {
+                    let light = soft.model().light;
+                    let (obs, bg) = (
+                        soft.model().fit_observation(r.observed)?,
+                        soft.model().background.clone(),
+                    );
+                    let fitted =
+                        crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
+                    if let Some(k) = (0..fitted.len())
+                        .min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
+                    {
+                        let c = crate::appearance::corrected(
+                            r.observed,
+                            r.background,
+                            &fitted[k].appearance,
+                        )?;
+                        soft.set_observation(&c)?;
+                        best = poses[k];
+                        corrected = Some(c);
+                    }
+                }
+            }
+            _ => {
+                if let Some((p, _)) = turn_scan(target, answer, turns).first() {
+                    best = *p;
+                }
             }
         }
     }
@@ -615,7 +632,9 @@ pub fn polish(
         proposals: 0.0,
         ..s.clone()
     };
-    let refined = refine(target, &starts, &[], &settings, seed, &mut |_| false)?;
+    let mut refined = refine(target, &starts, &[], &settings, seed, &mut |_| false)?;
+    // The stage's time is the scan's and the refit's as well as the chains'.
+    refined.seconds = t0.elapsed().as_secs_f64();
     Ok(Polished { refined, corrected })
 }
 

@@ -191,6 +191,14 @@ impl PoseTarget {
         self.renderer.has_gradient()
     }
 
+    /// The settled pose of coordinates `u`, settled now without rendering (`None` when it
+    /// leaves the bin); counted in `stats.settles`.
+    pub fn settle(&mut self, u: &[f64]) -> Option<Pose> {
+        self.stats.settles += 1;
+        let p = self.pose(u).ok()?;
+        self.physics.settle(&p).ok().map(|s| s.pose)
+    }
+
     /// Moves the reference to `reference`: full coordinates are then the tangent at it (so a
     /// chain far from the old reference starts at zero). The cache is emptied, since every
     /// coordinate means another pose; `stats` are kept.

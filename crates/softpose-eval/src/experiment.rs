@@ -263,6 +263,7 @@ pub fn run(
                 bench.polish(
                     &chain_observation,
                     &r.answer,
+                    &starts[..1],
                     &resolved,
                     cfg.polish,
                     cfg.polish_turns,

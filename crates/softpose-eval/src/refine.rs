@@ -490,6 +490,10 @@ pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u
 /// label's local optima in between (docs/RESULTS.md, "Any orientation").
 pub const DEFAULT_POLISH_TURNS: usize = 36;
 
+/// A pose [`polish`] is given besides the answer has its turns scanned when it stands farther
+/// than this from the answer (m).
+const ALSO_SCANNED: f64 = 1e-3;
+
 /// `pose` turned about the object's own axis (its z) by 2 pi k / `turns`, k = 0..`turns`, then
 /// the same flipped end for end (half a turn about its x): 2 `turns` poses, `pose` first. The
 /// shape of a body of revolution is the same in all of them, so they differ by the texture.
@@ -513,10 +517,13 @@ pub fn turned(pose: &Pose, turns: usize) -> Vec<Pose> {
 /// Scores [`turned`]`(answer, turns)` on `target` in one batched forward render: the settled
 /// poses and their meanL1 (0-255), best first; those that left the bin are left out.
 pub fn turn_scan(target: &mut PoseTarget, answer: &Pose, turns: usize) -> Vec<(Pose, f64)> {
-    let us: Vec<Vec<f64>> = turned(answer, turns.max(1))
-        .iter()
-        .map(|p| target.coordinates(p))
-        .collect();
+    scored(target, &turned(answer, turns.max(1)))
+}
+
+/// `poses` scored on `target` in one batched forward render: settled, with their meanL1
+/// (0-255), best first; those that left the bin are left out.
+fn scored(target: &mut PoseTarget, poses: &[Pose]) -> Vec<(Pose, f64)> {
+    let us: Vec<Vec<f64>> = poses.iter().map(|p| target.coordinates(p)).collect();
     let scores = softpose_sampler::Density::evaluate_batch(target, &us, false);
     let tau = target.tau();
     let mut out: Vec<(Pose, f64)> = us
@@ -552,7 +559,10 @@ pub struct Polished {
 
 /// The polish stage on `target`, the first stage's likelihood at a finer size:
 ///
-/// 1. a [`turn_scan`] of `turns` turns at both ends from `answer` (none when `turns` is 0);
+/// 1. a scan of `turns` turns at both ends from `answer` and from each pose of `also` more than
+///    1 mm from it (none when `turns` is 0): the start search places a can from its silhouette
+///    and the chains can carry it millimetres away while its turn is wrong, so the start's place
+///    is scanned too (docs/RESULTS.md, "Any orientation");
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]): the best turn by that
 ///    score is the first chain's start, and the target's observation becomes the observation
@@ -571,6 +581,7 @@ pub struct Polished {
 pub fn polish(
     target: &mut PoseTarget,
     answer: &Pose,
+    also: &[Pose],
     s: &RefineSettings,
     steps: usize,
     turns: usize,
@@ -580,12 +591,19 @@ pub fn polish(
     let t0 = std::time::Instant::now();
     let mut best = *answer;
     let mut corrected = None;
+    let scanned: Vec<Pose> = std::iter::once(answer)
+        .chain(
+            also.iter()
+                .filter(|p| (p.translation() - answer.translation()).norm() > ALSO_SCANNED),
+        )
+        .flat_map(|p| turned(p, turns.max(1)))
+        .collect();
     if turns > 0 {
         match refit {
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.
             Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
-                let poses: Vec<Pose> = turned(answer, turns)
+                let poses: Vec<Pose> = scanned
                     .iter()
                     .filter_map(|p| {
                         let u = target.coordinates(p);
@@ -616,7 +634,7 @@ pub fn polish(
                 }
             }
             _ => {
-                if let Some((p, _)) = turn_scan(target, answer, turns).first() {
+                if let Some((p, _)) = scored(target, &scanned).first() {
                     best = *p;
                 }
             }

@@ -10,7 +10,7 @@ use softpose_physics::Physics;
 use softpose_physics::scene::RestKind;
 
 use crate::candidates::{Candidate, Source, around};
-use crate::start::SilhouetteStart;
+use crate::start::{SilhouetteStart, centred_on_silhouette};
 
 /// Tilts from the vertical a leaning can is placed at (radians), the least and the most: a
 /// steeper can stands, a flatter one lies.
@@ -53,6 +53,7 @@ pub fn rest_candidates(
     let z_up = cfg.bin.floor_top + 0.5 * h;
     match at(z_up)
         .map(|p| Pose::from_parts(Vector3::new(p.x, p.y, z_up), UnitQuaternion::identity()))
+        .map(|p| p.map(|p| centred_on_silhouette(&p, sil.centroid, camera, r, h)))
     {
         Some(Ok(stand)) => match physics.settle(&stand) {
             Ok(s) if RestKind::of(&s.pose) == RestKind::UprightTopUp => {

@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2, Vector3};
 use softpose_core::config::SpawnOrientation;
 use softpose_core::dataset::CameraRecord;
 use softpose_core::{Camera, Pose, RgbaImage, SceneConfig};
@@ -135,10 +135,17 @@ pub fn silhouette_start(
     let pose = if upright {
         let z = config.bin.floor_top + 0.5 * config.object.height;
         let (m, _) = moments(&floor_points(z)?);
-        Pose::from_parts(
-            nalgebra::Vector3::new(m.x, m.y, z),
+        let cast = Pose::from_parts(
+            Vector3::new(m.x, m.y, z),
             nalgebra::UnitQuaternion::identity(),
-        )?
+        )?;
+        centred_on_silhouette(
+            &cast,
+            centroid,
+            camera,
+            config.object.radius,
+            config.object.height,
+        )
     } else {
         Pose::lying(mean.x, mean.y, lying_z, lying_yaw)?
     };
@@ -150,6 +157,150 @@ pub fn silhouette_start(
         centroid,
         lying_yaw,
     })
+}
+
+/// Rim points per end in [`cylinder_silhouette_centroid`]: the hull's centroid moves under
+/// 0.01 px beyond this many.
+const RIM_POINTS: usize = 48;
+/// The most [`centred_on_silhouette`] moves a pose (m): farther means the silhouette is not this
+/// can's (cut by a wall or the image's edge), and the placement it was given is kept.
+const MAX_RECENTRE: f64 = 0.015;
+/// Steps of [`recentred`] at most.
+const RECENTRE_STEPS: usize = 12;
+/// [`recentred`] stops when a step is below this (m); ten times it is a miss.
+const RECENTRE_TOLERANCE: f64 = 1e-5;
+
+/// The image centroid (pixels) of a cylinder's silhouette, `radius` and `height` about `pose`'s
+/// axis: the area centroid of the convex hull of its two rims' images (a cylinder is convex, so
+/// the hull is its silhouette). `None` when a rim point is behind the camera.
+pub fn cylinder_silhouette_centroid(
+    camera: &Camera,
+    radius: f64,
+    height: f64,
+    pose: &Pose,
+) -> Option<[f64; 2]> {
+    let iso = nalgebra::Isometry3::from_parts(pose.translation().into(), pose.rotation());
+    let mut pts = Vec::with_capacity(2 * RIM_POINTS);
+    for z in [-0.5 * height, 0.5 * height] {
+        for k in 0..RIM_POINTS {
+            let a = std::f64::consts::TAU * k as f64 / RIM_POINTS as f64;
+            let p = iso * nalgebra::Point3::new(radius * a.cos(), radius * a.sin(), z);
+            let (u, v, _) = camera.project(&p)?;
+            pts.push(Vector2::new(u, v));
+        }
+    }
+    polygon_centroid(&convex_hull(pts))
+}
+
+/// `pose` moved horizontally until its cylinder's silhouette has its centroid at `centroid`
+/// (pixels). The centroid of a can's silhouette off the optical axis is not the image of its
+/// centre: its near end and its visible side push it outward, which put upright starts cast
+/// from the centroid 5 mm off on average (seeds 5, 6 and 8). Kept as given when the move would
+/// exceed 15 mm or the silhouette cannot be projected.
+pub fn centred_on_silhouette(
+    pose: &Pose,
+    centroid: [f64; 2],
+    camera: &Camera,
+    radius: f64,
+    height: f64,
+) -> Pose {
+    let t = pose.translation();
+    let place =
+        |q: &Vector3<f64>| Pose::from_parts(Vector3::new(q.x, q.y, t.z), pose.rotation()).ok();
+    let q = recentred(centroid, camera, radius, height, t.z, &t, place);
+    place(&q).unwrap_or(*pose)
+}
+
+/// The point `q` near `start` (same height `z`) at which the cylinder `place(q)` puts has its
+/// silhouette's centroid at `centroid`, both cast onto the plane at `z`. `place` says how a
+/// point places the can (moved, or leant on a wall from there); `start` comes back when the
+/// move would exceed 15 mm, does not settle, or a silhouette cannot be projected.
+fn recentred(
+    centroid: [f64; 2],
+    camera: &Camera,
+    radius: f64,
+    height: f64,
+    z: f64,
+    start: &Vector3<f64>,
+    place: impl Fn(&Vector3<f64>) -> Option<Pose>,
+) -> Vector3<f64> {
+    let Some(goal) = camera.ray_at_height(centroid[0], centroid[1], z) else {
+        return *start;
+    };
+    // Where `place(q)`'s silhouette centroid casts, on the plane at `z`.
+    let cast = |q: &Vector3<f64>| {
+        place(q)
+            .and_then(|p| cylinder_silhouette_centroid(camera, radius, height, &p))
+            .and_then(|c| camera.ray_at_height(c[0], c[1], z))
+            .map(|c| Vector2::new(c.x, c.y))
+    };
+    // Broyden's method in the plane: the cast moves with q about one to one for a can moved
+    // where it stands; `place` may tilt it too.
+    let goal = Vector2::new(goal.x, goal.y);
+    let mut q = Vector2::new(start.x, start.y);
+    let Some(mut c) = cast(start) else {
+        return *start;
+    };
+    let mut jacobian = Matrix2::identity();
+    for _ in 0..RECENTRE_STEPS {
+        let Some(step) = jacobian.try_inverse().map(|inv| inv * (goal - c)) else {
+            return *start;
+        };
+        if step.norm() < RECENTRE_TOLERANCE {
+            break;
+        }
+        q += step;
+        let Some(next) = cast(&Vector3::new(q.x, q.y, start.z)) else {
+            return *start;
+        };
+        jacobian += (next - c - jacobian * step) * step.transpose() / step.norm_squared();
+        c = next;
+    }
+    let q = Vector3::new(q.x, q.y, start.z);
+    if (goal - c).norm() > RECENTRE_TOLERANCE * 10.0 || (q - start).norm() > MAX_RECENTRE {
+        return *start;
+    }
+    q
+}
+
+/// The convex hull of `pts`, counter-clockwise in (u, v) (Andrew's monotone chain).
+fn convex_hull(mut pts: Vec<Vector2<f64>>) -> Vec<Vector2<f64>> {
+    pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    let cross = |o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>| {
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<Vector2<f64>> = Vec::with_capacity(pts.len() + 1);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Vector2<f64>>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for p in iter {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// The area centroid of a simple polygon; `None` when its area is zero.
+fn polygon_centroid(poly: &[Vector2<f64>]) -> Option<[f64; 2]> {
+    let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for (i, p) in poly.iter().enumerate() {
+        let q = poly[(i + 1) % poly.len()];
+        let c = p.x * q.y - q.x * p.y;
+        a += c;
+        cx += (p.x + q.x) * c;
+        cy += (p.y + q.y) * c;
+    }
+    (a.abs() > 1e-12).then(|| [cx / (3.0 * a), cy / (3.0 * a)])
 }
 
 fn moments(pts: &[Vector2<f64>]) -> (Vector2<f64>, Matrix2<f64>) {
@@ -342,24 +493,13 @@ mod tests {
             );
             assert!(s.elongation > 1.3 && !s.upright);
         }
-        // A round blob is an upright can when scenes may hold upright cans, a lying one otherwise.
+        // A standing can is an upright can when scenes may hold upright cans, a lying one otherwise.
         let mut full = cfg.clone();
         full.spawn.orientation = SpawnOrientation::Full;
         let zc = full.bin.floor_top + 0.5 * full.object.height;
-        let mut disc = bg.clone();
-        for v in 0..240u32 {
-            for u in 0..320u32 {
-                let p = cam
-                    .ray_at_height(u as f64 + 0.5, v as f64 + 0.5, zc)
-                    .unwrap();
-                if (p.x - 0.04).hypot(p.y + 0.06) < full.object.radius {
-                    let o = 4 * (v * 320 + u) as usize;
-                    disc.data[o..o + 3].copy_from_slice(&[200, 30, 30]);
-                }
-            }
-        }
+        let disc = painted_cylinder(&cam, &full, 0.04, -0.06);
         let s = silhouette_start(&disc, &bg, &cam, &full).unwrap();
-        assert!(s.upright && s.elongation < 1.1, "{s:?}");
+        assert!(s.upright && s.elongation < ROUND, "{s:?}");
         let t = s.pose.translation();
         assert!((t.x - 0.04).abs() < 1e-3 && (t.y + 0.06).abs() < 1e-3 && (t.z - zc).abs() < 1e-12);
         assert!(s.pose.tilt() > 1.5, "axis up");
@@ -373,5 +513,81 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("background does not match"), "{e}");
+    }
+
+    /// An upright cylinder's silhouette, painted by casting each pixel's ray at it.
+    fn painted_cylinder(cam: &Camera, cfg: &SceneConfig, x: f64, y: f64) -> RgbaImage {
+        let (r, h) = (cfg.object.radius, cfg.object.height);
+        let (lo, hi) = (cfg.bin.floor_top, cfg.bin.floor_top + h);
+        let mut img = RgbaImage::filled(320, 240, [90, 90, 90, 255]);
+        for v in 0..240u32 {
+            for u in 0..320u32 {
+                let (o, d) = cam.ray(u as f64 + 0.5, v as f64 + 0.5);
+                let (ox, oy) = (o.x - x, o.y - y);
+                // The side: |(o + t d)_xy| = r with the hit's height on the can.
+                let a = d.x * d.x + d.y * d.y;
+                let b = 2.0 * (ox * d.x + oy * d.y);
+                let c = ox * ox + oy * oy - r * r;
+                let disc = b * b - 4.0 * a * c;
+                let side = disc >= 0.0 && {
+                    let t = (-b - disc.sqrt()) / (2.0 * a);
+                    let z = o.z + t * d.z;
+                    (lo..=hi).contains(&z)
+                };
+                // The top: the ray meets its plane inside the rim.
+                let t = (hi - o.z) / d.z;
+                let top = (ox + t * d.x).hypot(oy + t * d.y) < r;
+                if side || top {
+                    let o = 4 * (v * 320 + u) as usize;
+                    img.data[o..o + 3].copy_from_slice(&[200, 30, 30]);
+                }
+            }
+        }
+        img
+    }
+
+    /// Off the optical axis an upright can's silhouette reaches outward (its near end, its side),
+    /// so the centroid's ray misses the centre by millimetres; the cylinder's own silhouette
+    /// brings the start back onto it.
+    #[test]
+    fn upright_starts_land_on_the_cans_centre_off_the_optical_axis() {
+        let mut cfg = SceneConfig::default();
+        cfg.spawn.orientation = SpawnOrientation::Full;
+        let cam = cfg.camera().unwrap();
+        let bg = RgbaImage::filled(320, 240, [90, 90, 90, 255]);
+        let zc = cfg.bin.floor_top + 0.5 * cfg.object.height;
+        let (r, h) = (cfg.object.radius, cfg.object.height);
+        let mut worst_cast: f64 = 0.0;
+        for (x, y) in [(0.04, -0.06), (0.12, -0.17), (-0.125, -0.2), (0.08, 0.15)] {
+            let img = painted_cylinder(&cam, &cfg, x, y);
+            let s = silhouette_start(&img, &bg, &cam, &cfg).unwrap();
+            let truth =
+                Pose::from_parts(Vector3::new(x, y, zc), nalgebra::UnitQuaternion::identity())
+                    .unwrap();
+            // The hull's centroid is the painted silhouette's, to a fraction of a pixel.
+            let c = cylinder_silhouette_centroid(&cam, r, h, &truth).unwrap();
+            assert!(
+                (c[0] - s.centroid[0]).hypot(c[1] - s.centroid[1]) < 0.3,
+                "{c:?} {:?}",
+                s.centroid
+            );
+            let cast = cam.ray_at_height(s.centroid[0], s.centroid[1], zc).unwrap();
+            worst_cast = worst_cast.max((cast.x - x).hypot(cast.y - y));
+            let start =
+                Pose::from_parts(cast.coords, nalgebra::UnitQuaternion::identity()).unwrap();
+            let t = centred_on_silhouette(&start, s.centroid, &cam, r, h).translation();
+            assert!(
+                (t.x - x).hypot(t.y - y) < 5e-4 && (t.z - zc).abs() < 1e-9,
+                "({x}, {y}): {t:?}"
+            );
+            if s.upright {
+                let t = s.pose.translation();
+                assert!((t.x - x).hypot(t.y - y) < 5e-4, "({x}, {y}): {t:?}");
+            }
+        }
+        assert!(
+            worst_cast > 3e-3,
+            "the centroid's ray alone is off by {worst_cast}"
+        );
     }
 }

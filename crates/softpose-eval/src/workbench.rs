@@ -315,7 +315,7 @@ impl Workbench {
     }
 
     /// The polish stage (see [`crate::refine::polish`]) after [`Workbench::refine`]: a scan
-    /// of `turns` turns, then `steps` steps of `s.chains` chains from `answer` at
+    /// of `turns` turns at `answer` and at the poses of `also` (the chains' first start), then `steps` steps of `s.chains` chains from `answer` at
     /// [`crate::refine::polish_size`] of the camera, under the light the first stage used,
     /// against `observed` (the first stage's observation); `s` as the chains ran (an `Auto`
     /// left in it is resolved by `answer`). With `refit` (the camera's raw image of a trial
@@ -326,6 +326,7 @@ impl Workbench {
         &mut self,
         observed: &RgbaImage,
         answer: &Pose,
+        also: &[Pose],
         s: &RefineSettings,
         steps: usize,
         turns: usize,
@@ -366,7 +367,7 @@ impl Workbench {
             s.coordinates,
             *answer,
         )?;
-        let out = crate::refine::polish(&mut target, answer, s, steps, turns, refit, seed);
+        let out = crate::refine::polish(&mut target, answer, also, s, steps, turns, refit, seed);
         if let Likelihood::Soft(r) = target.into_likelihood() {
             self.fine = Some(r);
         }

@@ -97,7 +97,16 @@ fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood
         .refine(obs, &trial.starts, &[], &s, 1, &mut |_| false)
         .unwrap();
     let p = bench
-        .polish(obs, &first.answer, &s, 6, 36, Some(&trial.observed), 2)
+        .polish(
+            obs,
+            &first.answer,
+            &trial.starts[..1],
+            &s,
+            6,
+            36,
+            Some(&trial.observed),
+            2,
+        )
         .unwrap()
         .expect("the default camera is finer than the soft size");
     let corrected = p
@@ -157,7 +166,7 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
     };
     let mut rotation = |turns| {
         let p = bench
-            .polish(&observed, &wrong, &s, 4, turns, None, 7)
+            .polish(&observed, &wrong, &[], &s, 4, turns, None, 7)
             .unwrap()
             .expect("the default camera is finer than the soft size");
         PoseErrors::between(&p.refined.answer, &truth).rotation
@@ -165,4 +174,46 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
     let (scanned, unscanned) = (rotation(24), rotation(0));
     assert!(scanned < 0.2, "scanned: {scanned} rad");
     assert!(unscanned > 2.0, "without the scan: {unscanned} rad");
+}
+
+/// Chains can carry a can millimetres from where its start stood while its turn is wrong; the
+/// polish scan at the start's place as well brings back the place and the turn, which a scan at
+/// the answer alone leaves.
+#[test]
+fn the_polish_scan_at_the_start_brings_back_an_answer_that_moved() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use softpose_core::metrics::PoseErrors;
+    use softpose_eval::Coordinates;
+    use softpose_eval::refine::{RefineSettings, default_tau};
+    let mut bench = lying_bench();
+    let (scene, observed) = bench.scene(0, 1).unwrap();
+    let truth = scene.settled.pose;
+    let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);
+    let moved = truth.translation() + Vector3::new(0.004, -0.003, 0.0);
+    let wrong = softpose_core::Pose::from_parts(moved, truth.rotation() * half).unwrap();
+    // The start stood where the truth does, at the same wrong turn.
+    let start =
+        softpose_core::Pose::from_parts(truth.translation(), truth.rotation() * half).unwrap();
+    let s = RefineSettings {
+        warmup: 2,
+        steps: 4,
+        tau: default_tau(Coordinates::Lying),
+        ..RefineSettings::default()
+    };
+    let mut errors = |also: &[softpose_core::Pose]| {
+        let p = bench
+            .polish(&observed, &wrong, also, &s, 4, 24, None, 7)
+            .unwrap()
+            .expect("the default camera is finer than the soft size");
+        PoseErrors::between(&p.refined.answer, &truth)
+    };
+    let (with, without) = (errors(&[start]), errors(&[]));
+    assert!(
+        with.position < 1e-3 && with.rotation < 0.2,
+        "with the start's place: {with:?}"
+    );
+    assert!(
+        without.position > 3e-3,
+        "at the answer's place only: {without:?}"
+    );
 }

@@ -266,6 +266,12 @@ fn polish(
         let polished = softpose_eval::refine::polish(
             &mut fine_target,
             &refined.answer,
+            &found
+                .starts
+                .first()
+                .map(|c| c.pose)
+                .into_iter()
+                .collect::<Vec<_>>(),
             &softpose_eval::RefineSettings {
                 chains: f.chains,
                 ..settings.clone()

@@ -15,6 +15,11 @@ use crate::start::{SilhouetteStart, centred_on_silhouette};
 /// Tilts from the vertical a leaning can is placed at (radians), the least and the most: a
 /// steeper can stands, a flatter one lies.
 const LEAN_RANGE: [f64; 2] = [0.17, 0.98];
+/// Tilts (radians from the vertical) of the low leans, past the farthest reach: the upper rim
+/// on the wall, the lower on the floor.
+const LEAN_LOW: [f64; 2] = [1.15, 1.3];
+/// Tilts (radians) of the leans into a corner.
+const LEAN_CORNER: [f64; 3] = [0.8, 1.0, 1.2];
 /// How much farther than the farthest leaning centre the silhouette may be from a wall (m) for
 /// that wall to get leaning candidates.
 const LEAN_REACH_SLACK: f64 = 0.025;
@@ -108,14 +113,18 @@ pub fn rest_candidates(
                     break None;
                 }
             };
-            // Starts that settle to the same lean give it once.
-            if let Some(s) = leaning.filter(|s| {
-                kept.iter().all(|k| {
-                    k.axis().angle(&s.axis()) > 0.5 * LEAN_SPREAD
-                        || (k.translation() - s.translation()).norm() > 0.01
-                })
-            }) {
-                kept.push(s);
+            keep_new(&mut kept, leaning);
+        }
+        // Past the tilt of the farthest reach the reach shrinks again: a can lower than that
+        // rests its upper rim on the wall (seed 8 holds cans at 1.18-1.33 rad). Its centre is
+        // then within a few millimetres of the same distance from the wall at every such tilt,
+        // so these are placed touching the wall rather than solved from the silhouette.
+        for phi in LEAN_LOW {
+            let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
+            match lean_on(n, phi, at_wall, physics) {
+                Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
+                Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
+                Err(e) => why = e.to_string(),
             }
         }
         if kept.is_empty() {
@@ -131,7 +140,41 @@ pub fn rest_candidates(
             out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls));
         }
     }
+    // Into a corner: a can near two walls can lean across the corner, its rim on both.
+    let near = |d: f64| d <= reach(LEAN_RANGE[1]) + LEAN_REACH_SLACK;
+    for (a, b) in [(0, 2), (0, 3), (1, 2), (1, 3)] {
+        let ((na, da), (nb, db)) = (walls[a], walls[b]);
+        if !(near(da) && near(db)) {
+            continue;
+        }
+        let n = (da * na + db * nb).normalize();
+        let mut kept: Vec<Pose> = vec![];
+        for phi in LEAN_CORNER {
+            let xy = Vector3::new(p.x, p.y, 0.0);
+            if let Ok(s) = lean_on(n, phi, xy, physics)
+                && RestKind::of(&s) == RestKind::Leaning
+            {
+                keep_new(&mut kept, Some(s));
+            }
+        }
+        for s in kept {
+            out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls));
+        }
+    }
     out
+}
+
+/// Adds `lean` to `kept` unless a kept lean has nearly its axis and place: starts that settle
+/// to the same lean give it once.
+fn keep_new(kept: &mut Vec<Pose>, lean: Option<Pose>) {
+    if let Some(s) = lean.filter(|s| {
+        kept.iter().all(|k| {
+            k.axis().angle(&s.axis()) > 0.5 * LEAN_SPREAD
+                || (k.translation() - s.translation()).norm() > 0.01
+        })
+    }) {
+        kept.push(s);
+    }
 }
 
 /// The can leaning at tilt `phi` towards the wall of outward normal `n`, its centre at `xy`
@@ -249,7 +292,9 @@ mod tests {
         assert_eq!(kinds(&c, RestKind::Side), 24);
         assert_eq!(kinds(&c, RestKind::UprightTopUp), 12);
         assert_eq!(kinds(&c, RestKind::UprightTopDown), 12);
-        assert_eq!(kinds(&c, RestKind::Leaning), 24, "{notes:?}");
+        // Each lean physics holds (steep and low), at 12 rolls and both ends.
+        let leaning = kinds(&c, RestKind::Leaning);
+        assert!(leaning >= 24 && leaning % 24 == 0, "{leaning}: {notes:?}");
         // The leaning ones touch the +x wall, and physics keeps each of them where it is.
         for cand in c
             .iter()
@@ -265,7 +310,8 @@ mod tests {
         for i in 0..spun.len() {
             for j in 0..i {
                 let a = spun[i].pose.rotation().angle_to(&spun[j].pose.rotation());
-                assert!(a > 0.4, "{i} {j}: {a}");
+                // Two leans are kept apart by at least half LEAN_SPREAD.
+                assert!(a > 0.5 * LEAN_SPREAD, "{i} {j}: {a}");
             }
         }
         // In the middle of the bin no wall is within reach.
@@ -273,6 +319,58 @@ mod tests {
         let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
         assert_eq!(kinds(&c, RestKind::Leaning), 0);
         assert_eq!(c.len(), 48);
+    }
+
+    /// Leaning cans of seed 8 that the search used to miss (its candidates leant only onto
+    /// one wall and no lower than the farthest reach): low on a wall, and across a corner. Each
+    /// gets a leaning candidate near it.
+    #[test]
+    fn low_and_corner_leans_get_candidates() {
+        let ph = full_physics();
+        let cfg = ph.config().clone();
+        let camera = cfg.camera().unwrap();
+        let (r, h) = (cfg.object.radius, cfg.object.height);
+        for (name, v) in [
+            // Low on the -x wall, 1.24 rad from the vertical.
+            (
+                "750",
+                [
+                    -0.13592, -0.03796, 0.06337, 0.69106, -0.25037, -0.52513, 0.42894,
+                ],
+            ),
+            // Across the (+x, -y) corner, 1.20 and 1.33 rad.
+            (
+                "63",
+                [
+                    0.13611, -0.2062, 0.06498, 0.81834, 0.44809, 0.34174, 0.11295,
+                ],
+            ),
+            (
+                "161",
+                [
+                    0.13846, -0.20421, 0.05995, 0.48808, -0.78664, 0.02977, 0.37695,
+                ],
+            ),
+        ] {
+            let truth = Pose::from_vec7(&v).unwrap();
+            assert_eq!(RestKind::of(&truth), RestKind::Leaning, "{name}");
+            let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
+            sil.centroid =
+                crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
+            let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
+            let (place, axis) = c
+                .iter()
+                .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
+                .map(|c| {
+                    (
+                        (c.pose.translation() - truth.translation()).norm(),
+                        c.pose.axis().angle(&truth.axis()),
+                    )
+                })
+                .min_by(|a, b| (a.0 + 0.02 * a.1).total_cmp(&(b.0 + 0.02 * b.1)))
+                .unwrap();
+            assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
+        }
     }
 
     #[test]

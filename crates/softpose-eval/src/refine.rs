@@ -578,6 +578,7 @@ pub struct Polished {
 /// The answer is the best state seen under the stage's likelihood, every chain's start
 /// included, so with two or more chains it never scores worse than `answer` there; its
 /// `start_mean_l1` is the scan's best, and its `seconds` the whole stage's.
+#[allow(clippy::too_many_arguments)]
 pub fn polish(
     target: &mut PoseTarget,
     answer: &Pose,

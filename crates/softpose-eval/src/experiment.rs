@@ -28,14 +28,25 @@ pub enum RestFilter {
     Side,
     /// Standing on either end.
     Upright,
-    /// Leaning on a wall, at rest: a scene's can still falling when the simulated time ran out
-    /// is tilted too, but it leans on nothing.
+    /// Leaning, at rest: asleep when the simulated time ran out, and settled again by
+    /// `physics` it stays within 2 mm and 0.05 rad. A can still falling is tilted too, and the
+    /// physics can put one to sleep balanced on its rim, where settling it again drops it (seed
+    /// 8 had two: 9 and 58 mm).
     Leaning,
 }
 
+/// How far a leaning scene's can may move when settled again and still count as at rest: metres
+/// and radians.
+const AT_REST: (f64, f64) = (0.002, 0.05);
+
 impl RestFilter {
-    /// Whether a scene whose can settled as `settled` is kept.
-    pub fn keeps(self, settled: &softpose_physics::Settled) -> bool {
+    /// Whether a scene whose can settled as `settled` is kept; `physics` settles a leaning can
+    /// again to see that it rests.
+    pub fn keeps(
+        self,
+        settled: &softpose_physics::Settled,
+        physics: &softpose_physics::Physics,
+    ) -> bool {
         use softpose_physics::scene::RestKind;
         match (self, RestKind::of(&settled.pose)) {
             (RestFilter::Any, _) => true,
@@ -43,7 +54,14 @@ impl RestFilter {
             (RestFilter::Upright, k) => {
                 k == RestKind::UprightTopUp || k == RestKind::UprightTopDown
             }
-            (RestFilter::Leaning, k) => k == RestKind::Leaning && settled.asleep,
+            (RestFilter::Leaning, k) => {
+                k == RestKind::Leaning
+                    && settled.asleep
+                    && physics.settle(&settled.pose).is_ok_and(|again| {
+                        (again.pose.translation() - settled.pose.translation()).norm() < AT_REST.0
+                            && again.pose.rotation().angle_to(&settled.pose.rotation()) < AT_REST.1
+                    })
+            }
         }
     }
 }
@@ -199,7 +217,7 @@ pub fn scene_indices(
         if kept.len() == trials {
             break;
         }
-        if rest.keeps(&physics.generate(seed, i as u64)?.settled) {
+        if rest.keeps(&physics.generate(seed, i as u64)?.settled, physics) {
             kept.push(i);
         }
     }
@@ -451,4 +469,27 @@ pub fn bop_csv(records: &[TrialRecord], sampler: SamplerKind, camera: &Camera) -
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Seed 8's first leaning scenes asleep held two cans balanced on their rim, which settling
+    /// again drops: the filter keeps only cans that stay where they are.
+    #[test]
+    fn leaning_scenes_are_at_rest_when_settled_again() {
+        let mut cfg = softpose_core::SceneConfig::default();
+        cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+        let physics = softpose_physics::Physics::new(&cfg).unwrap();
+        let kept = scene_indices(8, 10, RestFilter::Leaning, &physics).unwrap();
+        assert_eq!(kept.len(), 10);
+        assert!(!kept.contains(&246) && !kept.contains(&342), "{kept:?}");
+        for i in kept {
+            let s = physics.generate(8, i as u64).unwrap().settled;
+            let again = physics.settle(&s.pose).unwrap();
+            let moved = (again.pose.translation() - s.pose.translation()).norm();
+            assert!(moved < AT_REST.0, "scene {i} moves {moved} m");
+        }
+    }
 }

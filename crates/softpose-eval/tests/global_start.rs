@@ -47,12 +47,9 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
                 assert!(d < 0.01, "scene {i}: {d} m");
                 assert!(axis > 0.99, "scene {i}: axis {axis}");
             } else {
-                // Seed 7's first leaning scene at rest leans away from the wall on its lower rim
-                // (rapier let it sleep so): no leaning candidate leans that way, and the best
-                // start stands it near there, upright.
-                assert_ne!(got, RestKind::Side, "scene {i}");
-                assert!(d < 0.015, "scene {i}: {d} m");
-                assert!(axis > 0.8, "scene {i}: axis {axis}");
+                assert_eq!(got, RestKind::Leaning, "scene {i}");
+                assert!(d < 0.01, "scene {i}: {d} m");
+                assert!(axis > 0.98, "scene {i}: axis {axis}");
             }
         }
     }

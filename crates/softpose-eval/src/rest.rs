@@ -12,8 +12,9 @@ use softpose_physics::scene::RestKind;
 use crate::candidates::{Candidate, Source, around};
 use crate::start::{SilhouetteStart, centred_on_silhouette};
 
-/// Tilts from the vertical a leaning can is placed at (radians), the least and the most: a
-/// steeper can stands, a flatter one lies.
+/// Tilts from the vertical (radians) over which a leaning can's tilt is solved from the
+/// silhouette's distance to the wall: a steeper can stands up, and past the upper end (the
+/// farthest reach) the reach shrinks again (see [`LEAN_LOW`]).
 const LEAN_RANGE: [f64; 2] = [0.17, 0.98];
 /// Tilts (radians from the vertical) of the low leans, past the farthest reach: the upper rim
 /// on the wall, the lower on the floor.
@@ -23,7 +24,7 @@ const LEAN_CORNER: [f64; 3] = [0.8, 1.0, 1.2];
 /// How much farther than the farthest leaning centre the silhouette may be from a wall (m) for
 /// that wall to get leaning candidates.
 const LEAN_REACH_SLACK: f64 = 0.025;
-/// Tilts tried after the first, this much steeper each (radians).
+/// Tilts tried after the first, this much flatter each (radians).
 const LEAN_STEP: f64 = 0.1;
 /// Leaning candidates start at the tilt the silhouette's centroid gives and this much either
 /// side of it (radians).
@@ -91,7 +92,7 @@ pub fn rest_candidates(
         // The tilt that puts the centre where the silhouette is, and tilts LEAN_SPREAD either
         // side of it: the silhouette's centroid is not the centre's image on a tilted can seen
         // obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off). From each,
-        // steeper ones until physics holds it leaning (a can too upright stands up).
+        // flatter ones until physics holds it leaning (a can too upright stands up).
         let first = lean_for(d, &reach);
         let mut why = String::new();
         let mut kept: Vec<Pose> = vec![];

@@ -67,7 +67,7 @@ impl RestFilter {
 }
 
 /// Scenes looked at per trial asked for before a rest filter gives up.
-pub const REST_SCAN_PER_TRIAL: usize = 200;
+pub const REST_SCAN_PER_TRIAL: usize = 500;
 
 /// Settings of the experiment. The default is the write-up's: 50 trials, every sampler,
 /// network-position starts, seed 0, default refinement.

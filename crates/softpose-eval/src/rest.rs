@@ -19,6 +19,9 @@ const LEAN_RANGE: [f64; 2] = [0.17, 0.98];
 /// Tilts (radians from the vertical) of the low leans, past the farthest reach: the upper rim
 /// on the wall, the lower on the floor.
 const LEAN_LOW: [f64; 2] = [1.15, 1.3];
+/// Tilts (radians from the vertical) of the wedged cans: the lower rim in a wall's foot, the
+/// top tipped away from the wall (seeds 8 and 9 hold cans so at 0.36-0.48 rad).
+const LEAN_WEDGED: [f64; 2] = [0.35, 0.5];
 /// Tilts (radians) of the leans into a corner.
 const LEAN_CORNER: [f64; 3] = [0.8, 1.0, 1.2];
 /// How much farther than the farthest leaning centre the silhouette may be from a wall (m) for
@@ -123,6 +126,17 @@ pub fn rest_candidates(
         for phi in LEAN_LOW {
             let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
             match lean_on(n, phi, at_wall, physics) {
+                Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
+                Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
+                Err(e) => why = e.to_string(),
+            }
+        }
+        // Wedged: the lower rim in the wall's foot, the top tipped away from the wall, steeper
+        // than the balance tilt (the wall stops the can from standing up). Its centre is as far
+        // from the wall as a lean onto it at the same tilt.
+        for phi in LEAN_WEDGED {
+            let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
+            match lean_on(-n, phi, at_wall, physics) {
                 Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
                 Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
                 Err(e) => why = e.to_string(),
@@ -350,6 +364,49 @@ mod tests {
                 "161",
                 [
                     0.13846, -0.20421, 0.05995, 0.48808, -0.78664, 0.02977, 0.37695,
+                ],
+            ),
+        ] {
+            let truth = Pose::from_vec7(&v).unwrap();
+            assert_eq!(RestKind::of(&truth), RestKind::Leaning, "{name}");
+            let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
+            sil.centroid =
+                crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
+            let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
+            let (place, axis) = c
+                .iter()
+                .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
+                .map(|c| {
+                    (
+                        (c.pose.translation() - truth.translation()).norm(),
+                        c.pose.axis().angle(&truth.axis()),
+                    )
+                })
+                .min_by(|a, b| (a.0 + 0.02 * a.1).total_cmp(&(b.0 + 0.02 * b.1)))
+                .unwrap();
+            assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
+        }
+    }
+
+    /// Cans of seeds 8 and 9 wedged at a wall's foot, tipped away from it (the search stood them
+    /// upright): each gets a leaning candidate near it.
+    #[test]
+    fn wedged_cans_get_candidates() {
+        let ph = full_physics();
+        let cfg = ph.config().clone();
+        let camera = cfg.camera().unwrap();
+        let (r, h) = (cfg.object.radius, cfg.object.height);
+        for (name, v) in [
+            (
+                "seed 8, 773",
+                [
+                    0.06362, 0.21236, 0.07537, 0.72232, 0.13481, -0.18644, 0.65217,
+                ],
+            ),
+            (
+                "seed 9, 1889",
+                [
+                    -0.14238, -0.15427, 0.07535, 0.3676, -0.21512, 0.067, -0.90228,
                 ],
             ),
         ] {

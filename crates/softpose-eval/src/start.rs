@@ -165,9 +165,10 @@ const RIM_POINTS: usize = 48;
 /// The most [`centred_on_silhouette`] moves a pose (m): farther means the silhouette is not this
 /// can's (cut by a wall or the image's edge), and the placement it was given is kept.
 const MAX_RECENTRE: f64 = 0.015;
-/// Steps of [`recentred`] at most.
+/// Steps of [`centred_on_silhouette`] at most.
 const RECENTRE_STEPS: usize = 12;
-/// [`recentred`] stops when a step is below this (m); ten times it is a miss.
+/// [`centred_on_silhouette`] stops when a step is below this (m); a miss ten times larger keeps
+/// the pose as given.
 const RECENTRE_TOLERANCE: f64 = 1e-5;
 
 /// The image centroid (pixels) of a cylinder's silhouette, `radius` and `height` about `pose`'s
@@ -196,7 +197,7 @@ pub fn cylinder_silhouette_centroid(
 /// (pixels). The centroid of a can's silhouette off the optical axis is not the image of its
 /// centre: its near end and its visible side push it outward, which put upright starts cast
 /// from the centroid 5 mm off on average (seeds 5, 6 and 8). Kept as given when the move would
-/// exceed 15 mm or the silhouette cannot be projected.
+/// exceed 15 mm, the solve does not converge, or the silhouette cannot be projected.
 pub fn centred_on_silhouette(
     pose: &Pose,
     centroid: [f64; 2],
@@ -205,62 +206,46 @@ pub fn centred_on_silhouette(
     height: f64,
 ) -> Pose {
     let t = pose.translation();
-    let place =
-        |q: &Vector3<f64>| Pose::from_parts(Vector3::new(q.x, q.y, t.z), pose.rotation()).ok();
-    let q = recentred(centroid, camera, radius, height, t.z, &t, place);
-    place(&q).unwrap_or(*pose)
-}
-
-/// The point `q` near `start` (same height `z`) at which the cylinder `place(q)` puts has its
-/// silhouette's centroid at `centroid`, both cast onto the plane at `z`. `place` says how a
-/// point places the can (moved, or leant on a wall from there); `start` comes back when the
-/// move would exceed 15 mm, does not settle, or a silhouette cannot be projected.
-fn recentred(
-    centroid: [f64; 2],
-    camera: &Camera,
-    radius: f64,
-    height: f64,
-    z: f64,
-    start: &Vector3<f64>,
-    place: impl Fn(&Vector3<f64>) -> Option<Pose>,
-) -> Vector3<f64> {
-    let Some(goal) = camera.ray_at_height(centroid[0], centroid[1], z) else {
-        return *start;
-    };
-    // Where `place(q)`'s silhouette centroid casts, on the plane at `z`.
-    let cast = |q: &Vector3<f64>| {
-        place(q)
+    let at = |q: &Vector2<f64>| Pose::from_parts(Vector3::new(q.x, q.y, t.z), pose.rotation());
+    // Where the silhouette's centroid of the can at q casts onto the plane at its height.
+    let cast = |q: &Vector2<f64>| {
+        at(q)
+            .ok()
             .and_then(|p| cylinder_silhouette_centroid(camera, radius, height, &p))
-            .and_then(|c| camera.ray_at_height(c[0], c[1], z))
+            .and_then(|c| camera.ray_at_height(c[0], c[1], t.z))
             .map(|c| Vector2::new(c.x, c.y))
     };
-    // Broyden's method in the plane: the cast moves with q about one to one for a can moved
-    // where it stands; `place` may tilt it too.
-    let goal = Vector2::new(goal.x, goal.y);
-    let mut q = Vector2::new(start.x, start.y);
-    let Some(mut c) = cast(start) else {
-        return *start;
+    let Some(goal) = camera
+        .ray_at_height(centroid[0], centroid[1], t.z)
+        .map(|g| Vector2::new(g.x, g.y))
+    else {
+        return *pose;
+    };
+    // Broyden's method in the plane: the cast moves with the place about one to one.
+    let start = Vector2::new(t.x, t.y);
+    let mut q = start;
+    let Some(mut c) = cast(&q) else {
+        return *pose;
     };
     let mut jacobian = Matrix2::identity();
     for _ in 0..RECENTRE_STEPS {
         let Some(step) = jacobian.try_inverse().map(|inv| inv * (goal - c)) else {
-            return *start;
+            return *pose;
         };
         if step.norm() < RECENTRE_TOLERANCE {
             break;
         }
         q += step;
-        let Some(next) = cast(&Vector3::new(q.x, q.y, start.z)) else {
-            return *start;
+        let Some(next) = cast(&q) else {
+            return *pose;
         };
         jacobian += (next - c - jacobian * step) * step.transpose() / step.norm_squared();
         c = next;
     }
-    let q = Vector3::new(q.x, q.y, start.z);
-    if (goal - c).norm() > RECENTRE_TOLERANCE * 10.0 || (q - start).norm() > MAX_RECENTRE {
-        return *start;
+    if (goal - c).norm() > 10.0 * RECENTRE_TOLERANCE || (q - start).norm() > MAX_RECENTRE {
+        return *pose;
     }
-    q
+    at(&q).unwrap_or(*pose)
 }
 
 /// The convex hull of `pts`, counter-clockwise in (u, v) (Andrew's monotone chain).

@@ -672,6 +672,19 @@ pub fn fitted_renders(
         .collect()
 }
 
+impl Fitted {
+    /// meanL1 (0-255) of this render with another appearance `a` applied, against the same
+    /// `observed` and `background` it was fitted to.
+    pub fn mean_l1_with(
+        &self,
+        a: &Appearance,
+        observed: &RgbaImage,
+        background: &RgbaImage,
+    ) -> f64 {
+        predicted_l1(&self.render, background, observed, a)
+    }
+}
+
 /// A mode of the data-driven proposal: a pose (before settling) and its mixture weight.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Mode {

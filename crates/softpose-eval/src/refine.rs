@@ -565,7 +565,8 @@ pub struct Polished {
 ///    is scanned too (docs/RESULTS.md, "Any orientation");
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]): the best turn by that
-///    score is the first chain's start, and the target's observation becomes the observation
+///    score is the first chain's start (a turn on the other end only if it also wins with the
+///    appearance of the best turn on the answer's end), and the target's observation becomes the observation
 ///    corrected by its appearance (the empirical-Bayes plug-in of the start search, made again
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
@@ -620,9 +621,14 @@ pub fn polish(
                     );
                     let fitted =
                         crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
-                    if let Some(k) = (0..fitted.len())
-                        .min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
-                    {
+                    let own: Vec<f64> = fitted.iter().map(|f| f.mean_l1).collect();
+                    let flipped: Vec<bool> = poses
+                        .iter()
+                        .map(|p| p.axis().dot(&answer.axis()) < 0.0)
+                        .collect();
+                    if let Some(k) = pick_turn(&own, &flipped, |k, j| {
+                        fitted[k].mean_l1_with(&fitted[j].appearance, &obs, &bg)
+                    }) {
                         let c = crate::appearance::corrected(
                             r.observed,
                             r.background,
@@ -657,10 +663,51 @@ pub fn polish(
     Ok(Polished { refined, corrected })
 }
 
+/// The polish scan's turn among scanned turns scored with their own appearance (`own`,
+/// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and,
+/// scored with the appearance of the best turn on the answer's end (`cross(k, j)`: turn `k`
+/// with turn `j`'s appearance), it no longer beats that turn. A free appearance can make one
+/// end look like the other (an upright can seen from above shows only its lid or its bottom),
+/// so an end is changed only when the change wins under both appearances. `None` when `own` is
+/// empty.
+fn pick_turn(own: &[f64], flipped: &[bool], cross: impl Fn(usize, usize) -> f64) -> Option<usize> {
+    let best = |keep: &dyn Fn(usize) -> bool| {
+        (0..own.len())
+            .filter(|&i| keep(i))
+            .min_by(|&a, &b| own[a].total_cmp(&own[b]))
+    };
+    let k = best(&|_| true)?;
+    if !flipped[k] {
+        return Some(k);
+    }
+    match best(&|i| !flipped[i]) {
+        Some(j) if cross(k, j) >= own[j] => Some(j),
+        _ => Some(k),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn the_scan_changes_the_end_only_when_both_appearances_agree() {
+        // Turn 2 is on the other end and best under its own appearance.
+        let own = [0.50, 0.40, 0.30];
+        let flipped = [false, false, true];
+        // With turn 1's appearance it still wins: the end changes.
+        assert_eq!(pick_turn(&own, &flipped, |_, _| 0.35), Some(2));
+        // With turn 1's appearance it loses: turn 1, the best on the answer's end.
+        assert_eq!(pick_turn(&own, &flipped, |_, _| 0.45), Some(1));
+        // The best on the answer's end needs no check; every turn flipped keeps the best.
+        assert_eq!(
+            pick_turn(&[0.3, 0.4], &[false, true], |_, _| f64::NAN),
+            Some(0)
+        );
+        assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| 0.0), Some(1));
+        assert_eq!(pick_turn(&[], &[], |_, _| 0.0), None);
+    }
 
     #[test]
     fn turned_poses_spin_about_the_own_axis_at_both_ends() {

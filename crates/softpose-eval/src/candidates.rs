@@ -112,8 +112,9 @@ pub struct SearchSettings {
     /// See `rescore`.
     pub rescore_fitted: usize,
     /// The best `rescore_per_rest` of each rest state (on its side, upright on either end,
-    /// leaning) join the full-size pool too (default 2): from above, a leaning can's coarse
-    /// render loses to lying ones that its full-size render beats.
+    /// leaning onto a wall, wedged at a wall's foot) join the full-size pool too (default 2):
+    /// from above, a leaning can's coarse render loses to lying ones that its full-size render
+    /// beats.
     pub rescore_per_rest: usize,
     /// Choose the renderer's light among [`light_hypotheses`] (default true); false keeps the
     /// config's.
@@ -608,20 +609,15 @@ fn pool_under(
             }
         }
     }
-    // The best few of each rest state (on its side, upright, leaning), so a state that a coarse
-    // render ranks badly (a leaning can looks like a lying one from above) is still judged at
-    // full size.
+    // The best few of each rest state (on its side, upright, leaning onto a wall, wedged at its
+    // foot), so a state that a coarse render ranks badly (a leaning can looks like a lying one
+    // from above) is still judged at full size.
     if s.rescore_per_rest > 0 {
-        for kind in [
-            RestKind::Side,
-            RestKind::UprightTopUp,
-            RestKind::UprightTopDown,
-            RestKind::Leaning,
-        ] {
+        for group in 0..5 {
             let best = candidates
                 .iter()
                 .filter(|c| c.mean_l1.is_finite())
-                .filter(|c| c.settled.is_some_and(|p| RestKind::of(&p) == kind))
+                .filter(|c| c.settled.is_some_and(|p| rest_group(&p) == group))
                 .take(s.rescore_per_rest);
             for c in best.cloned().collect::<Vec<_>>() {
                 if !pool.iter().any(|p| same_candidate(p, &c)) {
@@ -631,6 +627,22 @@ fn pool_under(
         }
     }
     Ok(pool)
+}
+
+/// Leaning cans within this angle of the vertical (radians) are wedged at a wall's foot, tipped
+/// away from it: steeper than a can's balance on its rim, so no lean onto a wall holds there.
+const WEDGED_TILT: f64 = 0.55;
+
+/// The rest group of a settled pose for the full-size pool: on its side, upright top up,
+/// upright top down, leaning onto a wall, wedged.
+fn rest_group(p: &Pose) -> usize {
+    match RestKind::of(p) {
+        RestKind::Side => 0,
+        RestKind::UprightTopUp => 1,
+        RestKind::UprightTopDown => 2,
+        RestKind::Leaning if std::f64::consts::FRAC_PI_2 - p.tilt() < WEDGED_TILT => 4,
+        RestKind::Leaning => 3,
+    }
 }
 
 /// One render of a (light, pose) pair with the object's appearance fitted to it.
@@ -1047,6 +1059,20 @@ fn starts_from(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wedged_cans_are_a_rest_group_of_their_own() {
+        use nalgebra::{UnitQuaternion, Vector3};
+        let tilted = |from_vertical: f64| {
+            let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), from_vertical);
+            Pose::from_parts(Vector3::new(0.1, 0.2, 0.07), q).unwrap()
+        };
+        assert_eq!(rest_group(&tilted(0.45)), 4);
+        assert_eq!(rest_group(&tilted(1.0)), 3);
+        assert_eq!(rest_group(&tilted(0.0)), 1);
+        assert_eq!(rest_group(&tilted(std::f64::consts::PI)), 2);
+        assert_eq!(rest_group(&tilted(std::f64::consts::FRAC_PI_2)), 0);
+    }
     use softpose_core::pose::angle_distance;
 
     /// A prediction with orientation heads: `axis`, turn probability 0.7 at `bin` and 0.15 at

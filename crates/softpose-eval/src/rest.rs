@@ -336,15 +336,35 @@ mod tests {
         assert_eq!(c.len(), 48);
     }
 
+    /// For a leaning truth (`x, y, z, qw, qx, qy, qz`) whose silhouette centroid is its
+    /// cylinder's: the leaning candidate nearest it, its distance (m) and axis angle (rad).
+    fn nearest_leaning_candidate(v: &[f64; 7]) -> (f64, f64) {
+        let ph = full_physics();
+        let cfg = ph.config().clone();
+        let camera = cfg.camera().unwrap();
+        let (r, h) = (cfg.object.radius, cfg.object.height);
+        let truth = Pose::from_vec7(v).unwrap();
+        assert_eq!(RestKind::of(&truth), RestKind::Leaning);
+        let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
+        sil.centroid = crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
+        rest_candidates(&sil, &camera, &ph, 12, &mut vec![])
+            .iter()
+            .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
+            .map(|c| {
+                (
+                    (c.pose.translation() - truth.translation()).norm(),
+                    c.pose.axis().angle(&truth.axis()),
+                )
+            })
+            .min_by(|a, b| (a.0 + 0.02 * a.1).total_cmp(&(b.0 + 0.02 * b.1)))
+            .unwrap()
+    }
+
     /// Leaning cans of seed 8 that the search used to miss (its candidates leant only onto
     /// one wall and no lower than the farthest reach): low on a wall, and across a corner. Each
     /// gets a leaning candidate near it.
     #[test]
     fn low_and_corner_leans_get_candidates() {
-        let ph = full_physics();
-        let cfg = ph.config().clone();
-        let camera = cfg.camera().unwrap();
-        let (r, h) = (cfg.object.radius, cfg.object.height);
         for (name, v) in [
             // Low on the -x wall, 1.24 rad from the vertical.
             (
@@ -367,23 +387,7 @@ mod tests {
                 ],
             ),
         ] {
-            let truth = Pose::from_vec7(&v).unwrap();
-            assert_eq!(RestKind::of(&truth), RestKind::Leaning, "{name}");
-            let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
-            sil.centroid =
-                crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
-            let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
-            let (place, axis) = c
-                .iter()
-                .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
-                .map(|c| {
-                    (
-                        (c.pose.translation() - truth.translation()).norm(),
-                        c.pose.axis().angle(&truth.axis()),
-                    )
-                })
-                .min_by(|a, b| (a.0 + 0.02 * a.1).total_cmp(&(b.0 + 0.02 * b.1)))
-                .unwrap();
+            let (place, axis) = nearest_leaning_candidate(&v);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
         }
     }
@@ -392,10 +396,6 @@ mod tests {
     /// upright): each gets a leaning candidate near it.
     #[test]
     fn wedged_cans_get_candidates() {
-        let ph = full_physics();
-        let cfg = ph.config().clone();
-        let camera = cfg.camera().unwrap();
-        let (r, h) = (cfg.object.radius, cfg.object.height);
         for (name, v) in [
             (
                 "seed 8, 773",
@@ -410,23 +410,7 @@ mod tests {
                 ],
             ),
         ] {
-            let truth = Pose::from_vec7(&v).unwrap();
-            assert_eq!(RestKind::of(&truth), RestKind::Leaning, "{name}");
-            let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
-            sil.centroid =
-                crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
-            let c = rest_candidates(&sil, &camera, &ph, 12, &mut vec![]);
-            let (place, axis) = c
-                .iter()
-                .filter(|c| RestKind::of(&c.pose) == RestKind::Leaning)
-                .map(|c| {
-                    (
-                        (c.pose.translation() - truth.translation()).norm(),
-                        c.pose.axis().angle(&truth.axis()),
-                    )
-                })
-                .min_by(|a, b| (a.0 + 0.02 * a.1).total_cmp(&(b.0 + 0.02 * b.1)))
-                .unwrap();
+            let (place, axis) = nearest_leaning_candidate(&v);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
         }
     }

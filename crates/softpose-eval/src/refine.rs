@@ -593,14 +593,14 @@ pub fn polish(
     let t0 = std::time::Instant::now();
     let mut best = *answer;
     let mut corrected = None;
-    let scanned: Vec<Pose> = std::iter::once(answer)
-        .chain(
-            also.iter()
-                .filter(|p| (p.translation() - answer.translation()).norm() > ALSO_SCANNED),
-        )
-        .flat_map(|p| turned(p, turns.max(1)))
-        .collect();
     if turns > 0 {
+        let scanned: Vec<Pose> = std::iter::once(answer)
+            .chain(
+                also.iter()
+                    .filter(|p| (p.translation() - answer.translation()).norm() > ALSO_SCANNED),
+            )
+            .flat_map(|p| turned(p, turns))
+            .collect();
         match refit {
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.

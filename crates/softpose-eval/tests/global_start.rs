@@ -141,26 +141,37 @@ fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood
     assert!(truth.is_finite() && truth > 0.0 && truth != r.refined_mean_l1);
 }
 
-/// An answer half a turn off about the can's own axis has the right silhouette, so local moves
-/// keep it; the polish stage's turn scan brings it back, and without the scan it stays.
-#[test]
-fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
-    use nalgebra::{UnitQuaternion, Vector3};
-    use softpose_core::metrics::PoseErrors;
+/// The polish tests' case: a lying bench, its scene 1 (observation and truth), a turn of 3 rad
+/// about the can's own axis, and short lying chains.
+fn polish_case() -> (
+    Workbench,
+    softpose_core::RgbaImage,
+    softpose_core::Pose,
+    nalgebra::UnitQuaternion<f64>,
+    softpose_eval::refine::RefineSettings,
+) {
     use softpose_eval::Coordinates;
     use softpose_eval::refine::{RefineSettings, default_tau};
     let mut bench = lying_bench();
     let (scene, observed) = bench.scene(0, 1).unwrap();
-    let truth = scene.settled.pose;
-    let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);
-    let wrong =
-        softpose_core::Pose::from_parts(truth.translation(), truth.rotation() * half).unwrap();
+    let half = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 3.0);
     let s = RefineSettings {
         warmup: 2,
         steps: 4,
         tau: default_tau(Coordinates::Lying),
         ..RefineSettings::default()
     };
+    (bench, observed, scene.settled.pose, half, s)
+}
+
+/// An answer half a turn off about the can's own axis has the right silhouette, so local moves
+/// keep it; the polish stage's turn scan brings it back, and without the scan it stays.
+#[test]
+fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
+    use softpose_core::metrics::PoseErrors;
+    let (mut bench, observed, truth, half, s) = polish_case();
+    let wrong =
+        softpose_core::Pose::from_parts(truth.translation(), truth.rotation() * half).unwrap();
     let mut rotation = |turns| {
         let p = bench
             .polish(&observed, &wrong, &[], &s, 4, turns, None, 7)
@@ -178,25 +189,14 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
 /// the answer alone leaves.
 #[test]
 fn the_polish_scan_at_the_start_brings_back_an_answer_that_moved() {
-    use nalgebra::{UnitQuaternion, Vector3};
+    use nalgebra::Vector3;
     use softpose_core::metrics::PoseErrors;
-    use softpose_eval::Coordinates;
-    use softpose_eval::refine::{RefineSettings, default_tau};
-    let mut bench = lying_bench();
-    let (scene, observed) = bench.scene(0, 1).unwrap();
-    let truth = scene.settled.pose;
-    let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);
+    let (mut bench, observed, truth, half, s) = polish_case();
     let moved = truth.translation() + Vector3::new(0.004, -0.003, 0.0);
     let wrong = softpose_core::Pose::from_parts(moved, truth.rotation() * half).unwrap();
     // The start stood where the truth does, at the same wrong turn.
     let start =
         softpose_core::Pose::from_parts(truth.translation(), truth.rotation() * half).unwrap();
-    let s = RefineSettings {
-        warmup: 2,
-        steps: 4,
-        tau: default_tau(Coordinates::Lying),
-        ..RefineSettings::default()
-    };
     let mut errors = |also: &[softpose_core::Pose]| {
         let p = bench
             .polish(&observed, &wrong, also, &s, 4, 24, None, 7)

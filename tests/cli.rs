@@ -1567,6 +1567,10 @@ fn images_without_the_object_get_no_answer() {
         report["detection"]["explained"].as_f64().unwrap() > 0.4,
         "{report}"
     );
+    // The polish scan's turn is the best it scored: its margin to the rival is not negative.
+    let margin = report["answer"]["turn_margin"].as_f64().unwrap();
+    assert!(margin >= 0.0, "{margin}");
+    assert!(text.contains("turn margin"), "{text}");
     for (img, name) in [(&empty, "empty"), (&black, "black")] {
         let out = d.join(name);
         let e = fails(&argv(&refine(img, &out)));

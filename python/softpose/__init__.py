@@ -247,6 +247,10 @@ class Result:
     """With truth=: the start's and the answer's position, rotation, ADD and ADD-S errors."""
     seconds: float
     """Wall time of the chains."""
+    turn_margin: Optional[float]
+    """How much better (meanL1) the polish scan's turn about the object's axis scored than the
+    best turn more than 0.5 rad from it; small: the image barely tells that turn. None
+    without a polish stage."""
     report: Dict[str, Any] = field(repr=False)
     """Everything, as `softpose refine` writes report.json."""
 
@@ -309,6 +313,7 @@ def _result(report: Dict[str, Any]) -> Result:
         diagnostics=diagnostics,
         errors=report.get("errors"),
         seconds=float(report["seconds"]),
+        turn_margin=report["answer"].get("turn_margin"),
         report=report,
     )
 

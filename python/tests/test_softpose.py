@@ -82,6 +82,8 @@ def test_refine_matches_the_cli_for_the_same_seed(data, tmp_path):
     report = json.loads((cli_out / "report.json").read_text())
     np.testing.assert_array_equal(result.pose7, report["answer"]["pose"])
     assert result.mean_l1 == report["answer"]["mean_l1"]
+    # No polish stage, no turn scan: no margin.
+    assert result.turn_margin is None and report["answer"]["turn_margin"] is None
     # The camera as a pair of arrays, or as the file: the same answer.
     for camera in [(s.camera.K, s.camera.world_from_camera), out / "camera.json"]:
         again = softpose.refine(

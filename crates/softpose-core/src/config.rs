@@ -369,6 +369,12 @@ pub struct SoftConfig {
     /// Mip level of the texture the soft renderer samples (bilinear); `None` picks the level whose
     /// texels best match the soft image's pixels.
     pub texture_level: Option<u32>,
+    /// With `texture_level` unset, each triangle samples the level that suits its own texels
+    /// (default false: one level for the whole mesh, the one that suits most of its area). A
+    /// can's lid has fewer texels per metre than its label, and the label's level blurs away the
+    /// lid's tab, the mark of an upright can's heading; the polish stage, at the camera's size,
+    /// turns this on.
+    pub per_triangle_mips: bool,
     /// Meshes with more triangles are simplified for the soft renderer by vertex clustering to at
     /// most this many (default 1000; 0 = never). The soft renderer's cost grows with the
     /// triangles that reach each pixel, and a 16k-triangle scan puts hundreds of sub-pixel
@@ -388,6 +394,7 @@ impl Default for SoftConfig {
             background_depth: 1e-3,
             cutoff_probability: 1e-4,
             texture_level: None,
+            per_triangle_mips: false,
             max_triangles: 1000,
         }
     }

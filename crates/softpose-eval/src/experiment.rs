@@ -155,6 +155,10 @@ pub struct TrialRecord {
     /// below it, the search and the chains missed a better state.
     #[serde(default)]
     pub truth_mean_l1: Option<f64>,
+    /// The polish scan's margin between its chosen turn and its rival
+    /// ([`crate::refine::Polished::turn_margin`]); `None` without a scan.
+    #[serde(default)]
+    pub turn_margin: Option<f64>,
     /// The chains' answer before the polish stage, and its errors; `None` without one.
     #[serde(default)]
     pub unpolished: Option<Pose>,
@@ -169,8 +173,13 @@ pub struct TrialRecord {
     /// Seconds the start search took; `None` unless the starts were scored.
     #[serde(default)]
     pub search_seconds: Option<f64>,
-    /// Renders of the likelihood over all chains (cache hits not included).
+    /// Renders of the likelihood over all chains (cache hits not included), the polish chains'
+    /// included, each counted as one.
     pub renders: usize,
+    /// Renders at the polish stage's size, its scan's and its chains' (each costs about four
+    /// first-stage renders at the default sizes); `None` without a polish stage.
+    #[serde(default)]
+    pub polish_renders: Option<usize>,
     /// Of `renders`, those that also computed the pose gradient.
     pub gradients: usize,
     /// Acceptance rate of the draws after warm-up, mean over chains.
@@ -295,6 +304,10 @@ pub fn run(
                 .as_ref()
                 .and_then(|p| p.corrected.clone())
                 .unwrap_or_else(|| chain_observation.clone());
+            let turn_margin = polished.as_ref().and_then(|p| p.turn_margin);
+            let polish_renders = polished
+                .as_ref()
+                .map(|p| p.scan_renders + p.refined.stats.renders);
             let polished = polished.map(|p| p.refined);
             if let Some(p) = &polished {
                 r.answer = p.answer;
@@ -322,6 +335,7 @@ pub fn run(
                 start_mean_l1: r.start_mean_l1,
                 refined_mean_l1: r.answer_mean_l1,
                 truth_mean_l1: Some(truth_mean_l1),
+                turn_margin,
                 unpolished: polished.as_ref().map(|_| unpolished),
                 unpolished_errors: polished
                     .as_ref()
@@ -330,6 +344,7 @@ pub fn run(
                 start_source: start_source.clone(),
                 search_seconds,
                 renders: r.stats.renders,
+                polish_renders,
                 gradients: r.stats.gradients,
                 acceptance: stats::mean(
                     &r.chains

@@ -472,6 +472,24 @@ pub fn refine(
 /// at the default 160x120.
 pub const POLISH_MAX: (u32, u32) = (320, 240);
 
+/// `config` as the polish stage renders it: the soft size at [`polish_size`] of the camera, and
+/// every triangle sampling its own mip level (`soft.per_triangle_mips`), so that an upright
+/// can's lid shows its tab; `None` when the camera gives no size other than the soft size.
+pub fn polish_config(
+    config: &softpose_core::SceneConfig,
+) -> Result<Option<softpose_core::SceneConfig>> {
+    let Some((w, h)) = polish_size(&config.camera()?.intrinsics) else {
+        return Ok(None);
+    };
+    if (w, h) == (config.soft.width, config.soft.height) {
+        return Ok(None);
+    }
+    let mut out = config.clone();
+    (out.soft.width, out.soft.height) = (w, h);
+    out.soft.per_triangle_mips = true;
+    Ok(Some(out))
+}
+
 /// The polish stage's soft size: the camera's size divided by the smallest whole number that
 /// gives at most [`POLISH_MAX`]; `None` when no divisor does.
 pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u32)> {
@@ -485,10 +503,11 @@ pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u
         .map(|k| (camera.width / k, camera.height / k))
 }
 
-/// Turns of the polish stage's scan (see [`turn_scan`]): 10 degrees apart. The start search
+/// Turns of the polish stage's scan (see [`turn_scan`]): 5 degrees apart. The start search
 /// places candidates 30 degrees apart at its size, and its chains do not always cross the
-/// label's local optima in between (docs/RESULTS.md, "Any orientation").
-pub const DEFAULT_POLISH_TURNS: usize = 36;
+/// label's local optima in between; an upright can's tab moves about a pixel in 5 degrees
+/// (docs/RESULTS.md, "Any orientation").
+pub const DEFAULT_POLISH_TURNS: usize = 72;
 
 /// A pose [`polish`] is given besides the answer has its turns scanned when it stands farther
 /// than this from the answer (m).
@@ -543,6 +562,9 @@ fn scored(target: &mut PoseTarget, poses: &[Pose]) -> Vec<(Pose, f64)> {
 pub struct Refit<'a> {
     /// The observation with the whole image's exposure undone.
     pub observed: &'a softpose_core::RgbaImage,
+    /// The first stage's observation (its appearance undone as well; the camera's size): an
+    /// end change must win against it too (see [`polish`]).
+    pub first: &'a softpose_core::RgbaImage,
     /// The empty scene.
     pub background: &'a softpose_core::RgbaImage,
 }
@@ -555,6 +577,33 @@ pub struct Polished {
     /// exposure-matched observation with the new appearance undone); `None` when the target's
     /// was kept.
     pub corrected: Option<softpose_core::RgbaImage>,
+    /// How much better (meanL1, 0-255) the scan's chosen turn scored than its rival, the best
+    /// scanned pose turned more than [`RIVAL_TURN`] from it: a small margin says the image
+    /// barely tells the turn (a can's plain bottom seen from above). `None` without a scan.
+    pub turn_margin: Option<f64>,
+    /// Poses the scan rendered with their own appearance, outside the target's counters (a
+    /// plain scan renders through the target: its renders are in `refined.stats` with the
+    /// chains').
+    pub scan_renders: usize,
+}
+
+/// A scanned pose is the chosen turn's rival when it is turned more than this from it (rad).
+pub const RIVAL_TURN: f64 = 0.5;
+
+/// Below this [`Polished::turn_margin`] (meanL1, 0-255) `refine` says the image barely tells
+/// the turn.
+pub const CLEAR_TURN_MARGIN: f64 = 0.005;
+
+/// [`Polished::turn_margin`]: `scores[rival] - scores[chosen]` over `poses` turned more than
+/// [`RIVAL_TURN`] from `poses[chosen]`; `None` when none is.
+fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
+    let q = poses[chosen].rotation();
+    poses
+        .iter()
+        .zip(scores)
+        .filter(|(p, _)| p.rotation().angle_to(&q) > RIVAL_TURN)
+        .map(|(_, l)| l - scores[chosen])
+        .min_by(f64::total_cmp)
 }
 
 /// The polish stage on `target`, the first stage's likelihood at a finer size:
@@ -566,8 +615,9 @@ pub struct Polished {
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]): the best turn by that
 ///    score is the first chain's start (a turn on the other end only if it also wins with the
-///    appearance of the best turn on the answer's end), and the target's observation becomes the observation
-///    corrected by its appearance (the empirical-Bayes plug-in of the start search, made again
+///    appearance of the best turn on the answer's end and with the first stage's,
+///    `refit.first`), and the target's observation becomes the observation corrected by its
+///    appearance (the empirical-Bayes plug-in of the start search, made again
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
 ///    chain;
@@ -593,6 +643,8 @@ pub fn polish(
     let t0 = std::time::Instant::now();
     let mut best = *answer;
     let mut corrected = None;
+    let mut margin = None;
+    let mut scan_renders = 0;
     if turns > 0 {
         let scanned: Vec<Pose> = std::iter::once(answer)
             .chain(
@@ -621,13 +673,18 @@ pub fn polish(
                     );
                     let fitted =
                         crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
+                    scan_renders = poses.len();
                     let own: Vec<f64> = fitted.iter().map(|f| f.mean_l1).collect();
                     let flipped: Vec<bool> = poses
                         .iter()
                         .map(|p| p.axis().dot(&answer.axis()) < 0.0)
                         .collect();
+                    let first = soft.model().fit_observation(r.first)?;
+                    let plain = crate::appearance::Appearance::IDENTITY;
                     if let Some(k) = pick_turn(&own, &flipped, |k, j| {
-                        fitted[k].mean_l1_with(&fitted[j].appearance, &obs, &bg)
+                        fitted[k].mean_l1_with(&fitted[j].appearance, &obs, &bg) < own[j]
+                            && fitted[k].mean_l1_with(&plain, &first, &bg)
+                                < fitted[j].mean_l1_with(&plain, &first, &bg)
                     }) {
                         let c = crate::appearance::corrected(
                             r.observed,
@@ -637,12 +694,16 @@ pub fn polish(
                         soft.set_observation(&c)?;
                         best = poses[k];
                         corrected = Some(c);
+                        margin = turn_margin(&poses, &own, k);
                     }
                 }
             }
             _ => {
-                if let Some((p, _)) = scored(target, &scanned).first() {
+                let (poses, scores): (Vec<Pose>, Vec<f64>) =
+                    scored(target, &scanned).into_iter().unzip();
+                if let Some(p) = poses.first() {
                     best = *p;
+                    margin = turn_margin(&poses, &scores, 0);
                 }
             }
         }
@@ -660,17 +721,22 @@ pub fn polish(
     let mut refined = refine(target, &starts, &[], &settings, seed, &mut |_| false)?;
     // The stage's time is the scan's and the refit's as well as the chains'.
     refined.seconds = t0.elapsed().as_secs_f64();
-    Ok(Polished { refined, corrected })
+    Ok(Polished {
+        refined,
+        corrected,
+        turn_margin: margin,
+        scan_renders,
+    })
 }
 
 /// The polish scan's turn among scanned turns scored with their own appearance (`own`,
-/// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and,
-/// scored with the appearance of the best turn on the answer's end (`cross(k, j)`: turn `k`
-/// with turn `j`'s appearance), it no longer beats that turn. A free appearance can make one
-/// end look like the other (an upright can seen from above shows only its lid or its bottom),
-/// so an end is changed only when the change wins under both appearances. `None` when `own` is
-/// empty.
-fn pick_turn(own: &[f64], flipped: &[bool], cross: impl Fn(usize, usize) -> f64) -> Option<usize> {
+/// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and does not
+/// also beat the best turn on the answer's end under that turn's appearance and under the first
+/// stage's (`beats(k, j)`: turn `k` beats turn `j` there). A free appearance can make one end look
+/// like the other (an upright can seen from above shows only its lid or its bottom, and a gain
+/// maps one grey disc onto the other), so an end is changed only when the change wins under
+/// every appearance. `None` when `own` is empty.
+fn pick_turn(own: &[f64], flipped: &[bool], beats: impl Fn(usize, usize) -> bool) -> Option<usize> {
     let best = |keep: &dyn Fn(usize) -> bool| {
         (0..own.len())
             .filter(|&i| keep(i))
@@ -681,7 +747,7 @@ fn pick_turn(own: &[f64], flipped: &[bool], cross: impl Fn(usize, usize) -> f64)
         return Some(k);
     }
     match best(&|i| !flipped[i]) {
-        Some(j) if cross(k, j) >= own[j] => Some(j),
+        Some(j) if !beats(k, j) => Some(j),
         _ => Some(k),
     }
 }
@@ -696,17 +762,35 @@ mod tests {
         // Turn 2 is on the other end and best under its own appearance.
         let own = [0.50, 0.40, 0.30];
         let flipped = [false, false, true];
-        // With turn 1's appearance it still wins: the end changes.
-        assert_eq!(pick_turn(&own, &flipped, |_, _| 0.35), Some(2));
-        // With turn 1's appearance it loses: turn 1, the best on the answer's end.
-        assert_eq!(pick_turn(&own, &flipped, |_, _| 0.45), Some(1));
+        // Under the other appearances it still wins: the end changes.
+        assert_eq!(pick_turn(&own, &flipped, |_, _| true), Some(2));
+        // It loses under one of them: turn 1, the best on the answer's end.
+        assert_eq!(pick_turn(&own, &flipped, |_, _| false), Some(1));
+        // Only turn 2 against turn 1 is checked.
+        assert_eq!(pick_turn(&own, &flipped, |k, j| (k, j) == (2, 1)), Some(2));
         // The best on the answer's end needs no check; every turn flipped keeps the best.
         assert_eq!(
-            pick_turn(&[0.3, 0.4], &[false, true], |_, _| f64::NAN),
+            pick_turn(&[0.3, 0.4], &[false, true], |_, _| unreachable!()),
             Some(0)
         );
-        assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| 0.0), Some(1));
-        assert_eq!(pick_turn(&[], &[], |_, _| 0.0), None);
+        assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
+        assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn the_turn_margin_is_to_the_best_pose_turned_past_the_rival_angle() {
+        let base = Pose::lying(0.0, 0.0, 0.05, 0.4).unwrap();
+        let turns = turned(&base, 36);
+        // Turn 0 chosen; turns 1 and 2 (10 and 20 degrees) score nearly as well but are no
+        // rivals; turn 3 (30 degrees, 0.52 rad) and the flipped turns are.
+        let mut scores = vec![2.0; turns.len()];
+        (scores[0], scores[1], scores[2], scores[3], scores[36]) = (1.0, 1.01, 1.02, 1.3, 1.2);
+        let m = turn_margin(&turns, &scores, 0).unwrap();
+        assert!((m - 0.2).abs() < 1e-12, "{m}");
+        scores[36] = 1.5;
+        assert!((turn_margin(&turns, &scores, 0).unwrap() - 0.3).abs() < 1e-12);
+        // Nothing turned far enough: no margin.
+        assert_eq!(turn_margin(&turns[..3], &scores[..3], 0), None);
     }
 
     #[test]

@@ -357,6 +357,7 @@ impl Workbench {
         };
         let refit = matched.as_ref().map(|m| crate::refine::Refit {
             observed: m,
+            first: observed,
             background: &self.background,
         });
         let s = &s.for_start(answer);
@@ -393,16 +394,9 @@ impl Workbench {
         if let Some(f) = self.fine.take() {
             return Ok(Some(f));
         }
-        let config = self.physics.config();
-        let camera = config.camera()?.intrinsics;
-        let Some((w, h)) = crate::refine::polish_size(&camera) else {
+        let Some(cfg) = crate::refine::polish_config(self.physics.config())? else {
             return Ok(None);
         };
-        if (w, h) == (config.soft.width, config.soft.height) {
-            return Ok(None);
-        }
-        let mut cfg = config.clone();
-        (cfg.soft.width, cfg.soft.height) = (w, h);
         Ok(Some(SoftRenderer::new(
             self.gpu.clone(),
             &cfg,

@@ -32,3 +32,29 @@ pub fn mip_chain(base: &RgbaImage) -> Vec<RgbaImage> {
     }
     levels
 }
+
+/// `tex` sampled bilinearly at (u, v), clamped to its edge, texel centres at (i + 0.5) / width:
+/// the soft renderer's sampling, in 8 bits.
+pub fn bilinear(tex: &RgbaImage, u: f64, v: f64) -> [u8; 4] {
+    let (w, h) = (tex.width as i64, tex.height as i64);
+    let (x, y) = (u * w as f64 - 0.5, v * h as f64 - 0.5);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let texel = |i: f64, j: f64| {
+        tex.pixel(
+            (i as i64).clamp(0, w - 1) as u32,
+            (j as i64).clamp(0, h - 1) as u32,
+        )
+    };
+    let (t00, t10, t01, t11) = (
+        texel(x0, y0),
+        texel(x0 + 1.0, y0),
+        texel(x0, y0 + 1.0),
+        texel(x0 + 1.0, y0 + 1.0),
+    );
+    std::array::from_fn(|c| {
+        let top = (1.0 - fx) * t00[c] as f64 + fx * t10[c] as f64;
+        let bottom = (1.0 - fx) * t01[c] as f64 + fx * t11[c] as f64;
+        ((1.0 - fy) * top + fy * bottom).round().clamp(0.0, 255.0) as u8
+    })
+}

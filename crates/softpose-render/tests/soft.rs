@@ -528,3 +528,43 @@ fn culled_back_faces_change_only_the_rim() {
         culling_changes_only_the_rim(&m, &scene(80, 60));
     }
 }
+
+/// Seen from above, an upright can shows its heading by the tab on its lid. At the camera's size
+/// with per-triangle mip levels the lid keeps the tab, so its turns score farther from its
+/// camera image than with one level for the whole mesh, which blurs the lid to the label's.
+#[test]
+fn per_triangle_mips_tell_an_upright_cans_heading_apart() {
+    use nalgebra::UnitQuaternion;
+    let mesh = default_can::mesh();
+    let z = SceneConfig::default().bin.floor_top + 0.5 * default_can::HEIGHT;
+    let turned = |a: f64| {
+        Pose::from_parts(
+            Vector3::new(-0.057, -0.070, z),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -0.73 + a),
+        )
+        .unwrap()
+    };
+    let turns: Vec<Pose> = (0..12)
+        .map(|k| turned(std::f64::consts::TAU * k as f64 / 12.0))
+        .collect();
+    let margin = |per_triangle: bool| {
+        let mut cfg = scene(320, 240);
+        cfg.soft.per_triangle_mips = per_triangle;
+        let (mut soft, mut hard) = setup(&cfg, &mesh);
+        observed_for(&mut soft, &mut hard, &turns[0]);
+        let l = soft.loss(&turns).unwrap();
+        let wrong = l[1..].iter().copied().fold(f64::MAX, f64::min);
+        (wrong - l[0], l)
+    };
+    let ((per, l_per), (one, l_one)) = (margin(true), margin(false));
+    eprintln!(
+        "per-triangle: margin {per:.4}, {l_per:.3?}\none level: margin {one:.4}, {l_one:.3?}"
+    );
+    assert!(per > 0.0, "{l_per:?}");
+    // The sharper lid is also nearer the camera's image.
+    assert!(l_per[0] < l_one[0], "{} {}", l_per[0], l_one[0]);
+    assert!(
+        per > 1.5 * one.max(0.0),
+        "per-triangle {per}, one level {one}"
+    );
+}

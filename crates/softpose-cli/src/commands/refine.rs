@@ -230,7 +230,8 @@ fn settings(f: &RefineFlags) -> anyhow::Result<softpose_eval::RefineSettings> {
 
 /// The polish stage (see `softpose_eval::refine::polish`): a turn scan with the appearance
 /// fitted again, then short chains at the camera's size (up to 320x240) from the answer, which
-/// they replace; with the detection made at that size. None when it does not run.
+/// they replace; with the detection made at that size and the scan's turn margin. None when it
+/// does not run.
 #[allow(clippy::too_many_arguments)]
 fn polish(
     f: &RefineFlags,
@@ -241,16 +242,12 @@ fn polish(
     observed: &RgbaImage,
     background: &RgbaImage,
     refined: &mut Refined,
-) -> anyhow::Result<Option<Detection>> {
-    let fine_size = softpose_eval::refine::polish_size(&ctx.config.camera()?.intrinsics);
-    let soft_size = (ctx.config.soft.width, ctx.config.soft.height);
-    if let Some((fw, fh)) = fine_size
+) -> anyhow::Result<Option<(Detection, Option<f64>)>> {
+    if let Some(cfg) = softpose_eval::refine::polish_config(&ctx.config)?
         && f.polish > 0
         && f.render == RenderKind::Soft
-        && (fw, fh) != soft_size
     {
-        let mut cfg = ctx.config.clone();
-        (cfg.soft.width, cfg.soft.height) = (fw, fh);
+        let (fw, fh) = (cfg.soft.width, cfg.soft.height);
         let mut fine = ctx.soft_renderer_for(&cfg, background)?;
         let l = found.light;
         fine.set_lighting(l.ambient, l.directional, l.direction)?;
@@ -280,6 +277,7 @@ fn polish(
             f.polish_turns,
             Some(softpose_eval::refine::Refit {
                 observed: &matched,
+                first: &found.corrected,
                 background,
             }),
             f.seed ^ 0x504f,
@@ -303,17 +301,26 @@ fn polish(
                 fine_run.answer_mean_l1,
                 fine_run.seconds
             );
+            if let Some(m) = polished.turn_margin {
+                say!(
+                    "turn margin {m:.4} meanL1: the scan's turn against the best one more than {} rad from it{}",
+                    softpose_eval::refine::RIVAL_TURN,
+                    if m < softpose_eval::refine::CLEAR_TURN_MARGIN {
+                        " (the image barely tells the turn about the object's axis)"
+                    } else {
+                        ""
+                    }
+                );
+            }
         }
         refined.answer = fine_run.answer;
         refined.answer_mean_l1 = fine_run.answer_mean_l1;
         refined.seconds += fine_run.seconds;
         if let Likelihood::Soft(fine) = fine_target.likelihood_mut() {
-            return Ok(Some(soft_detection(
-                fine,
-                &refined.answer,
-                corrected,
-                f.min_explained,
-            )?));
+            return Ok(Some((
+                soft_detection(fine, &refined.answer, corrected, f.min_explained)?,
+                polished.turn_margin,
+            )));
         }
     }
     Ok(None)
@@ -567,8 +574,9 @@ pub fn solve(
         &mut refined,
     )?;
     let answer = refined.answer;
+    let turn_margin = detection.as_ref().and_then(|d| d.1);
     let detection = match detection {
-        Some(d) => d,
+        Some((d, _)) => d,
         None => detect(
             &mut target,
             &answer,
@@ -592,7 +600,11 @@ pub fn solve(
         "init_method": init_method,
         "search": search_json(&found),
         "start_settled": start.pose,
-        "answer": { "pose": answer, "mean_l1": refined.answer_mean_l1 },
+        "answer": {
+            "pose": answer,
+            "mean_l1": refined.answer_mean_l1,
+            "turn_margin": turn_margin,
+        },
         "detection": detection,
         "start_mean_l1": refined.start_mean_l1,
         "diagnostics": { "bulk_ess": ess, "split_rhat": rhat },

@@ -61,9 +61,11 @@ pub struct SoftObject {
     pub vertices: Range<usize>,
     /// Its triangles in [`SoftModel::triangles`].
     pub triangles: Range<usize>,
-    /// The mip level sampled bilinearly, base colour multiplied in.
+    /// The texture sampled bilinearly, base colour multiplied in: at the finest mip level any
+    /// triangle needs, each triangle's texels filtered to its own level (`soft.texture_level`
+    /// unset), or one level throughout.
     pub texture: RgbaImage,
-    /// Which mip level `texture` is (0 = full size).
+    /// Which mip level's size `texture` has (0 = full size).
     pub texture_level: u32,
     /// Triangles of the mesh given (before any simplification; see `SoftConfig::max_triangles`).
     pub source_triangles: usize,
@@ -175,11 +177,21 @@ impl SoftModel {
                 max => softpose_assets::simplify::simplify_to(mesh, max),
             };
             let levels = mip_chain(&lod.texture);
-            let texture_level = match s.texture_level {
-                Some(l) => l.min(levels.len() as u32 - 1),
-                None => auto_level(scene, &model.camera, &lod, levels.len() as u32),
+            let (mut texture, texture_level) = match s.texture_level {
+                Some(l) => {
+                    let l = l.min(levels.len() as u32 - 1);
+                    (levels[l as usize].clone(), l)
+                }
+                None => {
+                    let per_triangle = triangle_levels(scene, &model.camera, &lod, levels.len());
+                    if s.per_triangle_mips {
+                        filtered_texture(&levels, &lod, &per_triangle)
+                    } else {
+                        let l = median_level(&lod, &per_triangle);
+                        (levels[l as usize].clone(), l)
+                    }
+                }
             };
-            let mut texture = levels[texture_level as usize].clone();
             if lod.base_color != [1.0; 4] {
                 for px in texture.data.chunks_exact_mut(4) {
                     for c in 0..4 {
@@ -320,18 +332,22 @@ fn fit_to(img: &RgbaImage, w: u32, h: u32, what: &str) -> Result<RgbaImage> {
     })
 }
 
-/// The mip level whose texel size best matches a soft pixel, from the area-weighted median of
-/// texels per pixel over the mesh's triangles seen at the camera's distance to the floor.
-fn auto_level(scene: &SceneConfig, camera: &Camera, mesh: &Mesh, levels: u32) -> u32 {
+/// Per triangle, the mip level whose texel size best matches a soft pixel, seen at the camera's
+/// distance to the floor (`None` for a triangle of no area in space or in the texture).
+fn triangle_levels(
+    scene: &SceneConfig,
+    camera: &Camera,
+    mesh: &Mesh,
+    levels: usize,
+) -> Vec<Option<u32>> {
     let depth = (scene.camera.position[2] - scene.bin.floor_top)
         .abs()
         .max(1e-3);
     let px_per_m = camera.intrinsics.fx / depth;
     let (tw, th) = (mesh.texture.width as f64, mesh.texture.height as f64);
-    let mut samples: Vec<(f64, f64)> = mesh
-        .triangles
+    mesh.triangles
         .iter()
-        .filter_map(|t| {
+        .map(|t| {
             let p = t.map(|i| Vector3::from(mesh.positions[i as usize]).cast::<f64>());
             let uv = t.map(|i| mesh.uvs[i as usize]);
             let world = 0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm();
@@ -341,21 +357,187 @@ fn auto_level(scene: &SceneConfig, camera: &Camera, mesh: &Mesh, levels: u32) ->
                     .abs();
             // On average a face is seen at half its area.
             let screen = 0.5 * world * px_per_m * px_per_m;
-            (world > 0.0 && tex > 0.0).then(|| ((tex / screen).sqrt(), world))
+            (world > 0.0 && tex > 0.0).then(|| {
+                let texels_per_px = (tex / screen).sqrt();
+                (texels_per_px.max(1.0).log2().floor() as u32).min(levels as u32 - 1)
+            })
+        })
+        .collect()
+}
+
+/// The area-weighted median of `per_triangle` levels over `mesh`'s triangles (0 when none has a
+/// level): the level that suits most of the surface.
+fn median_level(mesh: &Mesh, per_triangle: &[Option<u32>]) -> u32 {
+    let mut samples: Vec<(u32, f64)> = mesh
+        .triangles
+        .iter()
+        .zip(per_triangle)
+        .filter_map(|(t, l)| {
+            let p = t.map(|i| Vector3::from(mesh.positions[i as usize]).cast::<f64>());
+            l.map(|l| (l, 0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm()))
         })
         .collect();
-    if samples.is_empty() {
-        return 0;
-    }
-    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+    samples.sort_by_key(|s| s.0);
     let total: f64 = samples.iter().map(|s| s.1).sum();
     let mut acc = 0.0;
-    let median = samples
+    samples
         .iter()
         .find(|s| {
             acc += s.1;
             acc >= 0.5 * total
         })
-        .map_or(1.0, |s| s.0);
-    (median.max(1.0).log2().floor() as u32).min(levels - 1)
+        .map_or(0, |s| s.0)
+}
+
+/// One texture at the finest of the triangles' `per_triangle` levels in which each triangle's
+/// texels hold its own level, sampled bilinearly: sampling it bilinearly is then, inside each
+/// triangle, sampling that triangle's level (up to the finer grid's rounding). Texels no
+/// triangle covers take the level of a covered neighbour, so bilinear taps across a triangle's
+/// edge see its level too. Returns the texture and its level.
+fn filtered_texture(
+    levels: &[RgbaImage],
+    mesh: &Mesh,
+    per_triangle: &[Option<u32>],
+) -> (RgbaImage, u32) {
+    let Some(finest) = per_triangle.iter().flatten().copied().min() else {
+        return (levels[0].clone(), 0);
+    };
+    let base = &levels[finest as usize];
+    let (w, h) = (base.width as usize, base.height as usize);
+    if per_triangle.iter().flatten().all(|&l| l == finest) {
+        return (base.clone(), finest);
+    }
+    // The coarsest level among the triangles covering each texel's centre.
+    let mut level: Vec<Option<u32>> = vec![None; w * h];
+    for (t, l) in mesh.triangles.iter().zip(per_triangle) {
+        let Some(l) = *l else { continue };
+        let uv = t.map(|i| {
+            let [u, v] = mesh.uvs[i as usize];
+            [u as f64 * w as f64, v as f64 * h as f64]
+        });
+        let area = (uv[1][0] - uv[0][0]) * (uv[2][1] - uv[0][1])
+            - (uv[2][0] - uv[0][0]) * (uv[1][1] - uv[0][1]);
+        if area == 0.0 {
+            continue;
+        }
+        // Texel rows or columns [first, last) that the triangle's box along axis k spans.
+        let span = |k: usize, n: usize| {
+            let (a, b) = uv
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p[k]), b.max(p[k])));
+            (a.floor().clamp(0.0, n as f64) as usize)..(b.ceil().clamp(0.0, n as f64) as usize)
+        };
+        for y in span(1, h) {
+            for x in span(0, w) {
+                let c = [x as f64 + 0.5, y as f64 + 0.5];
+                let edge = |a: [f64; 2], b: [f64; 2]| {
+                    ((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])) * area.signum()
+                };
+                let inside = edge(uv[0], uv[1]) >= 0.0
+                    && edge(uv[1], uv[2]) >= 0.0
+                    && edge(uv[2], uv[0]) >= 0.0;
+                if inside {
+                    let cell = &mut level[y * w + x];
+                    *cell = Some(cell.map_or(l, |m| m.max(l)));
+                }
+            }
+        }
+    }
+    let covered = level.clone();
+    for y in 0..h {
+        for x in 0..w {
+            if covered[y * w + x].is_some() {
+                continue;
+            }
+            let mut near = None;
+            for (dx, dy) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                if let Some(l) = covered[ny as usize * w + nx as usize] {
+                    near = Some(near.map_or(l, |m: u32| m.max(l)));
+                }
+            }
+            level[y * w + x] = near;
+        }
+    }
+    let mut out = base.clone();
+    for y in 0..h {
+        for x in 0..w {
+            let Some(l) = level[y * w + x].filter(|&l| l > finest) else {
+                continue;
+            };
+            let (u, v) = ((x as f64 + 0.5) / w as f64, (y as f64 + 0.5) / h as f64);
+            let px = crate::texture::bilinear(&levels[l as usize], u, v);
+            out.data[(y * w + x) * 4..(y * w + x) * 4 + 4].copy_from_slice(&px);
+        }
+    }
+    (out, finest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_triangle_mips_give_the_lid_finer_texels_than_the_label() {
+        let mesh = softpose_assets::default_can::mesh();
+        let mut scene = SceneConfig::default();
+        (scene.soft.width, scene.soft.height) = (320, 240);
+        let bg = RgbaImage::filled(320, 240, [0, 0, 0, 255]);
+        let uniform = SoftModel::new(&scene, &mesh, &bg).unwrap();
+        scene.soft.per_triangle_mips = true;
+        let per = SoftModel::new(&scene, &mesh, &bg).unwrap();
+        let levels = mip_chain(&mesh.texture);
+        let per_triangle = triangle_levels(&scene, &per.camera, &mesh, levels.len());
+        let (u, p) = (&uniform.objects[0], &per.objects[0]);
+        // One level for the whole mesh is the label's; the caps' triangles want a finer one.
+        assert_eq!(u.texture.width, levels[u.texture_level as usize].width);
+        assert_eq!(median_level(&mesh, &per_triangle), u.texture_level);
+        assert!(per_triangle.contains(&Some(u.texture_level)));
+        assert!(
+            p.texture_level < u.texture_level,
+            "{} {}",
+            p.texture_level,
+            u.texture_level
+        );
+        assert_eq!(p.texture.width, levels[p.texture_level as usize].width);
+        // Inside each triangle the texels hold that triangle's own level.
+        let (w, h) = (p.texture.width as f64, p.texture.height as f64);
+        let mut checked = [0usize; 2];
+        for (t, l) in mesh.triangles.iter().zip(&per_triangle) {
+            let Some(l) = *l else { continue };
+            let uv = t.map(|i| mesh.uvs[i as usize]);
+            let c = [0, 1].map(|k| uv.iter().map(|q| q[k] as f64).sum::<f64>() / 3.0);
+            let (x, y) = ((c[0] * w).floor(), (c[1] * h).floor());
+            let centre = ((x + 0.5) / w, (y + 0.5) / h);
+            // The centroid's texel lies inside the triangle for all but slivers.
+            let inside = |q: (f64, f64)| {
+                let e = |a: [f32; 2], b: [f32; 2]| {
+                    (b[0] as f64 - a[0] as f64) * (q.1 - a[1] as f64)
+                        - (q.0 - a[0] as f64) * (b[1] as f64 - a[1] as f64)
+                };
+                let s = [e(uv[0], uv[1]), e(uv[1], uv[2]), e(uv[2], uv[0])];
+                s.iter().all(|v| *v > 0.0) || s.iter().all(|v| *v < 0.0)
+            };
+            if !inside(centre) {
+                continue;
+            }
+            let want = crate::texture::bilinear(&levels[l as usize], centre.0, centre.1);
+            let got = p.texture.pixel(x as u32, y as u32);
+            assert_eq!(got, want, "triangle {t:?} at level {l}");
+            checked[(l == p.texture_level) as usize] += 1;
+        }
+        assert!(checked[0] > 10 && checked[1] > 10, "{checked:?}");
+    }
 }

@@ -252,21 +252,21 @@ fn starts(c: &mut Criterion) {
         ),
         |b| b.iter(|| coarse.render_lit(&poses, &lights).unwrap()),
     );
-    // The polish stage's turn scan (`refine::turn_scan`, 36 turns at both ends) at the camera's
-    // size, and the same scan at the chains' soft size as the baseline; the target is emptied
-    // before each scan so nothing comes from its cache.
-    let mut fine_cfg = cfg.clone();
-    let (fw, fh) = softpose_eval::refine::polish_size(&camera.intrinsics).unwrap();
-    (fine_cfg.soft.width, fine_cfg.soft.height) = (fw, fh);
-    let fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &background).unwrap();
+    // The polish stage's turn scan (`refine::turn_scan`, its default turns at both ends) at the
+    // camera's size as the polish renders it (`polish_config`: per-triangle mip levels), the same
+    // with one mip level for the mesh, and at the chains' soft size as the baseline; the target
+    // is emptied before each scan so nothing comes from its cache.
+    let fine_cfg = softpose_eval::refine::polish_config(&cfg).unwrap().unwrap();
+    let (fw, fh) = (fine_cfg.soft.width, fine_cfg.soft.height);
+    let mut one_level = fine_cfg.clone();
+    one_level.soft.per_triangle_mips = false;
     let turns = softpose_eval::refine::DEFAULT_POLISH_TURNS;
-    for (size, mut r) in [
-        (format!("{fw}x{fh}"), fine),
-        (
-            format!("{}x{}", cfg.soft.width, cfg.soft.height),
-            SoftRenderer::new(gpu.clone(), &cfg, &mesh, &background).unwrap(),
-        ),
+    for (size, c) in [
+        (format!("{fw}x{fh}"), &fine_cfg),
+        (format!("{fw}x{fh}_one_mip_level"), &one_level),
+        (format!("{}x{}", cfg.soft.width, cfg.soft.height), &cfg),
     ] {
+        let mut r = SoftRenderer::new(gpu.clone(), c, &mesh, &background).unwrap();
         r.set_observation(&matched).unwrap();
         let mut target = softpose_eval::PoseTarget::new(
             physics.clone(),

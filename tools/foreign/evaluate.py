@@ -62,7 +62,8 @@ def main():
                    refine_s=rep["stats"]["seconds"],
                    start_errors=rep["errors"]["start"],
                    gain=rep["search"]["appearance"]["gain"],
-                   offset=rep["search"]["appearance"]["offset"])
+                   offset=rep["search"]["appearance"]["offset"],
+                   turn_margin=rep["answer"].get("turn_margin"))
         rows.append(row)
         print(f"{rec['image']} {rec['lights']:<11} {'+'.join(rec['effects']) or '-':<16} "
               f"pos {1e3 * row['position']:5.1f} mm rot {row['rotation']:.3f} rad "

@@ -579,7 +579,8 @@ pub struct Polished {
     pub corrected: Option<softpose_core::RgbaImage>,
     /// How much better (meanL1, 0-255) the scan's chosen turn scored than its rival, the best
     /// scanned pose turned more than [`RIVAL_TURN`] from it: a small margin says the image
-    /// barely tells the turn (a can's plain bottom seen from above). `None` without a scan.
+    /// barely tells the turn (a can's plain bottom seen from above); negative where the end
+    /// check kept a turn that scored worse than one on the other end. `None` without a scan.
     pub turn_margin: Option<f64>,
     /// Poses the scan rendered with their own appearance, outside the target's counters (a
     /// plain scan renders through the target: its renders are in `refined.stats` with the

@@ -38,6 +38,14 @@ impl Appearance {
         offset: [0.0; 3],
         pixels: 0,
     };
+
+    /// Whether a gain or an offset ran to its bound ([`GAIN_RANGE`], [`OFFSET_RANGE`]): the fit
+    /// wanted more than a camera or a light does, so it explains nothing.
+    pub fn at_bound(&self) -> bool {
+        let at = |v: f64, r: [f64; 2]| (v - r[0]).abs() < 1e-9 || (v - r[1]).abs() < 1e-9;
+        self.gain.iter().any(|&g| at(g, GAIN_RANGE))
+            || self.offset.iter().any(|&o| at(o, OFFSET_RANGE))
+    }
 }
 
 /// Fitting bounds: beyond these the "object" is not the can softpose renders.
@@ -220,6 +228,28 @@ pub fn corrected(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_fit_at_a_bound_is_told_apart() {
+        assert!(!Appearance::IDENTITY.at_bound());
+        let fit = Appearance {
+            gain: [1.2, 0.9, 1.05],
+            offset: [0.03, -0.1, 0.2],
+            pixels: 500,
+        };
+        assert!(!fit.at_bound());
+        // Seed 13 scene 20's refit: offsets at -0.5.
+        let wild = Appearance {
+            offset: [-0.5, 0.1, 0.0],
+            ..fit
+        };
+        assert!(wild.at_bound());
+        let dark = Appearance {
+            gain: [1.0, GAIN_RANGE[0], 1.0],
+            ..fit
+        };
+        assert!(dark.at_bound());
+    }
 
     #[test]
     fn l1_line_recovers_a_line_through_outliers() {

@@ -675,23 +675,46 @@ pub fn polish(
                     let fitted =
                         crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
                     scan_renders = poses.len();
-                    let own: Vec<f64> = fitted.iter().map(|f| f.mean_l1).collect();
+                    let first = soft.model().fit_observation(r.first)?;
+                    let plain = crate::appearance::Appearance::IDENTITY;
+                    // A turn whose fit ran to its bounds keeps the first stage's appearance.
+                    let bounded: Vec<bool> =
+                        fitted.iter().map(|f| f.appearance.at_bound()).collect();
+                    // Turn i scored with turn j's appearance.
+                    let with = |i: usize, j: usize| {
+                        if bounded[j] {
+                            fitted[i].mean_l1_with(&plain, &first, &bg)
+                        } else {
+                            fitted[i].mean_l1_with(&fitted[j].appearance, &obs, &bg)
+                        }
+                    };
+                    let own: Vec<f64> = (0..poses.len())
+                        .map(|i| {
+                            if bounded[i] {
+                                with(i, i)
+                            } else {
+                                fitted[i].mean_l1
+                            }
+                        })
+                        .collect();
                     let flipped: Vec<bool> = poses
                         .iter()
                         .map(|p| p.axis().dot(&answer.axis()) < 0.0)
                         .collect();
-                    let first = soft.model().fit_observation(r.first)?;
-                    let plain = crate::appearance::Appearance::IDENTITY;
                     if let Some(k) = pick_turn(&own, &flipped, |k, j| {
-                        fitted[k].mean_l1_with(&fitted[j].appearance, &obs, &bg) < own[j]
+                        with(k, j) < own[j]
                             && fitted[k].mean_l1_with(&plain, &first, &bg)
                                 < fitted[j].mean_l1_with(&plain, &first, &bg)
                     }) {
-                        let c = crate::appearance::corrected(
-                            r.observed,
-                            r.background,
-                            &fitted[k].appearance,
-                        )?;
+                        let c = if bounded[k] {
+                            r.first.clone()
+                        } else {
+                            crate::appearance::corrected(
+                                r.observed,
+                                r.background,
+                                &fitted[k].appearance,
+                            )?
+                        };
                         soft.set_observation(&c)?;
                         best = poses[k];
                         corrected = Some(c);

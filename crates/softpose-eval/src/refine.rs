@@ -680,10 +680,11 @@ pub fn polish(
                     // A turn whose fit ran to its bounds keeps the first stage's appearance.
                     let bounded: Vec<bool> =
                         fitted.iter().map(|f| f.appearance.at_bound()).collect();
-                    // Turn i scored with turn j's appearance.
+                    // Turn i scored with the first stage's appearance, and with turn j's.
+                    let on_first = |i: usize| fitted[i].mean_l1_with(&plain, &first, &bg);
                     let with = |i: usize, j: usize| {
                         if bounded[j] {
-                            fitted[i].mean_l1_with(&plain, &first, &bg)
+                            on_first(i)
                         } else {
                             fitted[i].mean_l1_with(&fitted[j].appearance, &obs, &bg)
                         }
@@ -691,7 +692,7 @@ pub fn polish(
                     let own: Vec<f64> = (0..poses.len())
                         .map(|i| {
                             if bounded[i] {
-                                with(i, i)
+                                on_first(i)
                             } else {
                                 fitted[i].mean_l1
                             }
@@ -702,9 +703,7 @@ pub fn polish(
                         .map(|p| p.axis().dot(&answer.axis()) < 0.0)
                         .collect();
                     if let Some(k) = pick_turn(&own, &flipped, |k, j| {
-                        with(k, j) < own[j]
-                            && fitted[k].mean_l1_with(&plain, &first, &bg)
-                                < fitted[j].mean_l1_with(&plain, &first, &bg)
+                        with(k, j) < own[j] && on_first(k) < on_first(j)
                     }) {
                         let c = if bounded[k] {
                             r.first.clone()

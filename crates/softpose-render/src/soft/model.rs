@@ -449,26 +449,13 @@ fn filtered_texture(
             if covered[y * w + x].is_some() {
                 continue;
             }
-            let mut near = None;
-            for (dx, dy) in [
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ] {
-                let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-                    continue;
-                }
-                if let Some(l) = covered[ny as usize * w + nx as usize] {
-                    near = Some(near.map_or(l, |m: u32| m.max(l)));
-                }
-            }
-            level[y * w + x] = near;
+            // The coarsest level of the covered texels around it.
+            let (x0, y0) = (x.saturating_sub(1), y.saturating_sub(1));
+            let (x1, y1) = ((x + 2).min(w), (y + 2).min(h));
+            level[y * w + x] = (y0..y1)
+                .flat_map(|ny| (x0..x1).map(move |nx| ny * w + nx))
+                .filter_map(|i| covered[i])
+                .max();
         }
     }
     let mut out = base.clone();

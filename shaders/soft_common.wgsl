@@ -42,6 +42,10 @@ struct Params {
     texture_height: u32,
     // 1: triangles facing away from the camera are skipped (their box is empty).
     cull_back_faces: u32,
+    // The first object's mip levels in the texture buffer (1 without view mips).
+    texture_levels: u32,
+    // 1: each pixel samples its triangle's on-screen mip level (SoftModel::view_mips).
+    view_mips: u32,
 }
 
 // One object's pose in one scene of the batch (scene b's object o is record b * objects + o).

@@ -23,11 +23,13 @@
 // them); the loss is in the first object's slot only.
 @group(0) @binding(13) var<storage, read_write> partials: array<vec4<f32>>;
 
-// Where one object's texture lies in `texture`.
+// Where one object's texture lies in `texture`: its first level, then (with view mips) each
+// coarser one, half the last one's size.
 struct ObjectRec {
     texture_offset: u32,
     texture_width: u32,
     texture_height: u32,
+    texture_levels: u32,
 }
 @group(0) @binding(14) var<storage, read> objects: array<ObjectRec>;
 
@@ -38,7 +40,7 @@ const MAX_OBJECTS: u32 = 8u;
 // lookup measured slower on lavapipe), the others' from `objects`.
 fn object_texture(o: u32) -> ObjectRec {
     if (o == 0u) {
-        return ObjectRec(0u, params.texture_width, params.texture_height);
+        return ObjectRec(0u, params.texture_width, params.texture_height, params.texture_levels);
     }
     return objects[o];
 }
@@ -150,6 +152,58 @@ fn sample_texture(obj: ObjectRec, uv: vec2<f32>) -> Sample {
     return s;
 }
 
+// Twice the screen area (px^2) at or below which a triangle takes the coarsest level (the host's
+// `VIEW_MIN_AREA2`).
+const VIEW_MIN_AREA2: f32 = 1e-6;
+
+// The mip level (fractional, from the object's first) a GPU samples the triangle of screen
+// vertices `v` and texture coordinates `uv` at: log2 of the longer of its texel steps per pixel
+// along x and y (the host's `view_level`).
+fn view_level(obj: ObjectRec, v: array<vec2<f32>, 3>, uv: array<vec2<f32>, 3>) -> f32 {
+    let top = f32(obj.texture_levels - 1u);
+    let size = vec2<f32>(f32(obj.texture_width), f32(obj.texture_height));
+    let e1 = v[1] - v[0];
+    let e2 = v[2] - v[0];
+    let t1 = (uv[1] - uv[0]) * size;
+    let t2 = (uv[2] - uv[0]) * size;
+    let det = cross2(e1, e2);
+    if (abs(det) <= VIEW_MIN_AREA2) {
+        return top;
+    }
+    let dx = (e2.y * t1 - e1.y * t2) / det;
+    let dy = (e1.x * t2 - e2.x * t1) / det;
+    return min(log2(max(max(length(dx), length(dy)), 1.0)), top);
+}
+
+// Level `k` of an object's texture (as a one-level record).
+fn texture_level(obj: ObjectRec, k: u32) -> ObjectRec {
+    var out = ObjectRec(obj.texture_offset, obj.texture_width, obj.texture_height, 1u);
+    for (var j = 0u; j < k; j++) {
+        out.texture_offset += out.texture_width * out.texture_height;
+        out.texture_width = max(out.texture_width / 2u, 1u);
+        out.texture_height = max(out.texture_height / 2u, 1u);
+    }
+    return out;
+}
+
+// The object's texture at `uv`: bilinear at its first level, or with view mips blended between
+// the two levels about the triangle's on-screen level (held fixed in the derivatives).
+fn sample_object(obj: ObjectRec, v: array<vec2<f32>, 3>, uvs: array<vec2<f32>, 3>, uv: vec2<f32>) -> Sample {
+    if (params.view_mips == 0u || obj.texture_levels <= 1u) {
+        return sample_texture(obj, uv);
+    }
+    let lam = view_level(obj, v, uvs);
+    let l0 = floor(lam);
+    let f = lam - l0;
+    let a = sample_texture(texture_level(obj, u32(l0)), uv);
+    let b = sample_texture(texture_level(obj, min(u32(l0) + 1u, obj.texture_levels - 1u)), uv);
+    var s: Sample;
+    s.c = mix(a.c, b.c, f);
+    s.du = mix(a.du, b.du, f);
+    s.dv = mix(a.dv, b.dv, f);
+    return s;
+}
+
 // One pixel-triangle pair as the passes see it.
 struct Pair {
     ok: bool,
@@ -202,7 +256,7 @@ fn colour(q: Pair) -> Colour {
     var out: Colour;
     out.uv = array<vec2<f32>, 3>(uvs[t.x], uvs[t.y], uvs[t.z]);
     let uv = q.g.w.x * out.uv[0] + q.g.w.y * out.uv[1] + q.g.w.z * out.uv[2];
-    out.t = sample_texture(object_texture(t.w), uv);
+    out.t = sample_object(object_texture(t.w), q.v, out.uv, uv);
     out.s = dot(q.g.w, q.shade);
     out.c = min(out.t.c * out.s, vec3<f32>(1.0));
     return out;

@@ -375,6 +375,12 @@ pub struct SoftConfig {
     /// lid's tab, the mark of an upright can's heading; the polish stage, at the camera's size,
     /// turns this on.
     pub per_triangle_mips: bool,
+    /// Each pixel samples the mip levels its triangle's texture takes on screen there, blended
+    /// (trilinear), as a GPU rasteriser picks them: a can's label seen edge-on at its rim is
+    /// filtered as the camera filters it (default false). The level follows the pose, so this
+    /// model is for forward renders and losses only: a gradient is refused. The polish stage's
+    /// turn scan uses it (`texture_level` unset).
+    pub view_mips: bool,
     /// Meshes with more triangles are simplified for the soft renderer by vertex clustering to at
     /// most this many (default 1000; 0 = never). The soft renderer's cost grows with the
     /// triangles that reach each pixel, and a 16k-triangle scan puts hundreds of sub-pixel
@@ -395,6 +401,7 @@ impl Default for SoftConfig {
             cutoff_probability: 1e-4,
             texture_level: None,
             per_triangle_mips: false,
+            view_mips: false,
             max_triangles: 1000,
         }
     }

@@ -10,6 +10,7 @@ use crate::candidates::Mode;
 use crate::target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
+use softpose_render::{Light, SoftRenderer};
 
 /// Which sampler refines.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -490,6 +491,23 @@ pub fn polish_config(
     Ok(Some(out))
 }
 
+/// Edge sharpness (px^2) of the polish scan's renders (`soft.sigma` is 0.5 by default): the
+/// camera's raster image has hard edges, and a blurred rim hides the narrow band of label that
+/// is all an upright can on its lid shows of its heading (docs/RESULTS.md, "Any orientation").
+/// Chosen on seed 15's upright scenes.
+pub const SCAN_SIGMA: f64 = 0.05;
+
+/// `polish` (a [`polish_config`]) as the polish stage's turn scan renders it: mip levels by view
+/// (`soft.view_mips`, in place of the per-triangle levels) and edges at [`SCAN_SIGMA`]. Forward
+/// renders only: it has no gradient, and the chains keep `polish`.
+pub fn scan_config(polish: &softpose_core::SceneConfig) -> softpose_core::SceneConfig {
+    let mut out = polish.clone();
+    out.soft.view_mips = true;
+    out.soft.per_triangle_mips = false;
+    out.soft.sigma = SCAN_SIGMA;
+    out
+}
+
 /// The polish stage's soft size: the camera's size divided by the smallest whole number that
 /// gives at most [`POLISH_MAX`]; `None` when no divisor does.
 pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u32)> {
@@ -557,8 +575,7 @@ fn scored(target: &mut PoseTarget, poses: &[Pose]) -> Vec<(Pose, f64)> {
 
 /// What the polish stage needs to fit the object's appearance again at its scan's turns: the
 /// exposure-matched observation and the empty scene, both at the camera's size (see
-/// [`crate::appearance::match_background`]).
-#[derive(Clone, Copy)]
+/// [`crate::appearance::match_background`]), and the renderer of the scan.
 pub struct Refit<'a> {
     /// The observation with the whole image's exposure undone.
     pub observed: &'a softpose_core::RgbaImage,
@@ -567,6 +584,12 @@ pub struct Refit<'a> {
     pub first: &'a softpose_core::RgbaImage,
     /// The empty scene.
     pub background: &'a softpose_core::RgbaImage,
+    /// Renders the scanned turns, at the target's size and under its light (a renderer of
+    /// [`scan_config`]); `None`: the target's renderer does.
+    pub scanner: Option<&'a mut SoftRenderer>,
+    /// The lights the scan ranks again when it cannot tell the turn under the target's (see
+    /// [`crate::candidates::light_hypotheses`]); empty: none.
+    pub lights: &'a [Light],
 }
 
 /// What [`polish`] returns.
@@ -614,7 +637,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    and the chains can carry it millimetres away while its turn is wrong, so the start's place
 ///    is scanned too (docs/RESULTS.md, "Any orientation");
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
-///    appearance fitted (see [`crate::candidates::fitted_renders`]): the best turn by that
+///    appearance fitted (see [`crate::candidates::fitted_renders`]), by `refit.scanner` (the
+///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
 ///    score is the first chain's start (a turn on the other end only if it also wins with the
 ///    appearance of the best turn on the answer's end and with the first stage's,
 ///    `refit.first`), and the target's observation becomes the observation corrected by its
@@ -622,14 +646,21 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
 ///    chain;
-/// 3. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
+/// 3. when that scan's [`Polished::turn_margin`] is under [`CLEAR_TURN_MARGIN`], the lights of
+///    `refit.lights` ranked at its best distinct turns, and every turn scanned again under the
+///    best light if it is another; the scan whose chosen turn scores better is kept, and its
+///    light becomes the target's;
+/// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
 ///    steps, no data-driven proposals): the first from the scan's best, the others from
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
 ///    it (all from `answer` without a scan).
 ///
 /// The answer is the best state seen under the stage's likelihood, every chain's start
-/// included, so with two or more chains it never scores worse than `answer` there; its
-/// `start_mean_l1` is the scan's best, and its `seconds` the whole stage's.
+/// included, so with two or more chains it never scores worse than `answer` there; except that
+/// with a scanner, a chain's best turned more than [`RIVAL_TURN`] from it is scored against it
+/// by the scanner (own appearance), and the better of them is the answer: the chains' soft
+/// model cannot tell the heading of a can on its lid. Its `start_mean_l1` is the scan's best,
+/// and its `seconds` the whole stage's.
 #[allow(clippy::too_many_arguments)]
 pub fn polish(
     target: &mut PoseTarget,
@@ -646,6 +677,16 @@ pub fn polish(
     let mut corrected = None;
     let mut margin = None;
     let mut scan_renders = 0;
+    let (refit, mut scanner) = match refit {
+        Some(mut r) => {
+            let sc = r.scanner.take();
+            (Some(r), sc)
+        }
+        None => (None, None),
+    };
+    // What the scan's model needs to judge the chains' bests: the observation and the empty
+    // scene at the stage's size, the first stage's observation, and the stage's light.
+    let mut judge = None;
     if turns > 0 {
         let scanned: Vec<Pose> = std::iter::once(answer)
             .chain(
@@ -654,7 +695,7 @@ pub fn polish(
             )
             .flat_map(|p| turned(p, turns))
             .collect();
-        match refit {
+        match &refit {
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.
             Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
@@ -667,45 +708,44 @@ pub fn polish(
                     .collect();
                 if let (Likelihood::Soft(soft), false) = (target.likelihood_mut(), poses.is_empty())
                 {
-                    let light = soft.model().light;
+                    let first_light = soft.model().light;
                     let (obs, bg) = (
                         soft.model().fit_observation(r.observed)?,
                         soft.model().background.clone(),
                     );
-                    let fitted =
-                        crate::candidates::fitted_renders(soft, &poses, &[light], &obs, &bg)?;
-                    scan_renders = poses.len();
                     let first = soft.model().fit_observation(r.first)?;
-                    let plain = crate::appearance::Appearance::IDENTITY;
-                    // A turn whose fit ran to its bounds keeps the first stage's appearance.
-                    let bounded: Vec<bool> =
-                        fitted.iter().map(|f| f.appearance.at_bound()).collect();
-                    // Turn i scored with the first stage's appearance, and with turn j's.
-                    let on_first = |i: usize| fitted[i].mean_l1_with(&plain, &first, &bg);
-                    let with = |i: usize, j: usize| {
-                        if bounded[j] {
-                            on_first(i)
-                        } else {
-                            fitted[i].mean_l1_with(&fitted[j].appearance, &obs, &bg)
-                        }
+                    let mut render = |poses: &[Pose], lights: &[Light]| match scanner.as_deref_mut()
+                    {
+                        Some(sc) => crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg),
+                        None => crate::candidates::fitted_renders(soft, poses, lights, &obs, &bg),
                     };
-                    let own: Vec<f64> = (0..poses.len())
-                        .map(|i| {
-                            if bounded[i] {
-                                on_first(i)
-                            } else {
-                                fitted[i].mean_l1
+                    let mut light = first_light;
+                    let mut fitted = render(&poses, &[light])?;
+                    scan_renders = poses.len();
+                    let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
+                    // Under a light the image barely tells the turn at: the light hypotheses
+                    // ranked at the scan's best distinct turns, and the turns scanned again
+                    // under the best when it is another (a grey bottom fixes the light
+                    // poorly, and the band of label that shows the turn needs the right one).
+                    if scan.margin.is_none_or(|m| m < CLEAR_TURN_MARGIN) && r.lights.len() > 1 {
+                        let tops = distinct_best(&poses, &scan.own, LIGHT_TURNS);
+                        let at: Vec<Pose> = tops.iter().map(|&i| poses[i]).collect();
+                        let ranked = render(&at, r.lights)?;
+                        scan_renders += ranked.len();
+                        let best_light = (0..ranked.len())
+                            .min_by(|&a, &b| ranked[a].mean_l1.total_cmp(&ranked[b].mean_l1))
+                            .map(|i| r.lights[i / at.len()]);
+                        if let Some(l) = best_light.filter(|l| *l != first_light) {
+                            let again = render(&poses, &[l])?;
+                            scan_renders += poses.len();
+                            let other = ScanChoice::new(&again, &poses, answer, &first, &obs, &bg);
+                            if other.best_own() < scan.best_own() {
+                                (light, fitted, scan) = (l, again, other);
                             }
-                        })
-                        .collect();
-                    let flipped: Vec<bool> = poses
-                        .iter()
-                        .map(|p| p.axis().dot(&answer.axis()) < 0.0)
-                        .collect();
-                    if let Some(k) = pick_turn(&own, &flipped, |k, j| {
-                        with(k, j) < own[j] && on_first(k) < on_first(j)
-                    }) {
-                        let c = if bounded[k] {
+                        }
+                    }
+                    if let Some(k) = scan.chosen {
+                        let c = if scan.bounded[k] {
                             r.first.clone()
                         } else {
                             crate::appearance::corrected(
@@ -714,11 +754,15 @@ pub fn polish(
                                 &fitted[k].appearance,
                             )?
                         };
+                        if light != first_light {
+                            soft.set_lighting(light.ambient, light.directional, light.direction)?;
+                        }
                         soft.set_observation(&c)?;
                         best = poses[k];
                         corrected = Some(c);
-                        margin = turn_margin(&poses, &own, k);
+                        margin = scan.margin;
                     }
+                    judge = Some((light, obs, bg, first));
                 }
             }
             _ => {
@@ -742,6 +786,36 @@ pub fn polish(
         ..s.clone()
     };
     let mut refined = refine(target, &starts, &[], &settings, seed, &mut |_| false)?;
+    // The chains' likelihood does not tell every turn the scan's model tells (a can on its lid):
+    // when a chain's best stands turned apart from the answer, the scan's model picks.
+    if let (Some(sc), Some((light, obs, bg, first))) = (scanner, &judge) {
+        let tau = target.tau();
+        let mut bests: Vec<(Pose, f64)> = vec![(refined.answer, refined.answer_mean_l1)];
+        for c in &refined.chains {
+            let top = c
+                .warmup
+                .iter()
+                .chain(&c.draws)
+                .filter(|r| r.log_p.is_finite())
+                .max_by(|a, b| a.log_p.total_cmp(&b.log_p));
+            if let Some(r) = top
+                && let Some(p) = target.settled(&r.x)
+                && p.rotation().angle_to(&refined.answer.rotation()) > RIVAL_TURN
+            {
+                bests.push((p, -r.log_p * tau));
+            }
+        }
+        if bests.len() > 1 {
+            let poses: Vec<Pose> = bests.iter().map(|b| b.0).collect();
+            let fitted = crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg)?;
+            scan_renders += poses.len();
+            let own = ScanChoice::new(&fitted, &poses, &poses[0], first, obs, bg).own;
+            let k = (0..own.len())
+                .min_by(|&a, &b| own[a].total_cmp(&own[b]))
+                .unwrap_or(0);
+            (refined.answer, refined.answer_mean_l1) = bests[k];
+        }
+    }
     // The stage's time is the scan's and the refit's as well as the chains'.
     refined.seconds = t0.elapsed().as_secs_f64();
     Ok(Polished {
@@ -750,6 +824,93 @@ pub fn polish(
         turn_margin: margin,
         scan_renders,
     })
+}
+
+/// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
+const LIGHT_TURNS: usize = 4;
+
+/// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
+/// before it.
+fn distinct_best(poses: &[Pose], scores: &[f64], n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..poses.len()).collect();
+    order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+    let mut out: Vec<usize> = vec![];
+    for i in order {
+        if out.len() == n {
+            break;
+        }
+        let q = poses[i].rotation();
+        if out
+            .iter()
+            .all(|&j| poses[j].rotation().angle_to(&q) > RIVAL_TURN)
+        {
+            out.push(i);
+        }
+    }
+    out
+}
+
+/// One light's scan of the polish stage: each turn's own score, which fits ran to a bound, the
+/// turn [`pick_turn`] chooses and its [`turn_margin`].
+struct ScanChoice {
+    own: Vec<f64>,
+    bounded: Vec<bool>,
+    chosen: Option<usize>,
+    margin: Option<f64>,
+}
+
+impl ScanChoice {
+    /// `fitted[i]` is `poses[i]` rendered with its own appearance against `obs`; `first` is the
+    /// first stage's observation (its appearance undone) at the same size.
+    fn new(
+        fitted: &[crate::candidates::Fitted],
+        poses: &[Pose],
+        answer: &Pose,
+        first: &softpose_core::RgbaImage,
+        obs: &softpose_core::RgbaImage,
+        bg: &softpose_core::RgbaImage,
+    ) -> ScanChoice {
+        let plain = crate::appearance::Appearance::IDENTITY;
+        // A turn whose fit ran to its bounds keeps the first stage's appearance.
+        let bounded: Vec<bool> = fitted.iter().map(|f| f.appearance.at_bound()).collect();
+        // Turn i scored with the first stage's appearance, and with turn j's.
+        let on_first = |i: usize| fitted[i].mean_l1_with(&plain, first, bg);
+        let with = |i: usize, j: usize| {
+            if bounded[j] {
+                on_first(i)
+            } else {
+                fitted[i].mean_l1_with(&fitted[j].appearance, obs, bg)
+            }
+        };
+        let own: Vec<f64> = (0..poses.len())
+            .map(|i| {
+                if bounded[i] {
+                    on_first(i)
+                } else {
+                    fitted[i].mean_l1
+                }
+            })
+            .collect();
+        let flipped: Vec<bool> = poses
+            .iter()
+            .map(|p| p.axis().dot(&answer.axis()) < 0.0)
+            .collect();
+        let chosen = pick_turn(&own, &flipped, |k, j| {
+            with(k, j) < own[j] && on_first(k) < on_first(j)
+        });
+        let margin = chosen.and_then(|k| turn_margin(poses, &own, k));
+        ScanChoice {
+            own,
+            bounded,
+            chosen,
+            margin,
+        }
+    }
+
+    /// The chosen turn's own score (infinite when none is chosen).
+    fn best_own(&self) -> f64 {
+        self.chosen.map_or(f64::INFINITY, |k| self.own[k])
+    }
 }
 
 /// The polish scan's turn among scanned turns scored with their own appearance (`own`,

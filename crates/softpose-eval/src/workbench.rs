@@ -122,6 +122,8 @@ pub struct Workbench {
     coarse: Option<SoftRenderer>,
     /// The polish stage's renderer (see [`crate::refine::polish_size`]), made when first used.
     fine: Option<SoftRenderer>,
+    /// The polish scan's renderer (see [`crate::refine::scan_config`]), made with `fine`.
+    scan: Option<SoftRenderer>,
     mesh: Mesh,
     gpu: Arc<Gpu>,
     /// The camera's image of the empty bin.
@@ -156,6 +158,7 @@ impl Workbench {
             soft: Some(soft),
             coarse,
             fine: None,
+            scan: None,
             mesh: mesh.clone(),
             gpu,
             background,
@@ -333,6 +336,14 @@ impl Workbench {
         refit: Option<&RgbaImage>,
         seed: u64,
     ) -> Result<Option<crate::refine::Polished>> {
+        if self.scan.is_none()
+            && refit.is_some()
+            && let Some(cfg) = crate::refine::polish_config(self.physics.config())?
+        {
+            let cfg = crate::refine::scan_config(&cfg);
+            let scan = SoftRenderer::new(self.gpu.clone(), &cfg, &self.mesh, &self.background)?;
+            self.scan = Some(scan);
+        }
         let Some(mut fine) = self.fine_renderer()? else {
             return Ok(None);
         };
@@ -355,10 +366,13 @@ impl Workbench {
             Some(raw) => Some(crate::appearance::match_background(raw, &self.background)?.0),
             None => None,
         };
+        let lights = crate::candidates::light_hypotheses(self.physics.config());
         let refit = matched.as_ref().map(|m| crate::refine::Refit {
             observed: m,
             first: observed,
             background: &self.background,
+            scanner: self.scan.as_mut(),
+            lights: &lights,
         });
         let s = &s.for_start(answer);
         let mut target = PoseTarget::new(

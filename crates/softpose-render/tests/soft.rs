@@ -98,6 +98,21 @@ fn gpu_images_match_the_cpu_reference_ycb() {
     }
 }
 
+#[test]
+fn gpu_images_match_the_cpu_reference_with_view_mips() {
+    let mut cfg = scene(160, 120);
+    cfg.soft.view_mips = true;
+    let bg = RgbaImage::filled(160, 120, [90, 90, 90, 255]);
+    let model = softpose_render::SoftModel::new(&cfg, &default_can::mesh(), &bg).unwrap();
+    assert!(model.view_mips && model.objects[0].coarser.len() > 3);
+    images_match_reference(&default_can::mesh(), &cfg, 6);
+    if let Some(m) = ycb() {
+        let mut cfg = scene(64, 48);
+        cfg.soft.view_mips = true;
+        images_match_reference(&m, &cfg, 2);
+    }
+}
+
 /// The camera's image of `truth`, brightened by one level so that no rendered colour ties with
 /// it: where |C - O| is exactly 0 in f32 but not in f64 (a pixel whose silhouette A is below
 /// f32's resolution over an identical background), meanL1's kink gives the two precisions
@@ -566,5 +581,60 @@ fn per_triangle_mips_tell_an_upright_cans_heading_apart() {
     assert!(
         per > 1.5 * one.max(0.0),
         "per-triangle {per}, one level {one}"
+    );
+}
+
+/// A can standing on its lid, 12 cm from the point under the camera, shows its heading only in
+/// the band of label at its rim, seen edge-on. The camera filters that band by its on-screen
+/// mip level; with view mips and hard edges (the polish scan's model) the soft renders score
+/// the truth best of 12 turns, by a margin the per-triangle levels do not give. And a view-mip
+/// model has no gradient: asked for one, it says so.
+#[test]
+fn view_mips_tell_the_heading_of_a_can_on_its_lid() {
+    use nalgebra::UnitQuaternion;
+    let mesh = default_can::mesh();
+    let z = SceneConfig::default().bin.floor_top + 0.5 * default_can::HEIGHT;
+    let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let turned = |a: f64| {
+        Pose::from_parts(
+            Vector3::new(0.085, -0.085, z),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4 + a) * flip,
+        )
+        .unwrap()
+    };
+    let turns: Vec<Pose> = (0..12)
+        .map(|k| turned(std::f64::consts::TAU * k as f64 / 12.0))
+        .collect();
+    let margin = |view: bool| {
+        let mut cfg = scene(320, 240);
+        if view {
+            cfg.soft.view_mips = true;
+            cfg.soft.sigma = 0.05;
+        } else {
+            cfg.soft.per_triangle_mips = true;
+        }
+        let (mut soft, mut hard) = setup(&cfg, &mesh);
+        let truth = hard.render(Some(&turns[0])).unwrap();
+        soft.set_observation(&truth).unwrap();
+        let l = soft.loss(&turns).unwrap();
+        let wrong = l[1..].iter().copied().fold(f64::MAX, f64::min);
+        if view {
+            let err = soft.loss_grad(&turns[..1]).unwrap_err().to_string();
+            assert!(
+                err.contains("view_mips") && err.contains("gradient"),
+                "{err}"
+            );
+        }
+        (wrong - l[0], l)
+    };
+    let ((view, l_view), (per, l_per)) = (margin(true), margin(false));
+    eprintln!(
+        "view mips: margin {view:.4}, {l_view:.3?}\nper triangle: margin {per:.4}, {l_per:.3?}"
+    );
+    assert!(view > 0.0, "{l_view:?}");
+    assert!(l_view[0] < l_per[0], "{} {}", l_view[0], l_per[0]);
+    assert!(
+        view > 2.0 * per.max(0.0),
+        "view mips {view}, per triangle {per}"
     );
 }

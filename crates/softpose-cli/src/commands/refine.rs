@@ -260,6 +260,8 @@ fn polish(
             refined.answer,
         )?;
         let (matched, _) = softpose_eval::appearance::match_background(observed, background)?;
+        let mut scanner =
+            ctx.soft_renderer_for(&softpose_eval::refine::scan_config(&cfg), background)?;
         let polished = softpose_eval::refine::polish(
             &mut fine_target,
             &refined.answer,
@@ -279,6 +281,8 @@ fn polish(
                 observed: &matched,
                 first: &found.corrected,
                 background,
+                scanner: Some(&mut scanner),
+                lights: &softpose_eval::candidates::light_hypotheses(&ctx.config),
             }),
             f.seed ^ 0x504f,
         )?;

@@ -52,7 +52,9 @@ shader_struct! {
         texture_width: u32,
         texture_height: u32,
         cull_back_faces: u32,
-        _pad: [u32; 3],
+        texture_levels: u32,
+        view_mips: u32,
+        _pad: u32,
     }
 }
 
@@ -95,6 +97,7 @@ shader_struct! {
         texture_offset: u32,
         texture_width: u32,
         texture_height: u32,
+        texture_levels: u32,
     }
 }
 
@@ -336,8 +339,12 @@ impl SoftRenderer {
                 texture_offset: texels.len() as u32,
                 texture_width: obj.texture.width,
                 texture_height: obj.texture.height,
+                texture_levels: 1 + obj.coarser.len() as u32,
             });
             texels.extend(packed(&obj.texture));
+            for level in &obj.coarser {
+                texels.extend(packed(level));
+            }
         }
         let tiles = (model.width.div_ceil(TILE), model.height.div_ceil(TILE));
         let blank = vec![0u32; (model.width * model.height) as usize];
@@ -552,6 +559,13 @@ impl SoftRenderer {
     }
 
     fn loss_grad_flat(&mut self, flat: &[Pose]) -> Result<Vec<SceneLossGrad>> {
+        if self.model.view_mips {
+            return Err(Error::Usage(
+                "a soft model with soft.view_mips has no pose gradient (its mip levels follow \
+                 the pose): use it for renders and losses, and a model without it for gradients"
+                    .into(),
+            ));
+        }
         if !self.has_observation {
             return Err(Error::Usage(
                 "no observation set: call set_observation first".into(),
@@ -631,7 +645,9 @@ impl SoftRenderer {
             texture_width: m.objects[0].texture.width,
             texture_height: m.objects[0].texture.height,
             cull_back_faces: m.cull_back_faces as u32,
-            _pad: [0; 3],
+            texture_levels: 1 + m.objects[0].coarser.len() as u32,
+            view_mips: m.view_mips as u32,
+            _pad: 0,
         };
         self.gpu
             .queue

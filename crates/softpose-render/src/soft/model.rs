@@ -67,6 +67,9 @@ pub struct SoftObject {
     pub texture: RgbaImage,
     /// Which mip level's size `texture` has (0 = full size).
     pub texture_level: u32,
+    /// With `soft.view_mips`, the mip levels after `texture`'s, each half the last one's size,
+    /// base colour multiplied in; empty otherwise.
+    pub coarser: Vec<RgbaImage>,
     /// Triangles of the mesh given (before any simplification; see `SoftConfig::max_triangles`).
     pub source_triangles: usize,
     /// The clustering cell (metres) that simplified the mesh; 0 when it was used as given.
@@ -100,6 +103,9 @@ pub struct SoftModel {
     pub cutoff_d2: f64,
     /// The light renders use unless given one per pose (its direction unit).
     pub light: Light,
+    /// Each pixel samples its triangle's view-dependent mip level (see `SoftConfig::view_mips`)
+    /// from [`SoftObject::texture`] and [`SoftObject::coarser`].
+    pub view_mips: bool,
     /// Skip triangles that clearly face away from the camera (default false; those seen nearly
     /// edge-on, which make the silhouette's rim, stay). For a closed mesh the front faces hide
     /// them, so the image barely changes while each pose blends fewer triangles. For
@@ -161,6 +167,7 @@ impl SoftModel {
             cutoff_d2: s.cutoff_distance().powi(2),
             light,
             cull_back_faces: false,
+            view_mips: s.view_mips,
             positions: vec![],
             normals: vec![],
             uvs: vec![],
@@ -177,29 +184,51 @@ impl SoftModel {
                 max => softpose_assets::simplify::simplify_to(mesh, max),
             };
             let levels = mip_chain(&lod.texture);
-            let (mut texture, texture_level) = match s.texture_level {
+            let per_triangle = || triangle_levels(scene, &model.camera, &lod, levels.len());
+            let (texture, texture_level, coarser) = match s.texture_level {
                 Some(l) => {
                     let l = l.min(levels.len() as u32 - 1);
-                    (levels[l as usize].clone(), l)
+                    (levels[l as usize].clone(), l, vec![])
+                }
+                // One level finer than any triangle needs seen at the floor's distance, for
+                // faces nearer the camera or seen square on.
+                None if s.view_mips => {
+                    let finest = per_triangle().into_iter().flatten().min().unwrap_or(0);
+                    let l = finest.saturating_sub(1) as usize;
+                    (levels[l].clone(), l as u32, levels[l + 1..].to_vec())
                 }
                 None => {
-                    let per_triangle = triangle_levels(scene, &model.camera, &lod, levels.len());
-                    if s.per_triangle_mips {
+                    let per_triangle = per_triangle();
+                    let (t, l) = if s.per_triangle_mips {
                         filtered_texture(&levels, &lod, &per_triangle)
                     } else {
                         let l = median_level(&lod, &per_triangle);
                         (levels[l as usize].clone(), l)
-                    }
+                    };
+                    (t, l, vec![])
                 }
             };
-            if lod.base_color != [1.0; 4] {
-                for px in texture.data.chunks_exact_mut(4) {
-                    for c in 0..4 {
-                        px[c] = (px[c] as f32 * lod.base_color[c]).round().clamp(0.0, 255.0) as u8;
+            let tint = |mut t: RgbaImage| {
+                if lod.base_color != [1.0; 4] {
+                    for px in t.data.chunks_exact_mut(4) {
+                        for c in 0..4 {
+                            px[c] =
+                                (px[c] as f32 * lod.base_color[c]).round().clamp(0.0, 255.0) as u8;
+                        }
                     }
                 }
-            }
-            model.push(&lod, texture, texture_level, source_triangles, lod_cell);
+                t
+            };
+            let texture = tint(texture);
+            let coarser = coarser.into_iter().map(tint).collect();
+            model.push(
+                &lod,
+                texture,
+                texture_level,
+                coarser,
+                source_triangles,
+                lod_cell,
+            );
         }
         Ok(model)
     }
@@ -210,6 +239,7 @@ impl SoftModel {
         mesh: &Mesh,
         texture: RgbaImage,
         texture_level: u32,
+        coarser: Vec<RgbaImage>,
         source_triangles: usize,
         lod_cell: f32,
     ) {
@@ -231,6 +261,7 @@ impl SoftModel {
             triangles: first_triangle..self.triangles.len(),
             texture,
             texture_level,
+            coarser,
             source_triangles,
             lod_cell,
         });
@@ -296,6 +327,7 @@ impl SoftModel {
                 &lod,
                 obj.texture.clone(),
                 obj.texture_level,
+                obj.coarser.clone(),
                 obj.source_triangles,
                 if cell > 0.0 { cell } else { obj.lod_cell },
             );
@@ -333,7 +365,11 @@ fn fit_to(img: &RgbaImage, w: u32, h: u32, what: &str) -> Result<RgbaImage> {
 }
 
 /// Per triangle, the mip level whose texel size best matches a soft pixel, seen at the camera's
-/// distance to the floor (`None` for a triangle of no area in space or in the texture).
+/// distance to the floor, along the triangle's most compressed texture direction (`None` for a
+/// triangle of no area in space or in the texture). The longer axis, as a GPU picks its level:
+/// by area, a sliver of the texture atlas stretched across a wide face asks for texels far
+/// finer than it can show, and its level sets the whole texture's size (see
+/// [`filtered_texture`]).
 fn triangle_levels(
     scene: &SceneConfig,
     camera: &Camera,
@@ -343,27 +379,85 @@ fn triangle_levels(
     let depth = (scene.camera.position[2] - scene.bin.floor_top)
         .abs()
         .max(1e-3);
-    let px_per_m = camera.intrinsics.fx / depth;
+    // On average a face is seen at half its area.
+    let px_per_m = camera.intrinsics.fx / depth * 0.5f64.sqrt();
     let (tw, th) = (mesh.texture.width as f64, mesh.texture.height as f64);
     mesh.triangles
         .iter()
         .map(|t| {
             let p = t.map(|i| Vector3::from(mesh.positions[i as usize]).cast::<f64>());
             let uv = t.map(|i| mesh.uvs[i as usize]);
-            let world = 0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm();
-            let tex = 0.5
-                * (((uv[1][0] - uv[0][0]) as f64 * tw) * ((uv[2][1] - uv[0][1]) as f64 * th)
-                    - ((uv[2][0] - uv[0][0]) as f64 * tw) * ((uv[1][1] - uv[0][1]) as f64 * th))
-                    .abs();
-            // On average a face is seen at half its area.
-            let screen = 0.5 * world * px_per_m * px_per_m;
-            (world > 0.0 && tex > 0.0).then(|| {
-                let texels_per_px = (tex / screen).sqrt();
-                (texels_per_px.max(1.0).log2().floor() as u32).min(levels as u32 - 1)
-            })
+            let texels_per_m = longest_stretch(
+                [p[1] - p[0], p[2] - p[0]],
+                [0, 1].map(|k| {
+                    [
+                        (uv[k + 1][0] - uv[0][0]) as f64 * tw,
+                        (uv[k + 1][1] - uv[0][1]) as f64 * th,
+                    ]
+                }),
+            )?;
+            let texels_per_px = texels_per_m / px_per_m;
+            Some((texels_per_px.max(1.0).log2().floor() as u32).min(levels as u32 - 1))
         })
         .collect()
 }
+
+/// Texels per metre along the most stretched direction of the affine map that takes a
+/// triangle's edges `world` (m) to `texels` (its larger singular value); `None` when the
+/// triangle has no area in space or in the texture.
+fn longest_stretch(world: [Vector3<f64>; 2], texels: [[f64; 2]; 2]) -> Option<f64> {
+    use nalgebra::Matrix2;
+    let x = world[0].try_normalize(0.0)?;
+    let y = world[0]
+        .cross(&world[1])
+        .cross(&world[0])
+        .try_normalize(0.0)?;
+    let local = Matrix2::new(
+        world[0].dot(&x),
+        world[1].dot(&x),
+        world[0].dot(&y),
+        world[1].dot(&y),
+    );
+    let tex = Matrix2::new(texels[0][0], texels[1][0], texels[0][1], texels[1][1]);
+    if tex.determinant() == 0.0 {
+        return None;
+    }
+    let stretch = (tex * local.try_inverse()?).singular_values().max();
+    (stretch.is_finite() && stretch > 0.0).then_some(stretch)
+}
+
+/// The mip level, relative to the level of size `size` and in [0, `levels` - 1], that a GPU
+/// samples a triangle at: log2 of the longer of the texel steps per pixel along x and along y of
+/// the affine map from its screen vertices `screen` (pixels) to its `uv` times `size`; the
+/// coarsest for a triangle of (nearly) no screen area, seen edge-on.
+/// `shaders/soft_raster.wgsl` computes the same in f32.
+pub fn view_level(screen: [[f64; 2]; 3], uv: [[f64; 2]; 3], size: [f64; 2], levels: u32) -> f64 {
+    let top = levels.saturating_sub(1) as f64;
+    let e = [1, 2].map(|k| [screen[k][0] - screen[0][0], screen[k][1] - screen[0][1]]);
+    let t = [1, 2].map(|k| {
+        [
+            (uv[k][0] - uv[0][0]) * size[0],
+            (uv[k][1] - uv[0][1]) * size[1],
+        ]
+    });
+    let det = e[0][0] * e[1][1] - e[0][1] * e[1][0];
+    if det.abs() <= VIEW_MIN_AREA2 {
+        return top;
+    }
+    // Columns of T E^-1: texels per pixel along x and along y.
+    let along = |a: f64, b: f64| {
+        let d = [0, 1].map(|c| (a * t[0][c] + b * t[1][c]) / det);
+        d[0].hypot(d[1])
+    };
+    let rho = along(e[1][1], -e[0][1]).max(along(-e[1][0], e[0][0]));
+    if rho.is_nan() {
+        return top;
+    }
+    rho.max(1.0).log2().min(top)
+}
+
+/// Twice the screen area (px^2) at or below which [`view_level`] takes the coarsest level.
+pub const VIEW_MIN_AREA2: f64 = 1e-6;
 
 /// The area-weighted median of `per_triangle` levels over `mesh`'s triangles (0 when none has a
 /// level): the level that suits most of the surface.
@@ -526,5 +620,33 @@ mod tests {
             checked[(l == p.texture_level) as usize] += 1;
         }
         assert!(checked[0] > 10 && checked[1] > 10, "{checked:?}");
+    }
+
+    #[test]
+    fn a_sliver_of_the_atlas_takes_the_level_of_its_longer_axis() {
+        // One face, 5 cm a side, mapped once evenly and once squashed 16 times along v: both
+        // stretch u alike, so both take the same level; by area the sliver would ask for one
+        // four times finer (two levels).
+        let face = |uv: [[f32; 2]; 3]| Mesh {
+            positions: vec![[0.0; 3], [0.05, 0.0, 0.0], [0.0, 0.05, 0.0]],
+            normals: vec![[0.0, 0.0, 1.0]; 3],
+            uvs: uv.to_vec(),
+            triangles: vec![[0, 1, 2]],
+            texture: RgbaImage::filled(1024, 1024, [128; 4]),
+            ..Mesh::empty("face")
+        };
+        let even = face([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]]);
+        let sliver = face([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5 / 16.0]]);
+        let scene = SceneConfig::default();
+        let bg = RgbaImage::filled(scene.soft.width, scene.soft.height, [0, 0, 0, 255]);
+        let camera = SoftModel::new(&scene, &even, &bg).unwrap().camera;
+        let level = |m: &Mesh| triangle_levels(&scene, &camera, m, 11)[0].unwrap();
+        assert!(level(&even) >= 2, "{}", level(&even));
+        assert_eq!(level(&sliver), level(&even));
+        // The stretch is the map's larger singular value, whatever the edges' order and frame.
+        let world = [Vector3::new(0.0, 0.0, 0.1), Vector3::new(0.0, 0.1, 0.0)];
+        let s = longest_stretch(world, [[0.0, 40.0], [10.0, 0.0]]).unwrap();
+        assert!((s - 400.0).abs() < 1e-9, "{s}");
+        assert_eq!(longest_stretch(world, [[0.0, 40.0], [0.0, 80.0]]), None);
     }
 }

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 use softpose_core::{Pose, RgbaImage};
 
 use super::dual::{Dual, Real};
-use super::model::{SoftModel, WEIGHT_CUTOFF};
+use super::model::{SoftModel, WEIGHT_CUTOFF, view_level};
 use super::{LossGrad, SceneLossGrad, SoftImage};
 
 struct Vert<R> {
@@ -200,6 +200,36 @@ fn bilinear<R: Real>(tex: &RgbaImage, u: R, v: R) -> V3<R> {
     })
 }
 
+/// Object `o`'s texture at `uv`: bilinear at its one level, or with `view_mips` blended
+/// between the two levels about the level of the triangle of screen vertices `screen` and
+/// texture coordinates `uvs` (see [`view_level`]; held fixed: its derivative is not taken).
+fn sample<R: Real>(
+    m: &SoftModel,
+    o: usize,
+    screen: [[f64; 2]; 3],
+    uvs: [[f32; 2]; 3],
+    uv: [R; 2],
+) -> V3<R> {
+    let obj = &m.objects[o];
+    if !m.view_mips || obj.coarser.is_empty() {
+        return bilinear(&obj.texture, uv[0], uv[1]);
+    }
+    let levels = 1 + obj.coarser.len();
+    let size = [obj.texture.width as f64, obj.texture.height as f64];
+    let lam = view_level(screen, uvs.map(|q| q.map(f64::from)), size, levels as u32);
+    let l0 = lam.floor() as usize;
+    let f = lam - l0 as f64;
+    let level = |k: usize| match k.min(levels - 1) {
+        0 => &obj.texture,
+        k => &obj.coarser[k - 1],
+    };
+    let (a, b) = (
+        bilinear(level(l0), uv[0], uv[1]),
+        bilinear(level(l0 + 1), uv[0], uv[1]),
+    );
+    std::array::from_fn(|c| a[c] * R::cst(1.0 - f) + b[c] * R::cst(f))
+}
+
 /// Colour (rgb in [0, 1]) and silhouette A of pixel (i, j).
 /// A back face (wound clockwise on screen) is culled when the cosine between its normal and the
 /// line of sight to it exceeds this: it clearly faces away (`shaders/soft_triangles.wgsl` uses
@@ -285,7 +315,8 @@ fn pixel<R: Real>(m: &SoftModel, verts: &[Vert<R>], i: u32, j: u32) -> (V3<R>, R
             s
         });
         let shade = g.w[0] * vs[0].shade + g.w[1] * vs[1].shade + g.w[2] * vs[2].shade;
-        let tex = bilinear(&m.objects[*o].texture, uv[0], uv[1]);
+        let screen = vs.map(|v| [v.u.val(), v.v.val()]);
+        let tex = sample(m, *o, screen, t.map(|k| m.uvs[k as usize]), uv);
         se = se + e;
         for k in 0..3 {
             sc[k] = sc[k] + e * (tex[k] * shade).min1();

@@ -1,0 +1,80 @@
+//! The polish stage's turn scan on a can standing on its lid (default asset, 12 cm from the
+//! point under the camera): the image shows its heading only in the band of label at its rim.
+//! Started a quarter turn off under a light the start search might pick for a grey bottom, the
+//! scan finds the heading; the same scan without the light hypotheses does not.
+
+use std::sync::Arc;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use softpose_assets::default_can;
+use softpose_core::{Pose, SceneConfig};
+use softpose_eval::candidates::light_hypotheses;
+use softpose_eval::refine::{Refit, polish, polish_config, scan_config};
+use softpose_eval::{Coordinates, PoseTarget, RefineSettings};
+use softpose_physics::Physics;
+use softpose_render::{Gpu, HardRenderer, SoftRenderer};
+
+#[test]
+fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let z = cfg.bin.floor_top + 0.5 * default_can::HEIGHT;
+    let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let standing = |a: f64| {
+        Pose::from_parts(
+            Vector3::new(0.04, -0.113, z),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a) * flip,
+        )
+        .unwrap()
+    };
+    let truth = standing(1.1);
+    let observed = hard.render(Some(&truth)).unwrap();
+    let fine_cfg = polish_config(&cfg).unwrap().expect("a finer polish size");
+    let (matched, _) = softpose_eval::appearance::match_background(&observed, &bg).unwrap();
+    let lights = light_hypotheses(&cfg);
+    let settings = RefineSettings {
+        coordinates: Coordinates::Full,
+        tau: 0.01,
+        chains: 2,
+        ..RefineSettings::default()
+    };
+    let run = |lights: &[softpose_render::Light]| {
+        let mut fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &bg).unwrap();
+        // Lit from the side, half ambient: a grey disc fits it with a tinted appearance.
+        fine.set_lighting(0.5, 0.5, [-0.64, 0.0, 0.77]).unwrap();
+        fine.set_observation(&observed).unwrap();
+        let mut scanner =
+            SoftRenderer::new(gpu.clone(), &scan_config(&fine_cfg), &mesh, &bg).unwrap();
+        let answer = standing(1.1 + std::f64::consts::FRAC_PI_2);
+        let mut target =
+            PoseTarget::new(physics.clone(), fine, 0.01, Coordinates::Full, answer).unwrap();
+        let refit = Refit {
+            observed: &matched,
+            first: &observed,
+            background: &bg,
+            scanner: Some(&mut scanner),
+            lights,
+        };
+        let out = polish(&mut target, &answer, &[], &settings, 2, 72, Some(refit), 5).unwrap();
+        let err = out.refined.answer.rotation().angle_to(&truth.rotation());
+        (err, out.turn_margin.unwrap(), out.scan_renders)
+    };
+    let (err, margin, renders) = run(&lights);
+    let (err_one, margin_one, renders_one) = run(&[]);
+    eprintln!(
+        "with the light hypotheses: {err:.3} rad off, margin {margin:.4}, {renders} renders; \
+         without: {err_one:.3} rad, margin {margin_one:.4}, {renders_one} renders"
+    );
+    assert!(err < 0.2, "{err} rad");
+    assert!(
+        err_one > 0.5,
+        "{err_one} rad: the light no longer matters here"
+    );
+    // The scan ranked the lights and scanned again.
+    assert!(renders > renders_one + 144, "{renders} {renders_one}");
+}

@@ -253,16 +253,19 @@ fn starts(c: &mut Criterion) {
         |b| b.iter(|| coarse.render_lit(&poses, &lights).unwrap()),
     );
     // The polish stage's turn scan (`refine::turn_scan`, its default turns at both ends) at the
-    // camera's size as the polish renders it (`polish_config`: per-triangle mip levels), the same
-    // with one mip level for the mesh, and at the chains' soft size as the baseline; the target
-    // is emptied before each scan so nothing comes from its cache.
+    // camera's size as the polish chains render it (`polish_config`: per-triangle mip levels),
+    // as the scan's renderer does (`scan_config`: view mips, hard edges), the same with one mip
+    // level for the mesh, and at the chains' soft size as the baseline; the target is emptied
+    // before each scan so nothing comes from its cache.
     let fine_cfg = softpose_eval::refine::polish_config(&cfg).unwrap().unwrap();
     let (fw, fh) = (fine_cfg.soft.width, fine_cfg.soft.height);
     let mut one_level = fine_cfg.clone();
     one_level.soft.per_triangle_mips = false;
     let turns = softpose_eval::refine::DEFAULT_POLISH_TURNS;
+    let scan_cfg = softpose_eval::refine::scan_config(&fine_cfg);
     for (size, c) in [
         (format!("{fw}x{fh}"), &fine_cfg),
+        (format!("{fw}x{fh}_view_mips"), &scan_cfg),
         (format!("{fw}x{fh}_one_mip_level"), &one_level),
         (format!("{}x{}", cfg.soft.width, cfg.soft.height), &cfg),
     ] {

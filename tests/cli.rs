@@ -2249,3 +2249,37 @@ fn bop_refines_a_dataset_in_shards_that_merge_into_the_whole_and_resume() {
     ]);
     assert!(e.contains("neither a scene folder"), "{e}");
 }
+
+/// Seed 16's first upright scene is scene 7: the figure shows the stratum's first trials, not
+/// scenes 0-2 (which are not in it), and the run ends cleanly.
+#[test]
+fn a_rest_stratum_gets_its_figure_of_its_first_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("up");
+    ok(&[
+        "experiment",
+        "--poses",
+        "full",
+        "--coordinates",
+        "auto",
+        "--rest",
+        "upright",
+        "--trials",
+        "1",
+        "--seed",
+        "16",
+        "--sampler",
+        "mh",
+        "--steps",
+        "2",
+        "--warmup",
+        "1",
+        "--out",
+        s(&out),
+    ]);
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trials.json")).unwrap()).unwrap();
+    assert_eq!(rec["trials"][0]["trial"], 7);
+    let fig = softpose_core::RgbaImage::load_png(&out.join("figure.png")).unwrap();
+    assert!(fig.width > 0 && fig.height > 0);
+}

@@ -251,7 +251,8 @@ pub fn run(
     mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>),
 ) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
-    for trial in scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)? {
+    let trials = scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)?;
+    for (n, trial) in trials.into_iter().enumerate() {
         let Trial {
             truth,
             observed,
@@ -353,7 +354,7 @@ pub fn run(
                         .collect::<Vec<_>>(),
                 ),
             };
-            let images = if trial < 3 {
+            let images = if n < 3 {
                 Some(TrialImages {
                     observed: observed.clone(),
                     start: bench.hard.render(Some(&start))?,

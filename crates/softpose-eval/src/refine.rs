@@ -657,9 +657,9 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///
 /// The answer is the best state seen under the stage's likelihood, every chain's start
 /// included, so with two or more chains it never scores worse than `answer` there; except that
-/// with a scanner, a chain's best turned more than [`RIVAL_TURN`] from it is scored against it
-/// by the scanner (own appearance), and the better of them is the answer: the chains' soft
-/// model cannot tell the heading of a can on its lid. Its `start_mean_l1` is the scan's best,
+/// with a scanner, a chain's best turned more than [`RIVAL_TURN`] from it and scoring within
+/// [`JUDGE_TIE`] of it is scored against it by the scanner (own appearance), and the better of
+/// them is the answer: the chains' soft model cannot tell the heading of a can on its lid. Its `start_mean_l1` is the scan's best,
 /// and its `seconds` the whole stage's.
 #[allow(clippy::too_many_arguments)]
 pub fn polish(
@@ -799,6 +799,7 @@ pub fn polish(
                 .filter(|r| r.log_p.is_finite())
                 .max_by(|a, b| a.log_p.total_cmp(&b.log_p));
             if let Some(r) = top
+                && -r.log_p * tau < refined.answer_mean_l1 + JUDGE_TIE
                 && let Some(p) = target.settled(&r.x)
                 && p.rotation().angle_to(&refined.answer.rotation()) > RIVAL_TURN
             {
@@ -825,6 +826,13 @@ pub fn polish(
         scan_renders,
     })
 }
+
+/// A polish chain's best turned apart from the stage's answer is judged by the scan's model only
+/// when the chains' likelihood scores it within this of the answer (meanL1): the chains' model
+/// cannot tell a can on its lid from its turns (gaps under 0.002 on seed 15's), while a clearly
+/// worse state is a wrong mode the scan's free appearance could dress up (foreign image
+/// overhead/007, leaning: 3.4 against 2.1).
+const JUDGE_TIE: f64 = 0.02;
 
 /// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
 const LIGHT_TURNS: usize = 4;

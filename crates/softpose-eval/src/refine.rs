@@ -659,8 +659,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// included, so with two or more chains it never scores worse than `answer` there; except that
 /// with a scanner, a chain's best turned more than [`RIVAL_TURN`] from it and scoring within
 /// [`JUDGE_TIE`] of it is scored against it by the scanner (own appearance), and the better of
-/// them is the answer: the chains' soft model cannot tell the heading of a can on its lid. Its `start_mean_l1` is the scan's best,
-/// and its `seconds` the whole stage's.
+/// them is the answer: the chains' soft model cannot tell the heading of a can on its lid. Its
+/// `start_mean_l1` is the scan's best, and its `seconds` the whole stage's.
 #[allow(clippy::too_many_arguments)]
 pub fn polish(
     target: &mut PoseTarget,

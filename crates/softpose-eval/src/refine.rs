@@ -832,10 +832,10 @@ pub fn polish(
 /// cannot tell a can on its lid from its turns (gaps under 0.002 on seed 15's), while a clearly
 /// worse state is a wrong mode the scan's free appearance could dress up (foreign image
 /// overhead/007, leaning: 3.4 against 2.1).
-const JUDGE_TIE: f64 = 0.02;
+pub const JUDGE_TIE: f64 = 0.02;
 
 /// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
-const LIGHT_TURNS: usize = 4;
+pub const LIGHT_TURNS: usize = 4;
 
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
 /// before it.

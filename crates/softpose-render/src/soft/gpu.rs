@@ -915,6 +915,10 @@ mod tests {
             check::constant("soft_raster", src, "MAX_OBJECTS"),
             MAX_OBJECTS as f64
         );
+        assert_eq!(
+            check::constant("soft_raster", src, "VIEW_MIN_AREA2") as f32,
+            crate::soft::model::VIEW_MIN_AREA2 as f32
+        );
         use crate::soft::reference::{CULL_COS, MIN_ALTITUDE, MIN_EDGE2};
         assert_eq!(
             check::constant("soft_triangles", shaders::SOFT_TRIANGLES, "CULL_COS") as f32,

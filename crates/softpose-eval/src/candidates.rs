@@ -740,7 +740,7 @@ impl Found {
 
 /// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at` (the light,
 /// the appearance fitted there), best first.
-fn rank_lights(
+pub(crate) fn rank_lights(
     first: &mut SoftRenderer,
     at: &[Pose],
     hypotheses: &[Light],

@@ -714,13 +714,16 @@ pub fn polish(
                         soft.model().background.clone(),
                     );
                     let first = soft.model().fit_observation(r.first)?;
-                    let mut render = |poses: &[Pose], lights: &[Light]| match scanner.as_deref_mut()
-                    {
-                        Some(sc) => crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg),
-                        None => crate::candidates::fitted_renders(soft, poses, lights, &obs, &bg),
+                    // The scan's renderer, or the target's.
+                    let sc: &mut SoftRenderer = match scanner.as_deref_mut() {
+                        Some(sc) => sc,
+                        None => &mut *soft,
+                    };
+                    let render = |sc: &mut SoftRenderer, poses: &[Pose], lights: &[Light]| {
+                        crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg)
                     };
                     let mut light = first_light;
-                    let mut fitted = render(&poses, &[light])?;
+                    let mut fitted = render(sc, &poses, &[light])?;
                     scan_renders = poses.len();
                     let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
                     // Under a light the image barely tells the turn at: the light hypotheses
@@ -728,15 +731,15 @@ pub fn polish(
                     // under the best when it is another (a grey bottom fixes the light
                     // poorly, and the band of label that shows the turn needs the right one).
                     if scan.margin.is_none_or(|m| m < CLEAR_TURN_MARGIN) && r.lights.len() > 1 {
-                        let tops = distinct_best(&poses, &scan.own, LIGHT_TURNS);
-                        let at: Vec<Pose> = tops.iter().map(|&i| poses[i]).collect();
-                        let ranked = render(&at, r.lights)?;
-                        scan_renders += ranked.len();
-                        let best_light = (0..ranked.len())
-                            .min_by(|&a, &b| ranked[a].mean_l1.total_cmp(&ranked[b].mean_l1))
-                            .map(|i| r.lights[i / at.len()]);
+                        let at: Vec<Pose> = distinct_turns(&poses, &scan.own, LIGHT_TURNS)
+                            .into_iter()
+                            .map(|i| poses[i])
+                            .collect();
+                        let ranked = crate::candidates::rank_lights(sc, &at, r.lights, &obs, &bg)?;
+                        scan_renders += at.len() * r.lights.len();
+                        let best_light = ranked.first().map(|x| x.1);
                         if let Some(l) = best_light.filter(|l| *l != first_light) {
-                            let again = render(&poses, &[l])?;
+                            let again = render(sc, &poses, &[l])?;
                             scan_renders += poses.len();
                             let other = ScanChoice::new(&again, &poses, answer, &first, &obs, &bg);
                             if other.best_own() < scan.best_own() {
@@ -810,7 +813,7 @@ pub fn polish(
             let poses: Vec<Pose> = bests.iter().map(|b| b.0).collect();
             let fitted = crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg)?;
             scan_renders += poses.len();
-            let own = ScanChoice::new(&fitted, &poses, &poses[0], first, obs, bg).own;
+            let own = own_scores(&fitted, first, bg);
             let k = (0..own.len())
                 .min_by(|&a, &b| own[a].total_cmp(&own[b]))
                 .unwrap_or(0);
@@ -839,7 +842,7 @@ pub const LIGHT_TURNS: usize = 4;
 
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
 /// before it.
-fn distinct_best(poses: &[Pose], scores: &[f64], n: usize) -> Vec<usize> {
+fn distinct_turns(poses: &[Pose], scores: &[f64], n: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..poses.len()).collect();
     order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
     let mut out: Vec<usize> = vec![];
@@ -856,6 +859,35 @@ fn distinct_best(poses: &[Pose], scores: &[f64], n: usize) -> Vec<usize> {
         }
     }
     out
+}
+
+/// `f` scored with the first stage's appearance (against `first`, its observation with that
+/// appearance undone).
+fn on_first_appearance(
+    f: &crate::candidates::Fitted,
+    first: &softpose_core::RgbaImage,
+    bg: &softpose_core::RgbaImage,
+) -> f64 {
+    f.mean_l1_with(&crate::appearance::Appearance::IDENTITY, first, bg)
+}
+
+/// Each render's score with its own appearance, except that one whose fit ran to its bounds
+/// keeps the first stage's appearance.
+fn own_scores(
+    fitted: &[crate::candidates::Fitted],
+    first: &softpose_core::RgbaImage,
+    bg: &softpose_core::RgbaImage,
+) -> Vec<f64> {
+    fitted
+        .iter()
+        .map(|f| {
+            if f.appearance.at_bound() {
+                on_first_appearance(f, first, bg)
+            } else {
+                f.mean_l1
+            }
+        })
+        .collect()
 }
 
 /// One light's scan of the polish stage: each turn's own score, which fits ran to a bound, the
@@ -878,11 +910,9 @@ impl ScanChoice {
         obs: &softpose_core::RgbaImage,
         bg: &softpose_core::RgbaImage,
     ) -> ScanChoice {
-        let plain = crate::appearance::Appearance::IDENTITY;
-        // A turn whose fit ran to its bounds keeps the first stage's appearance.
         let bounded: Vec<bool> = fitted.iter().map(|f| f.appearance.at_bound()).collect();
-        // Turn i scored with the first stage's appearance, and with turn j's.
-        let on_first = |i: usize| fitted[i].mean_l1_with(&plain, first, bg);
+        let on_first = |i: usize| on_first_appearance(&fitted[i], first, bg);
+        // Turn i scored with turn j's appearance.
         let with = |i: usize, j: usize| {
             if bounded[j] {
                 on_first(i)
@@ -890,15 +920,7 @@ impl ScanChoice {
                 fitted[i].mean_l1_with(&fitted[j].appearance, obs, bg)
             }
         };
-        let own: Vec<f64> = (0..poses.len())
-            .map(|i| {
-                if bounded[i] {
-                    on_first(i)
-                } else {
-                    fitted[i].mean_l1
-                }
-            })
-            .collect();
+        let own = own_scores(fitted, first, bg);
         let flipped: Vec<bool> = poses
             .iter()
             .map(|p| p.axis().dot(&answer.axis()) < 0.0)

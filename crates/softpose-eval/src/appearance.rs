@@ -39,6 +39,17 @@ impl Appearance {
         pixels: 0,
     };
 
+    /// How far this is from no change: the mean over channels of `|ln gain| + |offset|`. A
+    /// camera's exposure or a light's colour changes an appearance by a few tenths; making one
+    /// end of a can look like the other takes more (gains of 0.3-0.7, offsets of 0.1-0.2 on
+    /// seed 16's upright cans).
+    pub fn change(&self) -> f64 {
+        (0..3)
+            .map(|k| self.gain[k].max(1e-9).ln().abs() + self.offset[k].abs())
+            .sum::<f64>()
+            / 3.0
+    }
+
     /// Whether a gain or an offset ran to its bound ([`GAIN_RANGE`], [`OFFSET_RANGE`]): the fit
     /// wanted more than a camera or a light does, so it explains nothing.
     pub fn at_bound(&self) -> bool {
@@ -228,6 +239,25 @@ pub fn corrected(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_change_of_an_appearance_grows_with_its_gains_and_offsets() {
+        assert_eq!(Appearance::IDENTITY.change(), 0.0);
+        let a = |gain: [f64; 3], offset: [f64; 3]| Appearance {
+            gain,
+            offset,
+            pixels: 100,
+        };
+        // A gain and its inverse are as far from none; offsets add.
+        let up = a([2.0; 3], [0.0; 3]).change();
+        assert!((up - 2f64.ln()).abs() < 1e-12);
+        assert!((a([0.5; 3], [0.0; 3]).change() - up).abs() < 1e-12);
+        assert!((a([1.0; 3], [0.1, -0.1, 0.1]).change() - 0.1).abs() < 1e-12);
+        // Seed 16's upright scans: the right end's refit in scene 34 is plain; another scene's
+        // wrong end is not.
+        assert!(a([1.03, 1.17, 1.14], [-0.03, -0.13, -0.11]).change() < 0.25);
+        assert!(a([0.68, 0.55, 0.48], [0.0, 0.09, 0.15]).change() > 0.6);
+    }
 
     #[test]
     fn a_fit_at_a_bound_is_told_apart() {

@@ -837,6 +837,12 @@ pub fn polish(
 /// overhead/007, leaning: 3.4 against 2.1).
 pub const JUDGE_TIE: f64 = 0.02;
 
+/// An appearance changed less than this ([`crate::appearance::Appearance::change`]) is a plain
+/// one: the polish scan may turn the can over onto an end so fitted when the answer's end could
+/// not be refitted at all (seed 16 scene 34: the end the first stage chose refits only at the
+/// bounds; the other end fits at 0.20, the truth, and scores 0.13 against 0.31).
+pub const PLAIN_APPEARANCE: f64 = 0.3;
+
 /// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
 pub const LIGHT_TURNS: usize = 4;
 
@@ -925,8 +931,12 @@ impl ScanChoice {
             .iter()
             .map(|p| p.axis().dot(&answer.axis()) < 0.0)
             .collect();
+        // The other end wins under both appearances; or the answer's end could not be refitted
+        // (its score rests on the first stage's appearance, fitted at that end: it cannot judge
+        // the end) while the other end's own fit is a plain one, as a camera or light makes.
         let chosen = pick_turn(&own, &flipped, |k, j| {
-            with(k, j) < own[j] && on_first(k) < on_first(j)
+            (with(k, j) < own[j] && on_first(k) < on_first(j))
+                || (bounded[j] && !bounded[k] && fitted[k].appearance.change() < PLAIN_APPEARANCE)
         });
         let margin = chosen.and_then(|k| turn_margin(poses, &own, k));
         ScanChoice {
@@ -944,12 +954,13 @@ impl ScanChoice {
 }
 
 /// The polish scan's turn among scanned turns scored with their own appearance (`own`,
-/// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and does not
-/// also beat the best turn on the answer's end under that turn's appearance and under the first
-/// stage's (`beats(k, j)`: turn `k` beats turn `j` there). A free appearance can make one end look
-/// like the other (an upright can seen from above shows only its lid or its bottom, and a gain
-/// maps one grey disc onto the other), so an end is changed only when the change wins under
-/// every appearance. `None` when `own` is empty.
+/// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and
+/// `beats(k, j)` says it does not also beat the best turn `j` on the answer's end (under that
+/// turn's appearance and under the first stage's, or with a plain appearance of its own where
+/// `j`'s could not be refitted: see [`PLAIN_APPEARANCE`]). A free appearance can make one end
+/// look like the other (an upright can seen from above shows only its lid or its bottom, and a
+/// gain maps one grey disc onto the other), so a better score alone does not change the end.
+/// `None` when `own` is empty.
 fn pick_turn(own: &[f64], flipped: &[bool], beats: impl Fn(usize, usize) -> bool) -> Option<usize> {
     let best = |keep: &dyn Fn(usize) -> bool| {
         (0..own.len())

@@ -27,6 +27,10 @@ const LEAN_CORNER: [f64; 3] = [0.8, 1.0, 1.2];
 /// How much farther than the farthest leaning centre the silhouette may be from a wall (m) for
 /// that wall to get leaning candidates.
 const LEAN_REACH_SLACK: f64 = 0.025;
+/// Yaws from a wall's normal (radians) at which the silhouette's long axis gets leaning
+/// candidates of its own along it: nearer the normal the lean straight at the wall serves, and
+/// farther the can lies along the wall.
+const LEAN_OBLIQUE: [f64; 2] = [0.1, 1.0];
 /// Tilts tried after the first, this much flatter each (radians).
 const LEAN_STEP: f64 = 0.1;
 /// Leaning candidates start at the tilt the silhouette's centroid gives and this much either
@@ -92,43 +96,57 @@ pub fn rest_candidates(
         if d > reach(LEAN_RANGE[1]) + LEAN_REACH_SLACK {
             continue;
         }
-        // The tilt that puts the centre where the silhouette is, and tilts LEAN_SPREAD either
-        // side of it: the silhouette's centroid is not the centre's image on a tilted can seen
-        // obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off). From each,
-        // flatter ones until physics holds it leaning (a can too upright stands up).
-        let first = lean_for(d, &reach);
         let mut why = String::new();
         let mut kept: Vec<Pose> = vec![];
-        for start in [first - LEAN_SPREAD, first, first + LEAN_SPREAD] {
-            let mut phi = start.clamp(LEAN_RANGE[0], LEAN_RANGE[1]);
-            let leaning = loop {
-                match lean_on(
-                    n,
-                    phi,
-                    Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
-                    physics,
-                ) {
-                    Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
+        let first = lean_for(d, &reach);
+        // Leaning straight at the wall, and along the silhouette's long axis where that points
+        // at the wall obliquely: a can leans on a wall at any yaw (seed 16 holds low leans 0.2-0.5
+        // rad off the wall's normal), and an elongated silhouette shows the yaw.
+        for dir in std::iter::once(n).chain(oblique_lean(sil, n)) {
+            let cos_yaw = dir.dot(&n);
+            // The centre's distance from the wall at tilt phi: the upper rim's reach along n.
+            let reach = |phi: f64| {
+                let s = phi.sin() * cos_yaw;
+                0.5 * h * s + r * (1.0 - s * s).max(0.0).sqrt()
+            };
+            // The tilt that puts the centre where the silhouette is, and tilts LEAN_SPREAD
+            // either side of it: the silhouette's centroid is not the centre's image on a tilted
+            // can seen obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off).
+            // From each, flatter ones until physics holds it leaning (a can too upright stands
+            // up).
+            let first = lean_for(d, &reach);
+            for start in [first - LEAN_SPREAD, first, first + LEAN_SPREAD] {
+                let mut phi = start.clamp(LEAN_RANGE[0], LEAN_RANGE[1]);
+                let leaning = loop {
+                    match lean_on(
+                        dir,
+                        phi,
+                        Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
+                        physics,
+                    ) {
+                        Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
+                        Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
+                        Err(e) => why = e.to_string(),
+                    }
+                    phi += LEAN_STEP;
+                    if phi > LEAN_RANGE[1] {
+                        break None;
+                    }
+                };
+                keep_new(&mut kept, leaning);
+            }
+            // Past the tilt of the farthest reach the reach shrinks again: a can lower than that
+            // rests its upper rim on the wall (seed 8 holds cans at 1.18-1.33 rad). Its centre
+            // is then within a few millimetres of the same distance from the wall at every such
+            // tilt, so these are placed touching the wall rather than solved from the
+            // silhouette.
+            for phi in LEAN_LOW {
+                let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
+                match lean_on(dir, phi, at_wall, physics) {
+                    Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
                     Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
                     Err(e) => why = e.to_string(),
                 }
-                phi += LEAN_STEP;
-                if phi > LEAN_RANGE[1] {
-                    break None;
-                }
-            };
-            keep_new(&mut kept, leaning);
-        }
-        // Past the tilt of the farthest reach the reach shrinks again: a can lower than that
-        // rests its upper rim on the wall (seed 8 holds cans at 1.18-1.33 rad). Its centre is
-        // then within a few millimetres of the same distance from the wall at every such tilt,
-        // so these are placed touching the wall rather than solved from the silhouette.
-        for phi in LEAN_LOW {
-            let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
-            match lean_on(n, phi, at_wall, physics) {
-                Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
-                Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
-                Err(e) => why = e.to_string(),
             }
         }
         // Wedged: the lower rim in the wall's foot, the top tipped away from the wall, steeper
@@ -179,6 +197,22 @@ pub fn rest_candidates(
     out
 }
 
+/// The silhouette's long axis as a horizontal direction towards the wall of outward normal `n`,
+/// when the silhouette is elongated and its axis is turned from `n` by [`LEAN_OBLIQUE`] (a
+/// lean straight at the wall is tried anyway; one along the wall leans on no wall).
+fn oblique_lean(sil: &SilhouetteStart, n: Vector3<f64>) -> Option<Vector3<f64>> {
+    if sil.upright {
+        return None;
+    }
+    let a = sil.pose.axis();
+    let a = Vector3::new(a.x, a.y, 0.0).try_normalize(1e-9)?;
+    let a = if a.dot(&n) < 0.0 { -a } else { a };
+    let yaw = a.dot(&n).clamp(-1.0, 1.0).acos();
+    (LEAN_OBLIQUE[0]..=LEAN_OBLIQUE[1])
+        .contains(&yaw)
+        .then_some(a)
+}
+
 /// Adds `lean` to `kept` unless a kept lean has nearly its axis and place: starts that settle
 /// to the same lean give it once.
 fn keep_new(kept: &mut Vec<Pose>, lean: Option<Pose>) {
@@ -192,8 +226,9 @@ fn keep_new(kept: &mut Vec<Pose>, lean: Option<Pose>) {
     }
 }
 
-/// The can leaning at tilt `phi` towards the wall of outward normal `n`, its centre at `xy`
-/// (horizontally) and its lower rim just above the floor, settled.
+/// The can leaning at tilt `phi` towards the horizontal direction `n` (a wall's outward normal,
+/// or oblique to it), its centre at `xy` (horizontally) and its lower rim just above the floor,
+/// settled.
 fn lean_on(
     n: Vector3<f64>,
     phi: f64,
@@ -337,7 +372,8 @@ mod tests {
     }
 
     /// For a leaning truth (`x, y, z, qw, qx, qy, qz`) whose silhouette centroid is its
-    /// cylinder's: the leaning candidate nearest it, its distance (m) and axis angle (rad).
+    /// cylinder's and whose long axis is its axis's on the floor: the leaning candidate nearest
+    /// it, its distance (m) and axis angle (rad).
     fn nearest_leaning_candidate(v: &[f64; 7]) -> (f64, f64) {
         let ph = full_physics();
         let cfg = ph.config().clone();
@@ -345,7 +381,9 @@ mod tests {
         let (r, h) = (cfg.object.radius, cfg.object.height);
         let truth = Pose::from_vec7(v).unwrap();
         assert_eq!(RestKind::of(&truth), RestKind::Leaning);
-        let mut sil = silhouette_at(&camera, truth.translation(), 1.0, &cfg);
+        // Pose::lying's axis at yaw y is (sin y, -cos y, 0).
+        let yaw = truth.axis().x.atan2(-truth.axis().y);
+        let mut sil = silhouette_at(&camera, truth.translation(), yaw, &cfg);
         sil.centroid = crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
         rest_candidates(&sil, &camera, &ph, 12, &mut vec![])
             .iter()
@@ -389,6 +427,45 @@ mod tests {
         ] {
             let (place, axis) = nearest_leaning_candidate(&v);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
+        }
+    }
+
+    /// Low leans of seed 16 turned 0.2-0.5 rad from their wall's normal, which the search met
+    /// only with leans straight at the wall (0.28-0.33 rad off; two ended 12 mm off on their
+    /// side): each gets a leaning candidate near it, along the silhouette's axis.
+    #[test]
+    fn oblique_leans_get_candidates_along_the_silhouette() {
+        for (name, v) in [
+            (
+                "94",
+                [
+                    -0.134196, 0.213112, 0.061518, 0.557658, 0.591653, 0.536812, 0.225382,
+                ],
+            ),
+            (
+                "121",
+                [
+                    -0.134580, -0.221787, 0.066210, 0.473429, -0.566702, 0.615639, -0.275141,
+                ],
+            ),
+            (
+                "960",
+                [
+                    -0.142530, -0.204117, 0.062029, 0.083108, -0.213562, -0.556412, 0.798680,
+                ],
+            ),
+            (
+                "1228",
+                [
+                    0.150158, -0.205790, 0.060628, 0.552611, -0.615085, -0.499851, -0.257761,
+                ],
+            ),
+        ] {
+            let (place, axis) = nearest_leaning_candidate(&v);
+            assert!(
+                place < 0.008 && axis < 0.15,
+                "{name}: {place} m, {axis} rad"
+            );
         }
     }
 

@@ -78,3 +78,70 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     // The scan ranked the lights and scanned again.
     assert!(renders > renders_one + 144, "{renders} {renders_one}");
 }
+
+/// Seed 16 scene 34: a can standing top up that the start search put on its other end under a
+/// light that suits that end. The polish scan's refit of every turn on the answer's end runs to
+/// its bounds there, and its scores rest on the first stage's appearance, fitted at that end;
+/// the other end refits plainly and scores better. The scan turns the can over (before
+/// `PLAIN_APPEARANCE` it stayed 3.14 rad off).
+#[test]
+fn the_scan_turns_over_a_can_whose_end_cannot_be_refitted() {
+    use softpose_eval::{InitMode, SamplerKind, Workbench};
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/posenet/posenet.json");
+    let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let trial = bench.trial(16, 34, InitMode::Scored, 2).unwrap();
+    let settings = RefineSettings {
+        sampler: SamplerKind::Mala,
+        coordinates: Coordinates::Auto,
+        tau: 0.03,
+        jump: 0.0,
+        proposals: 0.0,
+        chains: 2,
+        ..RefineSettings::default()
+    };
+    let r = bench
+        .refine(
+            &trial.chain_observation,
+            &trial.starts,
+            &trial.modes,
+            &settings,
+            16,
+            &mut |_| false,
+        )
+        .unwrap();
+    // The case: the first stage's answer stands on the other end.
+    let truth = trial.truth;
+    assert!(
+        r.answer.axis().dot(&truth.axis()) < -0.99,
+        "the first stage found the right end: this scene no longer tests the end check"
+    );
+    let polished = bench
+        .polish(
+            &trial.chain_observation,
+            &r.answer,
+            &trial.starts[..1],
+            &settings.for_start(&trial.starts[0]),
+            30,
+            72,
+            Some(&trial.observed),
+            17,
+        )
+        .unwrap()
+        .expect("a polish size");
+    let err = polished
+        .refined
+        .answer
+        .rotation()
+        .angle_to(&truth.rotation());
+    eprintln!(
+        "first stage {:.3} rad off, polished {err:.3} rad, margin {:?}",
+        r.answer.rotation().angle_to(&truth.rotation()),
+        polished.turn_margin
+    );
+    assert!(err < 0.2, "{err} rad");
+}

@@ -646,7 +646,7 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
 ///    chain;
-/// 3. when that scan's [`Polished::turn_margin`] is under [`CLEAR_TURN_MARGIN`], the lights of
+/// 3. when that scan's [`Polished::turn_margin`] is under [`LIGHT_RERANK_MARGIN`], the lights of
 ///    `refit.lights` ranked at its best distinct turns, and every turn scanned again under the
 ///    best light if it is another; the scan whose chosen turn scores better is kept, and its
 ///    light becomes the target's;
@@ -730,7 +730,7 @@ pub fn polish(
                     // ranked at the scan's best distinct turns, and the turns scanned again
                     // under the best when it is another (a grey bottom fixes the light
                     // poorly, and the band of label that shows the turn needs the right one).
-                    if scan.margin.is_none_or(|m| m < CLEAR_TURN_MARGIN) && r.lights.len() > 1 {
+                    if scan.margin.is_none_or(|m| m < LIGHT_RERANK_MARGIN) && r.lights.len() > 1 {
                         let at: Vec<Pose> = distinct_turns(&poses, &scan.own, LIGHT_TURNS)
                             .into_iter()
                             .map(|i| poses[i])
@@ -838,10 +838,18 @@ pub fn polish(
 pub const JUDGE_TIE: f64 = 0.02;
 
 /// An appearance changed less than this ([`crate::appearance::Appearance::change`]) is a plain
-/// one: the polish scan may turn the can over onto an end so fitted when the answer's end could
-/// not be refitted at all (seed 16 scene 34: the end the first stage chose refits only at the
-/// bounds; the other end fits at 0.20, the truth, and scores 0.13 against 0.31).
+/// one: the polish scan turns the can over onto a better-scoring end so fitted when the
+/// answer's end is not (seed 16 scene 34: the end the first stage chose refits only at the
+/// bounds, the other end, the truth's, at a change of 0.20 and scores 0.13 against 0.31; seed 15
+/// scene 60: changes of 0.44 and 0.09, scores 0.14 and 0.08). In seeds 13, 15 and 16's upright
+/// and leaning scans no right end needed more than 0.3 where a wrong one needed less.
 pub const PLAIN_APPEARANCE: f64 = 0.3;
+
+/// Below this [`Polished::turn_margin`] (meanL1, 0-255) the polish scan ranks the light
+/// hypotheses again: twice [`CLEAR_TURN_MARGIN`], as a margin just above that one can still be
+/// a light's doing (seed 16 scene 33, on its lid: a half turn off at 0.0052 under the search's
+/// light, 0.018 rad off under the light ranked again).
+pub const LIGHT_RERANK_MARGIN: f64 = 0.01;
 
 /// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
 pub const LIGHT_TURNS: usize = 4;
@@ -931,12 +939,13 @@ impl ScanChoice {
             .iter()
             .map(|p| p.axis().dot(&answer.axis()) < 0.0)
             .collect();
-        // The other end wins under both appearances; or the answer's end could not be refitted
-        // (its score rests on the first stage's appearance, fitted at that end: it cannot judge
-        // the end) while the other end's own fit is a plain one, as a camera or light makes.
+        // The other end wins under both appearances; or the answer's end needs an appearance no
+        // camera or light makes (or could not be refitted: its score then rests on the first
+        // stage's appearance, fitted at that end, which cannot judge the end) while the other
+        // end's own fit is a plain one.
+        let plain = |i: usize| !bounded[i] && fitted[i].appearance.change() < PLAIN_APPEARANCE;
         let chosen = pick_turn(&own, &flipped, |k, j| {
-            (with(k, j) < own[j] && on_first(k) < on_first(j))
-                || (bounded[j] && !bounded[k] && fitted[k].appearance.change() < PLAIN_APPEARANCE)
+            (with(k, j) < own[j] && on_first(k) < on_first(j)) || (plain(k) && !plain(j))
         });
         let margin = chosen.and_then(|k| turn_margin(poses, &own, k));
         ScanChoice {
@@ -957,7 +966,7 @@ impl ScanChoice {
 /// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and
 /// `beats(k, j)` says it does not also beat the best turn `j` on the answer's end (under that
 /// turn's appearance and under the first stage's, or with a plain appearance of its own where
-/// `j`'s could not be refitted: see [`PLAIN_APPEARANCE`]). A free appearance can make one end
+/// `j`'s is not plain: see [`PLAIN_APPEARANCE`]). A free appearance can make one end
 /// look like the other (an upright can seen from above shows only its lid or its bottom, and a
 /// gain maps one grey disc onto the other), so a better score alone does not change the end.
 /// `None` when `own` is empty.

@@ -79,13 +79,14 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     assert!(renders > renders_one + 144, "{renders} {renders_one}");
 }
 
-/// Seed 16 scene 34: a can standing top up that the start search put on its other end under a
-/// light that suits that end. The polish scan's refit of every turn on the answer's end runs to
-/// its bounds there, and its scores rest on the first stage's appearance, fitted at that end;
-/// the other end refits plainly and scores better. The scan turns the can over (before
-/// `PLAIN_APPEARANCE` it stayed 3.14 rad off).
+/// Cans upright on one end that the start search put on the other, under a light that suits
+/// that end. The polish scan's refit of the answer's end needs an appearance no camera makes
+/// (seed 15 scene 60: gains of 1.3 and offsets of 0.25) or runs to its bounds (seed 16 scene 34,
+/// whose scores then rest on the first stage's appearance, fitted at that end); the other end
+/// refits plainly and scores better. The scan turns the can over (before `PLAIN_APPEARANCE` both
+/// stayed 3.14 rad off).
 #[test]
-fn the_scan_turns_over_a_can_whose_end_cannot_be_refitted() {
+fn the_scan_turns_over_a_can_whose_end_needs_no_plain_appearance() {
     use softpose_eval::{InitMode, SamplerKind, Workbench};
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
@@ -94,7 +95,6 @@ fn the_scan_turns_over_a_can_whose_end_cannot_be_refitted() {
     let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
     let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
-    let trial = bench.trial(16, 34, InitMode::Scored, 2).unwrap();
     let settings = RefineSettings {
         sampler: SamplerKind::Mala,
         coordinates: Coordinates::Auto,
@@ -104,44 +104,49 @@ fn the_scan_turns_over_a_can_whose_end_cannot_be_refitted() {
         chains: 2,
         ..RefineSettings::default()
     };
-    let r = bench
-        .refine(
-            &trial.chain_observation,
-            &trial.starts,
-            &trial.modes,
-            &settings,
-            16,
-            &mut |_| false,
-        )
-        .unwrap();
-    // The case: the first stage's answer stands on the other end.
-    let truth = trial.truth;
-    assert!(
-        r.answer.axis().dot(&truth.axis()) < -0.99,
-        "the first stage found the right end: this scene no longer tests the end check"
-    );
-    let polished = bench
-        .polish(
-            &trial.chain_observation,
-            &r.answer,
-            &trial.starts[..1],
-            &settings.for_start(&trial.starts[0]),
-            30,
-            72,
-            Some(&trial.observed),
-            17,
-        )
-        .unwrap()
-        .expect("a polish size");
-    let err = polished
-        .refined
-        .answer
-        .rotation()
-        .angle_to(&truth.rotation());
-    eprintln!(
-        "first stage {:.3} rad off, polished {err:.3} rad, margin {:?}",
-        r.answer.rotation().angle_to(&truth.rotation()),
-        polished.turn_margin
-    );
-    assert!(err < 0.2, "{err} rad");
+    for (seed, scene) in [(16, 34), (15, 60)] {
+        let trial = bench.trial(seed, scene, InitMode::Scored, 2).unwrap();
+        let r = bench
+            .refine(
+                &trial.chain_observation,
+                &trial.starts,
+                &trial.modes,
+                &settings,
+                seed,
+                &mut |_| false,
+            )
+            .unwrap();
+        // The case: the first stage's answer stands on the other end.
+        let truth = trial.truth;
+        assert!(
+            r.answer.axis().dot(&truth.axis()) < -0.99,
+            "seed {seed} scene {scene}: the first stage found the right end, so the scene no \
+             longer tests the end check"
+        );
+        let polished = bench
+            .polish(
+                &trial.chain_observation,
+                &r.answer,
+                &trial.starts[..1],
+                &settings.for_start(&trial.starts[0]),
+                30,
+                72,
+                Some(&trial.observed),
+                seed + 1,
+            )
+            .unwrap()
+            .expect("a polish size");
+        let err = polished
+            .refined
+            .answer
+            .rotation()
+            .angle_to(&truth.rotation());
+        eprintln!(
+            "seed {seed} scene {scene}: first stage {:.3} rad off, polished {err:.3} rad, margin \
+             {:?}",
+            r.answer.rotation().angle_to(&truth.rotation()),
+            polished.turn_margin
+        );
+        assert!(err < 0.2, "seed {seed} scene {scene}: {err} rad");
+    }
 }

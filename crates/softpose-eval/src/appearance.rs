@@ -39,10 +39,12 @@ impl Appearance {
         pixels: 0,
     };
 
-    /// How far this is from no change: the mean over channels of `|ln gain| + |offset|`. A
-    /// camera's exposure or a light's colour changes an appearance by a few tenths; making one
-    /// end of a can look like the other takes more (gains of 0.3-0.7, offsets of 0.1-0.2 on
-    /// seed 16's upright cans).
+    /// How far this is from no change: the mean over channels of `|ln gain| + |offset|`. In the
+    /// polish scans of seeds 13, 15 and 16's upright cans and seed 16's leaning ones, the best
+    /// turn on the answer's end refitted at 0.01-0.52 (most under 0.3) and the other end's at
+    /// 0.04-1.72; making one end look like the other takes gains of 0.3-0.7 with offsets of
+    /// 0.1-0.2, or a fit at its bounds. Under Drake's warm point light, which no light
+    /// hypothesis matches, both ends of an upright can refit at 0.55-0.66.
     pub fn change(&self) -> f64 {
         (0..3)
             .map(|k| self.gain[k].max(1e-9).ln().abs() + self.offset[k].abs())
@@ -255,8 +257,9 @@ mod tests {
         assert!((a([1.0; 3], [0.1, -0.1, 0.1]).change() - 0.1).abs() < 1e-12);
         // Seed 16's upright scans: the right end's refit in scene 34 is plain; another scene's
         // wrong end is not.
-        assert!(a([1.03, 1.17, 1.14], [-0.03, -0.13, -0.11]).change() < 0.25);
-        assert!(a([0.68, 0.55, 0.48], [0.0, 0.09, 0.15]).change() > 0.6);
+        let plain = crate::refine::PLAIN_APPEARANCE;
+        assert!(a([1.03, 1.17, 1.14], [-0.03, -0.13, -0.11]).change() < plain);
+        assert!(a([0.68, 0.55, 0.48], [0.0, 0.09, 0.15]).change() > plain);
     }
 
     #[test]

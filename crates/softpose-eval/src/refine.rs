@@ -641,7 +641,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
 ///    score is the first chain's start (a turn on the other end only if it also wins with the
 ///    appearance of the best turn on the answer's end and with the first stage's,
-///    `refit.first`), and the target's observation becomes the observation corrected by its
+///    `refit.first`, or if its own appearance is plain and the answer's end's is not: see
+///    [`PLAIN_APPEARANCE`]), and the target's observation becomes the observation corrected by its
 ///    appearance (the empirical-Bayes plug-in of the start search, made again
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
@@ -839,10 +840,11 @@ pub const JUDGE_TIE: f64 = 0.02;
 
 /// An appearance changed less than this ([`crate::appearance::Appearance::change`]) is a plain
 /// one: the polish scan turns the can over onto a better-scoring end so fitted when the
-/// answer's end is not (seed 16 scene 34: the end the first stage chose refits only at the
-/// bounds, the other end, the truth's, at a change of 0.20 and scores 0.13 against 0.31; seed 15
-/// scene 60: changes of 0.44 and 0.09, scores 0.14 and 0.08). In seeds 13, 15 and 16's upright
-/// and leaning scans no right end needed more than 0.3 where a wrong one needed less.
+/// answer's end is not. Seed 16 scene 34: the end the first stage chose refits only at the
+/// bounds, the truth's at a change of 0.20, scoring 0.13 against the chosen end's 0.31. Seed 15
+/// scene 60: the truth's end at 0.09, scoring 0.08; the chosen end at 0.44, scoring 0.14. In
+/// the upright strata of seeds 13, 15 and 16 and seed 16's leaning one the rule changed the end
+/// in those two scenes only.
 pub const PLAIN_APPEARANCE: f64 = 0.3;
 
 /// Below this [`Polished::turn_margin`] (meanL1, 0-255) the polish scan ranks the light
@@ -992,7 +994,7 @@ mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
 
     #[test]
-    fn the_scan_changes_the_end_only_when_both_appearances_agree() {
+    fn the_scan_changes_the_end_only_when_beats_says_so() {
         // Turn 2 is on the other end and best under its own appearance.
         let own = [0.50, 0.40, 0.30];
         let flipped = [false, false, true];

@@ -98,6 +98,7 @@ pub fn rest_candidates(
         }
         let mut why = String::new();
         let mut kept: Vec<Pose> = vec![];
+        // The straight lean's first tilt, for the note below.
         let first = lean_for(d, &reach);
         // Leaning straight at the wall, and along the silhouette's long axis where that points
         // at the wall obliquely: a can leans on a wall at any yaw (seed 16 holds low leans 0.2-0.5
@@ -105,7 +106,7 @@ pub fn rest_candidates(
         for dir in std::iter::once(n).chain(oblique_lean(sil, n)) {
             let cos_yaw = dir.dot(&n);
             // The centre's distance from the wall at tilt phi: the upper rim's reach along n.
-            let reach = |phi: f64| {
+            let reach_along = |phi: f64| {
                 let s = phi.sin() * cos_yaw;
                 0.5 * h * s + r * (1.0 - s * s).max(0.0).sqrt()
             };
@@ -114,14 +115,18 @@ pub fn rest_candidates(
             // can seen obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off).
             // From each, flatter ones until physics holds it leaning (a can too upright stands
             // up).
-            let first = lean_for(d, &reach);
-            for start in [first - LEAN_SPREAD, first, first + LEAN_SPREAD] {
+            let first_along = lean_for(d, &reach_along);
+            for start in [
+                first_along - LEAN_SPREAD,
+                first_along,
+                first_along + LEAN_SPREAD,
+            ] {
                 let mut phi = start.clamp(LEAN_RANGE[0], LEAN_RANGE[1]);
                 let leaning = loop {
                     match lean_on(
                         dir,
                         phi,
-                        Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n,
+                        Vector3::new(p.x, p.y, 0.0) + (d - reach_along(phi)) * n,
                         physics,
                     ) {
                         Ok(s) if RestKind::of(&s) == RestKind::Leaning => break Some(s),
@@ -135,13 +140,14 @@ pub fn rest_candidates(
                 };
                 keep_new(&mut kept, leaning);
             }
-            // Past the tilt of the farthest reach the reach shrinks again: a can lower than that
-            // rests its upper rim on the wall (seed 8 holds cans at 1.18-1.33 rad). Its centre
-            // is then within a few millimetres of the same distance from the wall at every such
-            // tilt, so these are placed touching the wall rather than solved from the
-            // silhouette.
+            // Past the tilt of the farthest reach the reach shrinks again (straight at the wall;
+            // along an axis more than about 0.6 rad off the normal it still grows): a can lower
+            // than that rests its upper rim on the wall (seed 8 holds cans at 1.18-1.33 rad).
+            // Its centre is then within a few millimetres of the same distance from the wall at
+            // every such tilt, so these are placed touching the wall rather than solved from
+            // the silhouette.
             for phi in LEAN_LOW {
-                let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach(phi)) * n;
+                let at_wall = Vector3::new(p.x, p.y, 0.0) + (d - reach_along(phi)) * n;
                 match lean_on(dir, phi, at_wall, physics) {
                     Ok(s) if RestKind::of(&s) == RestKind::Leaning => keep_new(&mut kept, Some(s)),
                     Ok(s) => why = format!("came to rest {:?}", RestKind::of(&s)),
@@ -372,9 +378,10 @@ mod tests {
     }
 
     /// For a leaning truth (`x, y, z, qw, qx, qy, qz`) whose silhouette centroid is its
-    /// cylinder's and whose long axis is its axis's on the floor: the leaning candidate nearest
-    /// it, its distance (m) and axis angle (rad).
-    fn nearest_leaning_candidate(v: &[f64; 7]) -> (f64, f64) {
+    /// cylinder's: the leaning candidate nearest it, its distance (m) and axis angle (rad). With
+    /// `along_truth` the silhouette's long axis is the truth's axis on the floor; without, the
+    /// silhouette is round, so only the leans straight at a wall serve.
+    fn nearest_leaning_candidate(v: &[f64; 7], along_truth: bool) -> (f64, f64) {
         let ph = full_physics();
         let cfg = ph.config().clone();
         let camera = cfg.camera().unwrap();
@@ -384,6 +391,7 @@ mod tests {
         // Pose::lying's axis at yaw y is (sin y, -cos y, 0).
         let yaw = truth.axis().x.atan2(-truth.axis().y);
         let mut sil = silhouette_at(&camera, truth.translation(), yaw, &cfg);
+        sil.upright = !along_truth;
         sil.centroid = crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
         rest_candidates(&sil, &camera, &ph, 12, &mut vec![])
             .iter()
@@ -425,14 +433,15 @@ mod tests {
                 ],
             ),
         ] {
-            let (place, axis) = nearest_leaning_candidate(&v);
+            let (place, axis) = nearest_leaning_candidate(&v, false);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
         }
     }
 
     /// Low leans of seed 16 turned 0.2-0.5 rad from their wall's normal, which the search met
-    /// only with leans straight at the wall (0.28-0.33 rad off; two ended 12 mm off on their
-    /// side): each gets a leaning candidate near it, along the silhouette's axis.
+    /// only with leans straight at the wall (their nearest 0.20-0.27 rad off; the answers ended
+    /// 0.28-0.32 rad off, two of them 12 mm off on their side): each gets a leaning candidate
+    /// near it along the silhouette's axis, and none straight at the wall does.
     #[test]
     fn oblique_leans_get_candidates_along_the_silhouette() {
         for (name, v) in [
@@ -461,10 +470,15 @@ mod tests {
                 ],
             ),
         ] {
-            let (place, axis) = nearest_leaning_candidate(&v);
+            let (place, axis) = nearest_leaning_candidate(&v, true);
             assert!(
                 place < 0.008 && axis < 0.15,
                 "{name}: {place} m, {axis} rad"
+            );
+            let (_, straight) = nearest_leaning_candidate(&v, false);
+            assert!(
+                straight > 0.15,
+                "{name}: a straight lean {straight} rad off"
             );
         }
     }
@@ -487,7 +501,7 @@ mod tests {
                 ],
             ),
         ] {
-            let (place, axis) = nearest_leaning_candidate(&v);
+            let (place, axis) = nearest_leaning_candidate(&v, false);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
         }
     }

@@ -1,7 +1,9 @@
 //! The polish stage's turn scan on a can standing on its lid (default asset, 12 cm from the
 //! point under the camera): the image shows its heading only in the band of label at its rim.
 //! Started a quarter turn off under a light the start search might pick for a grey bottom, the
-//! scan finds the heading; the same scan without the light hypotheses does not.
+//! scan finds the heading; the same scan without the light hypotheses does not. And the scan's
+//! end check on two upright cans the search put on their other end: it turns them over when
+//! only the other end refits plainly.
 
 use std::sync::Arc;
 
@@ -86,7 +88,7 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
 /// refits plainly and scores better. The scan turns the can over (before `PLAIN_APPEARANCE` both
 /// stayed 3.14 rad off).
 #[test]
-fn the_scan_turns_over_a_can_whose_end_needs_no_plain_appearance() {
+fn the_scan_turns_a_can_over_when_only_the_other_end_refits_plainly() {
     use softpose_eval::{InitMode, SamplerKind, Workbench};
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;

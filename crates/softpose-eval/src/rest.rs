@@ -85,7 +85,7 @@ pub fn rest_candidates(
     let Some(p) = at(z_lean) else {
         return out;
     };
-    let reach = |phi: f64| 0.5 * h * phi.sin() + r * phi.cos();
+    let reach = |phi: f64| lean_reach(phi, 1.0, r, h);
     let walls = [
         (Vector3::x(), cfg.bin.inner_half_x - p.x),
         (-Vector3::x(), cfg.bin.inner_half_x + p.x),
@@ -98,18 +98,12 @@ pub fn rest_candidates(
         }
         let mut why = String::new();
         let mut kept: Vec<Pose> = vec![];
-        // The straight lean's first tilt, for the note below.
-        let first = lean_for(d, &reach);
         // Leaning straight at the wall, and along the silhouette's long axis where that points
         // at the wall obliquely: a can leans on a wall at any yaw (seed 16 holds low leans 0.2-0.5
         // rad off the wall's normal), and an elongated silhouette shows the yaw.
         for dir in std::iter::once(n).chain(oblique_lean(sil, n)) {
             let cos_yaw = dir.dot(&n);
-            // The centre's distance from the wall at tilt phi: the upper rim's reach along n.
-            let reach_along = |phi: f64| {
-                let s = phi.sin() * cos_yaw;
-                0.5 * h * s + r * (1.0 - s * s).max(0.0).sqrt()
-            };
+            let reach_along = |phi: f64| lean_reach(phi, cos_yaw, r, h);
             // The tilt that puts the centre where the silhouette is, and tilts LEAN_SPREAD
             // either side of it: the silhouette's centroid is not the centre's image on a tilted
             // can seen obliquely near a wall (foreign overhead images put it 0.1-0.2 rad off).
@@ -172,7 +166,7 @@ pub fn rest_candidates(
                  rad (the last: {why})",
                 n.x,
                 n.y,
-                (first - LEAN_SPREAD).max(LEAN_RANGE[0])
+                (lean_for(d, &reach) - LEAN_SPREAD).max(LEAN_RANGE[0])
             ));
         }
         for s in kept {
@@ -249,6 +243,14 @@ fn lean_on(
     let z = cfg.bin.floor_top + 0.5 * h * phi.cos() + r * phi.sin() + 0.002;
     let start = Pose::from_parts(Vector3::new(xy.x, xy.y, z), q)?;
     Ok(physics.settle(&start)?.pose)
+}
+
+/// How far the centre of a can (radius `r`, height `h`) tilted `phi` from the vertical stands
+/// from the wall it leans on, when its axis turns towards the wall's normal with `cos_yaw` (1:
+/// straight at it): the upper rim's reach along the normal.
+fn lean_reach(phi: f64, cos_yaw: f64, r: f64, h: f64) -> f64 {
+    let s = phi.sin() * cos_yaw;
+    0.5 * h * s + r * (1.0 - s * s).max(0.0).sqrt()
 }
 
 /// The tilt in [`LEAN_RANGE`] at which a leaning can's centre lies `d` from the wall (`reach`
@@ -503,6 +505,38 @@ mod tests {
         ] {
             let (place, axis) = nearest_leaning_candidate(&v, false);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
+        }
+    }
+
+    #[test]
+    fn the_lean_reach_is_the_rims_farthest_point_along_the_normal() {
+        let (r, h) = (0.034, 0.1);
+        for phi in [0.2, 0.6, 1.0, 1.3] {
+            // Straight at the wall: the familiar h/2 sin + r cos.
+            let straight = 0.5 * h * f64::sin(phi) + r * f64::cos(phi);
+            assert!((lean_reach(phi, 1.0, r, h) - straight).abs() < 1e-12);
+            for yaw in [0.3, 0.7, 1.0] {
+                // The axis tilted phi towards a direction yaw off the normal (x); the rims' points
+                // farthest along x, by brute force.
+                let a = Vector3::new(
+                    phi.sin() * f64::cos(yaw),
+                    phi.sin() * f64::sin(yaw),
+                    phi.cos(),
+                );
+                let u = a.cross(&Vector3::z()).normalize();
+                let v = a.cross(&u);
+                let far = (0..3600)
+                    .map(|k| {
+                        let t = std::f64::consts::TAU * k as f64 / 3600.0;
+                        (0.5 * h * a + r * (t.cos() * u + t.sin() * v)).x
+                    })
+                    .fold(f64::MIN, f64::max);
+                let got = lean_reach(phi, f64::cos(yaw), r, h);
+                assert!(
+                    (got - far).abs() < 1e-5,
+                    "phi {phi} yaw {yaw}: {got} vs {far}"
+                );
+            }
         }
     }
 

@@ -86,7 +86,10 @@ pub fn silhouette_start(
             ))
         })?;
     let (w, h) = (observed.width as usize, observed.height as usize);
-    let region = largest_region(&mask, w, h);
+    // Closed first: a lid's rim as grey as the floor draws a line of background pixels across an
+    // upright or tilted can that cuts its region in two (seed 17 scene 2164 kept only the lid, 7
+    // px off the can's centroid and round).
+    let region = largest_region(&closed(&mask, w, h), w, h);
     if region.len() < MIN_PIXELS {
         return Err(Error::NoObject(format!(
             "no object in the observation: only {} pixels differ from the background by more \
@@ -299,6 +302,28 @@ fn moments(pts: &[Vector2<f64>]) -> (Vector2<f64>, Matrix2<f64>) {
     (mean, cov)
 }
 
+/// `mask` (`w` by `h`) closed by a 3x3 square: dilated, then eroded (outside the image counts as
+/// set), so gaps up to 2 pixels wide are filled and the outline is otherwise kept.
+fn closed(mask: &[bool], w: usize, h: usize) -> Vec<bool> {
+    let square = |m: &[bool], x: usize, y: usize, any: bool| {
+        let mut hit = !any;
+        for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+            for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                if m[yy * w + xx] == any {
+                    hit = any;
+                }
+            }
+        }
+        hit
+    };
+    let dilated: Vec<bool> = (0..w * h)
+        .map(|i| square(mask, i % w, i / w, true))
+        .collect();
+    (0..w * h)
+        .map(|i| square(&dilated, i % w, i / w, false))
+        .collect()
+}
+
 /// Indices of the largest 4-connected region of `mask`.
 fn largest_region(mask: &[bool], w: usize, h: usize) -> Vec<usize> {
     let mut seen = vec![false; mask.len()];
@@ -442,6 +467,38 @@ mod tests {
         let mut r = largest_region(&m, w, h);
         r.sort();
         assert_eq!(r, vec![0, 1, 8, 9, 10]);
+    }
+
+    /// A disc cut by a one-pixel diagonal line of background (a lid's rim as grey as the floor):
+    /// its two parts are one region once closed, with the disc's centroid; a blob 3 pixels away
+    /// stays apart.
+    #[test]
+    fn closing_joins_a_region_cut_by_a_thin_line() {
+        let (w, h) = (40, 30);
+        let disc = |x: usize, y: usize| {
+            let (dx, dy) = (x as f64 - 15.5, y as f64 - 14.5);
+            dx * dx + dy * dy < 100.0
+        };
+        let mut m: Vec<bool> = (0..w * h)
+            .map(|i| disc(i % w, i / w) && (i % w + i / w) != 28)
+            .collect();
+        for y in 12..17 {
+            for x in 29..32 {
+                m[y * w + x] = true;
+            }
+        }
+        let cut = largest_region(&m, w, h);
+        let whole = largest_region(&closed(&m, w, h), w, h);
+        let n_disc = (0..w * h).filter(|&i| disc(i % w, i / w)).count();
+        assert!(cut.len() < n_disc * 3 / 4, "{} of {n_disc}", cut.len());
+        assert_eq!(whole.len(), n_disc);
+        let c = whole.iter().fold([0.0, 0.0], |a, &i| {
+            [a[0] + (i % w) as f64, a[1] + (i / w) as f64]
+        });
+        assert!((c[0] / n_disc as f64 - 15.5).abs() < 0.1);
+        assert!((c[1] / n_disc as f64 - 14.5).abs() < 0.1);
+        // The blob 3 px off the disc's edge is not joined.
+        assert!(whole.iter().all(|&i| i % w < 29));
     }
 
     /// A painted rectangle, long along a known world heading, gives that heading (mod pi) and

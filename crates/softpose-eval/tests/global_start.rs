@@ -61,6 +61,41 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
     assert!(err.contains("--poses full"), "{err}");
 }
 
+/// A can wedged at a wall's foot, 0.5 rad from the vertical (seed 17 scene 2164): its lid's rim,
+/// as grey as the floor, draws a line of background pixels across its image. The silhouette is
+/// the whole can (before the mask was closed it was the lid alone, round and 7 px off, and the
+/// search stood the can upright 21 mm away), and the best start leans near the truth.
+#[test]
+fn the_silhouette_of_a_can_cut_by_its_rim_is_the_whole_can() {
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = SpawnOrientation::Full;
+    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
+    let estimator = PoseEstimator::load(&ck).unwrap();
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let (scene, observed) = bench.scene(17, 2164).unwrap();
+    let truth = scene.settled.pose;
+    let camera = cfg.camera().unwrap();
+    let (r, h) = (cfg.object.radius, cfg.object.height);
+    let (matched, _) =
+        softpose_eval::appearance::match_background(&observed, &bench.background).unwrap();
+    let sil =
+        softpose_eval::start::silhouette_start(&matched, &bench.background, &camera, &cfg).unwrap();
+    let want = softpose_eval::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
+    let off = ((sil.centroid[0] - want[0]).powi(2) + (sil.centroid[1] - want[1]).powi(2)).sqrt();
+    assert!(
+        off < 1.0,
+        "the silhouette's centroid is {off} px off the can's"
+    );
+    assert!(!sil.upright, "elongation {}", sil.elongation);
+    let trial = bench.trial(17, 2164, InitMode::Scored, 2).unwrap();
+    let best = trial.search.as_ref().unwrap().starts[0].settled.unwrap();
+    let d = (best.translation() - truth.translation()).norm();
+    assert_eq!(RestKind::of(&best), RestKind::Leaning);
+    assert!(d < 0.005, "{d} m");
+    assert!(best.axis().dot(&truth.axis()) > 0.98);
+}
+
 /// The default config (lying scenes), the default can and the shipped network.
 fn lying_bench() -> Workbench {
     let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");

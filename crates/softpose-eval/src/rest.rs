@@ -170,7 +170,6 @@ pub fn rest_candidates(
             ));
         }
         for s in kept {
-            let s = along_wall(&s, n, sil.centroid, camera, physics);
             out.extend(spun(&s, Unit::new_normalize(s.axis()), rolls));
         }
     }
@@ -212,34 +211,6 @@ fn oblique_lean(sil: &SilhouetteStart, n: Vector3<f64>) -> Option<Vector3<f64>> 
     (LEAN_OBLIQUE[0]..=LEAN_OBLIQUE[1])
         .contains(&yaw)
         .then_some(a)
-}
-
-/// The lean `settled` (on the wall of outward normal `n`) moved along the wall until its
-/// cylinder's silhouette has its centroid where the image's is, along the wall, and settled
-/// again: a tilted can's centroid is not its centre's image (seed 17 scene 2164, wedged, was 10
-/// mm off along its wall); across the wall the lean's tilt sets its place. Kept as it was when the
-/// move would not settle leaning.
-fn along_wall(
-    settled: &Pose,
-    n: Vector3<f64>,
-    centroid: [f64; 2],
-    camera: &Camera,
-    physics: &Physics,
-) -> Pose {
-    let cfg = physics.config();
-    let (r, h) = (cfg.object.radius, cfg.object.height);
-    let centred = centred_on_silhouette(settled, centroid, camera, r, h);
-    let shift = centred.translation() - settled.translation();
-    let shift = shift - shift.dot(&n) * n;
-    if shift.norm() < 1e-4 {
-        return *settled;
-    }
-    Pose::from_parts(settled.translation() + shift, settled.rotation())
-        .ok()
-        .and_then(|p| physics.settle(&p).ok())
-        .map(|s| s.pose)
-        .filter(|p| RestKind::of(p) == RestKind::Leaning && p.axis().angle(&settled.axis()) < 0.05)
-        .unwrap_or(*settled)
 }
 
 /// Adds `lean` to `kept` unless a kept lean has nearly its axis and place: starts that settle
@@ -542,32 +513,6 @@ mod tests {
             let (place, axis) = nearest_leaning_candidate(&v, false);
             assert!(place < 0.008 && axis < 0.2, "{name}: {place} m, {axis} rad");
         }
-    }
-
-    /// A lean placed 8 mm along its wall from the truth (seed 17 scene 2164, at the -x wall)
-    /// comes back to where its silhouette's centroid is the truth's, and stays leaning.
-    #[test]
-    fn a_lean_moves_along_its_wall_to_its_silhouette() {
-        let ph = full_physics();
-        let cfg = ph.config().clone();
-        let camera = cfg.camera().unwrap();
-        let (r, h) = (cfg.object.radius, cfg.object.height);
-        let truth = Pose::from_vec7(&[
-            -0.141734, 0.050518, 0.075637, 0.907746, -0.151507, 0.194646, -0.339347,
-        ])
-        .unwrap();
-        let centroid = crate::start::cylinder_silhouette_centroid(&camera, r, h, &truth).unwrap();
-        let off = Pose::from_parts(
-            truth.translation() + Vector3::new(0.0, 0.008, 0.0),
-            truth.rotation(),
-        )
-        .unwrap();
-        let off = ph.settle(&off).unwrap().pose;
-        let moved = along_wall(&off, -Vector3::x(), centroid, &camera, &ph);
-        let miss = |p: &Pose| (p.translation() - truth.translation()).norm();
-        assert!(miss(&off) > 0.006, "{}", miss(&off));
-        assert!(miss(&moved) < 0.0015, "{} m", miss(&moved));
-        assert_eq!(RestKind::of(&moved), RestKind::Leaning);
     }
 
     #[test]

@@ -53,7 +53,8 @@ pub struct SilhouetteStart {
     /// Lying at the resting height along the region's long axis (the yaw known up to the half
     /// turn), or upright at the can's centre height.
     pub pose: Pose,
-    /// Pixels of the largest connected region that differs from the background.
+    /// Pixels of the largest connected region of the closed mask (pixels that differ from the
+    /// background, with gaps up to 2 pixels wide filled).
     pub pixels: usize,
     /// Ratio of the region's principal widths on the floor plane (about 1.5 for a lying can
     /// seen from above, 1 for an upright one).
@@ -68,7 +69,7 @@ pub struct SilhouetteStart {
 }
 
 /// A pose from the silhouette: the largest 4-connected region of pixels that differ from
-/// `background`, cast onto the horizontal plane at the can's centre height; its centroid is the
+/// `background` (the mask closed by a 3x3 square first), cast onto the horizontal plane at the can's centre height; its centroid is the
 /// position and, for a lying can, its long principal axis the can's axis (so the yaw is known up
 /// to the half turn, which the refiner's two chains cover).
 pub fn silhouette_start(
@@ -87,8 +88,8 @@ pub fn silhouette_start(
         })?;
     let (w, h) = (observed.width as usize, observed.height as usize);
     // Closed first: a lid's rim as grey as the floor draws a line of background pixels across an
-    // upright or tilted can that cuts its region in two (seed 17 scene 2164 kept only the lid, 7
-    // px off the can's centroid and round).
+    // upright or tilted can that cuts its region in two (in seed 17 scene 2164 the lid alone
+    // would be the region: round, and 7 px off the can's centroid).
     let region = largest_region(&closed(&mask, w, h), w, h);
     if region.len() < MIN_PIXELS {
         return Err(Error::NoObject(format!(
@@ -303,7 +304,8 @@ fn moments(pts: &[Vector2<f64>]) -> (Vector2<f64>, Matrix2<f64>) {
 }
 
 /// `mask` (`w` by `h`) closed by a 3x3 square: dilated, then eroded (outside the image counts as
-/// set), so gaps up to 2 pixels wide are filled and the outline is otherwise kept.
+/// set). Holes, notches and gaps up to 2 pixels wide are filled, so regions that close are
+/// joined; nothing set is cleared.
 fn closed(mask: &[bool], w: usize, h: usize) -> Vec<bool> {
     let square = |m: &[bool], x: usize, y: usize, any: bool| {
         let mut hit = !any;

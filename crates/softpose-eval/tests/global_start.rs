@@ -63,8 +63,8 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
 
 /// A can wedged at a wall's foot, 0.5 rad from the vertical (seed 17 scene 2164): its lid's rim,
 /// as grey as the floor, draws a line of background pixels across its image. The silhouette is
-/// the whole can (before the mask was closed it was the lid alone, round and 7 px off, and the
-/// search stood the can upright 21 mm away), and the best start leans near the truth.
+/// the whole can (the lid alone is round and 7 px off, and from it the search stands the can
+/// upright 21 mm away), and the best start leans near the truth.
 #[test]
 fn the_silhouette_of_a_can_cut_by_its_rim_is_the_whole_can() {
     let mut cfg = SceneConfig::default();

@@ -503,6 +503,21 @@ mod tests {
         assert!(whole.iter().all(|&i| i % w < 29));
     }
 
+    /// At the image's edge the outside counts as set: a region touching the border keeps its
+    /// border pixels, and a 1-pixel gap beside the edge is filled.
+    #[test]
+    fn closing_keeps_a_region_at_the_image_edge() {
+        let (w, h) = (6, 5);
+        // Columns 0-1 and 3-5 set in every row; column 2 empty: a 1 px gap.
+        let m: Vec<bool> = (0..w * h).map(|i| i % w != 2).collect();
+        let c = closed(&m, w, h);
+        assert!(c.iter().all(|&x| x), "{c:?}");
+        // A lone pixel in a corner stays, and nothing else is set.
+        let mut one = vec![false; w * h];
+        one[0] = true;
+        assert_eq!(closed(&one, w, h), one);
+    }
+
     /// A painted rectangle, long along a known world heading, gives that heading (mod pi) and
     /// its centre.
     #[test]

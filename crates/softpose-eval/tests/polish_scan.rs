@@ -2,8 +2,8 @@
 //! point under the camera): the image shows its heading only in the band of label at its rim.
 //! Started a quarter turn off under a light the start search might pick for a grey bottom, the
 //! scan finds the heading; the same scan without the light hypotheses does not. And the scan's
-//! end check on two upright cans the search put on their other end: it turns them over when
-//! only the other end refits plainly.
+//! end check on an upright can the search put on its other end: it turns it over when only the
+//! other end refits plainly.
 
 use std::sync::Arc;
 
@@ -81,12 +81,12 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     assert!(renders > renders_one + 144, "{renders} {renders_one}");
 }
 
-/// Cans upright on one end that the start search put on the other, under a light that suits
-/// that end. The polish scan's refit of the answer's end needs an appearance no camera makes
-/// (seed 15 scene 60: gains of 1.3 and offsets of 0.25) or runs to its bounds (seed 16 scene 34,
-/// whose scores then rest on the first stage's appearance, fitted at that end); the other end
-/// refits plainly and scores better. The scan turns the can over (before `PLAIN_APPEARANCE` both
-/// stayed 3.14 rad off).
+/// A can upright on one end that the start search puts on the other, under a light that suits
+/// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
+/// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
+/// plainly and scores better. The scan turns the can over (with `PLAIN_APPEARANCE` at 0 it stays
+/// 3.14 rad off). Seed 15 scene 60, whose wrong end needs gains of 1.3, no longer tests this: the
+/// first stage finds its end since the silhouette's mask is closed.
 #[test]
 fn the_scan_turns_a_can_over_when_only_the_other_end_refits_plainly() {
     use softpose_eval::{InitMode, SamplerKind, Workbench};
@@ -106,7 +106,8 @@ fn the_scan_turns_a_can_over_when_only_the_other_end_refits_plainly() {
         chains: 2,
         ..RefineSettings::default()
     };
-    for (seed, scene) in [(16, 34), (15, 60)] {
+    {
+        let (seed, scene) = (16, 34);
         let trial = bench.trial(seed, scene, InitMode::Scored, 2).unwrap();
         let r = bench
             .refine(

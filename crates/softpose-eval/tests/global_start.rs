@@ -20,12 +20,7 @@ fn upright(k: RestKind) -> bool {
 
 #[test]
 fn the_search_finds_upright_and_leaning_cans_without_a_start() {
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = SpawnOrientation::Full;
-    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
-    let estimator = PoseEstimator::load(&ck).unwrap();
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let mut bench = full_bench();
     for (rest, n) in [(RestFilter::Upright, 2), (RestFilter::Leaning, 1)] {
         for i in scene_indices(7, n, rest, &bench.physics).unwrap() {
             let trial = bench.trial(7, i, InitMode::Scored, 2).unwrap();
@@ -67,14 +62,10 @@ fn the_search_finds_upright_and_leaning_cans_without_a_start() {
 /// upright 21 mm away), and the best start leans near the truth.
 #[test]
 fn the_silhouette_of_a_can_cut_by_its_rim_is_the_whole_can() {
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = SpawnOrientation::Full;
-    let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
-    let estimator = PoseEstimator::load(&ck).unwrap();
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let mut bench = full_bench();
     let (scene, observed) = bench.scene(17, 2164).unwrap();
     let truth = scene.settled.pose;
+    let cfg = bench.physics.config().clone();
     let camera = cfg.camera().unwrap();
     let (r, h) = (cfg.object.radius, cfg.object.height);
     let (matched, _) =
@@ -98,9 +89,20 @@ fn the_silhouette_of_a_can_cut_by_its_rim_is_the_whole_can() {
 
 /// The default config (lying scenes), the default can and the shipped network.
 fn lying_bench() -> Workbench {
+    bench_for(&SceneConfig::default())
+}
+
+/// Full-orientation scenes, the default can and the shipped network.
+fn full_bench() -> Workbench {
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = SpawnOrientation::Full;
+    bench_for(&cfg)
+}
+
+fn bench_for(cfg: &SceneConfig) -> Workbench {
     let ck = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/posenet/posenet.json");
     Workbench::new(
-        &SceneConfig::default(),
+        cfg,
         &default_can::mesh(),
         Arc::new(Gpu::new().expect("a wgpu adapter")),
         PoseEstimator::load(&ck).unwrap(),

@@ -255,11 +255,14 @@ mod tests {
         assert!((up - 2f64.ln()).abs() < 1e-12);
         assert!((a([0.5; 3], [0.0; 3]).change() - up).abs() < 1e-12);
         assert!((a([1.0; 3], [0.1, -0.1, 0.1]).change() - 0.1).abs() < 1e-12);
-        // Seed 16's upright scans: the right end's refit in scene 34 is plain; another scene's
-        // wrong end is not.
-        let plain = crate::refine::PLAIN_APPEARANCE;
-        assert!(a([1.03, 1.17, 1.14], [-0.03, -0.13, -0.11]).change() < plain);
-        assert!(a([0.68, 0.55, 0.48], [0.0, 0.09, 0.15]).change() > plain);
+        // Seed 16's upright scans: the right end's refit in scene 34 changes less than another
+        // scene's wrong end.
+        let right = a([1.03, 1.17, 1.14], [-0.03, -0.13, -0.11]).change();
+        let wrong = a([0.68, 0.55, 0.48], [0.0, 0.09, 0.15]).change();
+        assert!(
+            (right - 0.196).abs() < 1e-3 && (wrong - 0.653).abs() < 1e-3,
+            "{right} {wrong}"
+        );
     }
 
     #[test]

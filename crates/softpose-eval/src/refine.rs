@@ -641,16 +641,18 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
 ///    score is the first chain's start (a turn on the other end only if it also wins with the
 ///    appearance of the best turn on the answer's end and with the first stage's,
-///    `refit.first`, or if its own appearance is plain and the answer's end's is not: see
-///    [`PLAIN_APPEARANCE`]), and the target's observation becomes the observation corrected by its
+///    `refit.first`, or if it also wins with its appearance priced: see
+///    [`APPEARANCE_PRICE`]), and the target's observation becomes the observation corrected by its
 ///    appearance (the empirical-Bayes plug-in of the start search, made again
 ///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
 ///    chain;
-/// 3. when that scan's [`Polished::turn_margin`] is under [`LIGHT_RERANK_MARGIN`], the lights of
-///    `refit.lights` ranked at its best distinct turns, and every turn scanned again under the
-///    best light if it is another; the scan whose chosen turn scores better is kept, and its
-///    light becomes the target's;
+/// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns,
+///    and every turn scanned again under the best light if it is another; the scan whose chosen
+///    turn scores better is kept, and its light becomes the target's (the first stage chose its
+///    light at a coarser size, where the label's detail that fits a light is not drawn: Drake's
+///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.13 under the one
+///    ranked again);
 /// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
 ///    steps, no data-driven proposals): the first from the scan's best, the others from
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
@@ -727,11 +729,11 @@ pub fn polish(
                     let mut fitted = render(sc, &poses, &[light])?;
                     scan_renders = poses.len();
                     let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
-                    // Under a light the image barely tells the turn at: the light hypotheses
-                    // ranked at the scan's best distinct turns, and the turns scanned again
-                    // under the best when it is another (a grey bottom fixes the light
-                    // poorly, and the band of label that shows the turn needs the right one).
-                    if scan.margin.is_none_or(|m| m < LIGHT_RERANK_MARGIN) && r.lights.len() > 1 {
+                    // The light hypotheses ranked again at the scan's best distinct turns, and
+                    // the turns scanned again under the best when it is another: the first
+                    // stage ranked them at a coarser size (a grey bottom fixes the light poorly,
+                    // and the band of label that shows the turn needs the right one).
+                    if r.lights.len() > 1 {
                         let at: Vec<Pose> = distinct_turns(&poses, &scan.own, LIGHT_TURNS)
                             .into_iter()
                             .map(|i| poses[i])
@@ -739,7 +741,7 @@ pub fn polish(
                         let ranked = crate::candidates::rank_lights(sc, &at, r.lights, &obs, &bg)?;
                         scan_renders += at.len() * r.lights.len();
                         let best_light = ranked.first().map(|x| x.1);
-                        if let Some(l) = best_light.filter(|l| *l != first_light) {
+                        if let Some(l) = best_light.filter(|l| !l.same_as(&first_light)) {
                             let again = render(sc, &poses, &[l])?;
                             scan_renders += poses.len();
                             let other = ScanChoice::new(&again, &poses, answer, &first, &obs, &bg);
@@ -758,7 +760,7 @@ pub fn polish(
                                 &fitted[k].appearance,
                             )?
                         };
-                        if light != first_light {
+                        if !light.same_as(&first_light) {
                             soft.set_lighting(light.ambient, light.directional, light.direction)?;
                         }
                         soft.set_observation(&c)?;
@@ -838,22 +840,28 @@ pub fn polish(
 /// overhead/007, leaning: 3.4 against 2.1).
 pub const JUDGE_TIE: f64 = 0.02;
 
-/// An appearance changed less than this ([`crate::appearance::Appearance::change`]) is a plain
-/// one: the polish scan turns the can over onto a better-scoring end so fitted when the
-/// answer's end is not. Seed 16 scene 34: the end the first stage chose refits only at the
-/// bounds, the truth's at a change of 0.20, scoring 0.13 against the chosen end's 0.31. Seed 15
-/// scene 60: the truth's end at 0.09, scoring 0.08; the chosen end at 0.44, scoring 0.14. In
-/// the upright strata of seeds 13, 15 and 16 and seed 16's leaning one the rule changed the end
-/// in those two scenes only.
-pub const PLAIN_APPEARANCE: f64 = 0.3;
+/// What a unit of appearance change ([`crate::appearance::Appearance::change`]) costs in the
+/// polish scan's end check (meanL1, 0-255): a turn on the other end wins when its own score
+/// plus this times its change is below the same sum for the best turn on the answer's end (a
+/// refit at its bounds never wins so). A weak prior on the appearance: an end that needs a
+/// stronger appearance to score as well is the less likely one. At 0.05 a change of 0.1 costs
+/// the margin at which `refine` warns ([`CLEAR_TURN_MARGIN`]).
+///
+/// Every scan of the upright strata of seeds 12, 13 and 15-18 whose best turn stood on the
+/// other end (docs/RESULTS.md, "Any orientation"):
+/// - seed 12 scenes 7 and 65 and seed 18 scene 40: the wrong end scores 0.0011-0.0031 better at
+///   changes of 0.30-0.43 against the right end's 0.02-0.15, and loses at a price of 0.012 or
+///   more;
+/// - seed 16 scene 34 and seed 17 scene 37: the right end refits at 0.005-0.60 and scores
+///   0.12-0.43 better than the chosen end, whose refit needs more (0.47-0.91) or ran to its
+///   bounds; it wins at any price.
+///
+/// On Drake's overhead/002, under a warm light no hypothesis matches, the right end at 0.63
+/// scores 1.004 and the chosen end at 0.66 scores 1.065: it wins. (The threshold this price
+/// replaced, a plain appearance under 0.3, saw neither end as plain and kept the can over.)
+pub const APPEARANCE_PRICE: f64 = 0.05;
 
-/// Below this [`Polished::turn_margin`] (meanL1, 0-255) the polish scan ranks the light
-/// hypotheses again: twice [`CLEAR_TURN_MARGIN`], as a margin just above that one can still be
-/// a light's doing (seed 16 scene 33, on its lid: a half turn off at 0.0052 under the search's
-/// light, 0.018 rad off under the light ranked again).
-pub const LIGHT_RERANK_MARGIN: f64 = 0.01;
-
-/// Scanned turns whose lights [`polish`] ranks when the scan cannot tell the turn.
+/// Scanned turns at which [`polish`] ranks the lights again.
 pub const LIGHT_TURNS: usize = 4;
 
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
@@ -941,13 +949,12 @@ impl ScanChoice {
             .iter()
             .map(|p| p.axis().dot(&answer.axis()) < 0.0)
             .collect();
-        // The other end wins under both appearances; or the answer's end needs an appearance no
-        // camera or light makes (or could not be refitted: its score then rests on the first
-        // stage's appearance, fitted at that end, which cannot judge the end) while the other
-        // end's own fit is a plain one.
-        let plain = |i: usize| !bounded[i] && fitted[i].appearance.change() < PLAIN_APPEARANCE;
+        // The other end wins under both appearances (fitted at the answer's end), or it wins
+        // once each turn pays for the appearance it needs: an end that only scores as well
+        // under a stronger appearance is the less likely one.
+        let priced = |i: usize| priced(own[i], &fitted[i].appearance);
         let chosen = pick_turn(&own, &flipped, |k, j| {
-            (with(k, j) < own[j] && on_first(k) < on_first(j)) || (plain(k) && !plain(j))
+            (with(k, j) < own[j] && on_first(k) < on_first(j)) || priced(k) < priced(j)
         });
         let margin = chosen.and_then(|k| turn_margin(poses, &own, k));
         ScanChoice {
@@ -964,13 +971,23 @@ impl ScanChoice {
     }
 }
 
+/// A scanned turn's own score with its appearance paid for ([`APPEARANCE_PRICE`]); infinite
+/// for a refit at its bounds, which explains nothing.
+fn priced(own: f64, appearance: &crate::appearance::Appearance) -> f64 {
+    if appearance.at_bound() {
+        f64::INFINITY
+    } else {
+        own + APPEARANCE_PRICE * appearance.change()
+    }
+}
+
 /// The polish scan's turn among scanned turns scored with their own appearance (`own`,
 /// meanL1): the best, unless it stands on the other end from the answer (`flipped`) and
 /// `beats(k, j)` says it does not also beat the best turn `j` on the answer's end (under that
-/// turn's appearance and under the first stage's, or with a plain appearance of its own where
-/// `j`'s is not plain: see [`PLAIN_APPEARANCE`]). A free appearance can make one end
-/// look like the other (an upright can seen from above shows only its lid or its bottom, and a
-/// gain maps one grey disc onto the other), so a better score alone does not change the end.
+/// turn's appearance and under the first stage's, or with each turn's appearance priced: see
+/// [`APPEARANCE_PRICE`]). A free appearance can make one end look like the other (an upright
+/// can seen from above shows only its lid or its bottom, and a gain maps one grey disc onto the
+/// other), so a better score alone does not change the end.
 /// `None` when `own` is empty.
 fn pick_turn(own: &[f64], flipped: &[bool], beats: impl Fn(usize, usize) -> bool) -> Option<usize> {
     let best = |keep: &dyn Fn(usize) -> bool| {
@@ -1011,6 +1028,32 @@ mod tests {
         );
         assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
         assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn an_end_that_needs_a_stronger_appearance_pays_for_it() {
+        use crate::appearance::Appearance;
+        let a = |gain: [f64; 3], offset: [f64; 3]| Appearance {
+            gain,
+            offset,
+            pixels: 900,
+        };
+        // Seed 12 scene 7 (upright): the wrong end scores 0.0017 better but needs an offset of
+        // 0.31 (its fitted appearances); the right end's fit is nearly none. It stays.
+        let wrong = a([0.976; 3], [0.317, 0.310, 0.307]);
+        let right = a([0.973; 3], [0.020, 0.020, 0.020]);
+        assert!(priced(0.0990, &wrong) > priced(0.1007, &right));
+        // Drake's overhead/002: the right end scores 0.061 better with a slightly smaller
+        // change than the chosen end's (its fitted appearances). It wins.
+        let right = a([0.616, 0.525, 0.540], [0.044, 0.062, 0.035]);
+        let chosen = a([0.801, 0.559, 0.580], [0.195, 0.234, 0.195]);
+        assert!(priced(1.0038, &right) < priced(1.0648, &chosen));
+        // The price is what it says: a change of 0.1 costs 0.005.
+        let tenth = a([1.0; 3], [0.1; 3]);
+        assert!((priced(1.0, &tenth) - 1.0 - 0.1 * APPEARANCE_PRICE).abs() < 1e-12);
+        // A refit at its bounds never wins by price, and anything beats it.
+        let wild = a([1.0; 3], [-0.5, 0.0, 0.0]);
+        assert_eq!(priced(0.01, &wild), f64::INFINITY);
     }
 
     #[test]

@@ -2,8 +2,8 @@
 //! point under the camera): the image shows its heading only in the band of label at its rim.
 //! Started a quarter turn off under a light the start search might pick for a grey bottom, the
 //! scan finds the heading; the same scan without the light hypotheses does not. And the scan's
-//! end check on an upright can the search put on its other end: it turns it over when only the
-//! other end refits plainly.
+//! end check on an upright can the search put on its other end: it turns it over when the other
+//! end scores better with the appearance it needs paid for.
 
 use std::sync::Arc;
 
@@ -84,11 +84,11 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
 /// A can upright on one end that the start search puts on the other, under a light that suits
 /// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
 /// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
-/// plainly and scores better. The scan turns the can over (with `PLAIN_APPEARANCE` at 0 it stays
-/// 3.14 rad off). Seed 15 scene 60, whose wrong end needs gains of 1.3, no longer tests this: the
+/// within bounds and scores better. The scan turns the can over (`refine::APPEARANCE_PRICE`;
+/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs gains of 1.3, no longer tests this: the
 /// first stage finds its end since the silhouette's mask is closed.
 #[test]
-fn the_scan_turns_a_can_over_when_only_the_other_end_refits_plainly() {
+fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
     use softpose_eval::{InitMode, SamplerKind, Workbench};
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
@@ -152,4 +152,69 @@ fn the_scan_turns_a_can_over_when_only_the_other_end_refits_plainly() {
         );
         assert!(err < 0.2, "seed {seed} scene {scene}: {err} rad");
     }
+}
+
+/// The polish scan ranks the lights again at its size even when its turn is clear: the first
+/// stage chose its light at a coarser size (Drake's blurred overhead/009 ended 0.93 rad off
+/// under that light with a margin of 0.027, and 0.13 rad off under the light ranked again).
+/// A lying can at its true pose, its label in view: the margin is clear, and the scan still
+/// renders its four best turns under every light hypothesis.
+#[test]
+fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
+    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let cfg = SceneConfig::default();
+    let physics = Physics::new(&cfg).unwrap();
+    let mesh = default_can::mesh();
+    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+    let bg = hard.render(None).unwrap();
+    let lying = Pose::lying_rolled(
+        0.03,
+        -0.05,
+        cfg.bin.floor_top + default_can::RADIUS,
+        0.6,
+        0.9,
+    )
+    .unwrap();
+    let truth = physics.settle(&lying).unwrap().pose;
+    let observed = hard.render(Some(&truth)).unwrap();
+    let fine_cfg = polish_config(&cfg).unwrap().expect("a finer polish size");
+    let (matched, _) = softpose_eval::appearance::match_background(&observed, &bg).unwrap();
+    let lights = light_hypotheses(&cfg);
+    let mut fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &bg).unwrap();
+    fine.set_observation(&observed).unwrap();
+    let mut scanner = SoftRenderer::new(gpu.clone(), &scan_config(&fine_cfg), &mesh, &bg).unwrap();
+    let settings = RefineSettings {
+        coordinates: Coordinates::Full,
+        tau: 0.01,
+        chains: 2,
+        ..RefineSettings::default()
+    };
+    let mut target =
+        PoseTarget::new(physics.clone(), fine, 0.01, Coordinates::Full, truth).unwrap();
+    let refit = Refit {
+        observed: &matched,
+        first: &observed,
+        background: &bg,
+        scanner: Some(&mut scanner),
+        lights: &lights,
+    };
+    let out = polish(&mut target, &truth, &[], &settings, 2, 72, Some(refit), 3).unwrap();
+    let margin = out.turn_margin.unwrap();
+    let err = out.refined.answer.rotation().angle_to(&truth.rotation());
+    eprintln!(
+        "margin {margin:.4}, {} renders, {err:.3} rad",
+        out.scan_renders
+    );
+    // Clear: above twice the margin at which `refine` warns.
+    assert!(
+        margin > 2.0 * softpose_eval::refine::CLEAR_TURN_MARGIN,
+        "{margin}"
+    );
+    let ranked = softpose_eval::refine::LIGHT_TURNS * lights.len();
+    assert!(
+        out.scan_renders >= 144 + ranked,
+        "{} renders: the lights were not ranked again ({ranked} renders)",
+        out.scan_renders
+    );
+    assert!(err < 0.1, "{err} rad");
 }

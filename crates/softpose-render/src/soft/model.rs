@@ -49,6 +49,21 @@ impl Light {
             ..self
         })
     }
+
+    /// Whether `other` lights a scene as this one does: the same intensities and direction up
+    /// to rounding (1e-9), the directions compared as unit vectors. A renderer keeps its
+    /// light's direction normalised ([`Light::checked`]), so `==` against the hypothesis it was
+    /// set from can fail.
+    pub fn same_as(&self, other: &Light) -> bool {
+        let unit = |l: &Light| Vector3::from(l.direction).try_normalize(1e-12);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9;
+        close(self.ambient, other.ambient)
+            && close(self.directional, other.directional)
+            && match (unit(self), unit(other)) {
+                (Some(a), Some(b)) => (a - b).norm() <= 1e-9,
+                _ => self.direction == other.direction,
+            }
+    }
 }
 
 /// One object of a [`SoftModel`]: where its vertices and triangles lie in the model's arrays, and
@@ -569,6 +584,34 @@ fn filtered_texture(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_light_is_the_same_as_its_normalised_self_and_no_other() {
+        // The default config light, as given and as a renderer keeps it.
+        let given = Light {
+            ambient: 0.45,
+            directional: 0.6,
+            direction: [0.3, -0.4, 1.0],
+        };
+        let kept = given.checked().unwrap();
+        assert_ne!(given, kept);
+        assert!(given.same_as(&kept) && kept.same_as(&given));
+        let tilted = Light {
+            direction: [0.32, -0.4, 1.0],
+            ..given
+        };
+        assert!(!tilted.same_as(&given));
+        let dimmer = Light {
+            ambient: 0.44,
+            ..kept
+        };
+        assert!(!dimmer.same_as(&kept));
+        let flat = Light {
+            directional: 0.5,
+            ..kept
+        };
+        assert!(!flat.same_as(&kept));
+    }
 
     #[test]
     fn per_triangle_mips_give_the_lid_finer_texels_than_the_label() {

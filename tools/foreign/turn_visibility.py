@@ -70,13 +70,21 @@ def main():
     index = os.path.join(a.set, "index.jsonl")
     if not os.path.exists(index):
         sys.exit(f"{index} not found: --set must be a folder made by render_foreign.py")
+    records = [json.loads(line) for line in open(index) if line.strip()]
+    wanted = [n for n in a.only.split(",") if n]
+    unknown = sorted(set(wanted) - {r["image"] for r in records})
+    if unknown:
+        sys.exit(f"--only names images that {index} does not list: {', '.join(unknown)} "
+                 f"(names look like {records[0]['image'] if records else 'overhead/000'})")
     cameras = {}
     rows = []
-    for line in open(index):
-        rec = json.loads(line)
-        if a.only and rec["image"] not in a.only.split(","):
+    for rec in records:
+        if wanted and rec["image"] not in wanted:
             continue
         cam_name = rec["image"].split("/")[0]
+        if cam_name not in rf.CAMERAS:
+            sys.exit(f"{rec['image']}: no camera named {cam_name!r} in render_foreign.py "
+                     f"(it knows {', '.join(sorted(rf.CAMERAS))}): was --set made by it?")
         cam = cameras.setdefault(cam_name, rf.CAMERAS[cam_name])
         light = rec["lights"]
         x, y, z = rec["truth"][:3]

@@ -738,27 +738,46 @@ impl Found {
     }
 }
 
-/// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at` (the light,
-/// the appearance fitted there), best first.
+/// A light hypothesis ranked by [`rank_lights`].
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RankedLight {
+    /// Its best appearance-fitted meanL1 over the candidates.
+    pub mean_l1: f64,
+    /// The hypothesis.
+    pub light: Light,
+    /// The appearance fitted at its best candidate.
+    pub appearance: Appearance,
+    /// Its best candidate's index in `at`.
+    pub at: usize,
+}
+
+/// Per light hypothesis, its best appearance-fitted meanL1 over the candidates `at`, best
+/// first.
 pub(crate) fn rank_lights(
     first: &mut SoftRenderer,
     at: &[Pose],
     hypotheses: &[Light],
     obs_soft: &RgbaImage,
     bg_soft: &RgbaImage,
-) -> Result<Vec<(f64, Light, Appearance)>> {
+) -> Result<Vec<RankedLight>> {
     let fitted = fitted_renders(first, at, hypotheses, obs_soft, bg_soft)?;
-    let mut per_light: Vec<(f64, Light, Appearance)> = hypotheses
+    let mut per_light: Vec<RankedLight> = hypotheses
         .iter()
         .zip(fitted.chunks(at.len().max(1)))
         .filter_map(|(h, group)| {
-            let best = group
+            let (i, best) = group
                 .iter()
-                .min_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1))?;
-            Some((best.mean_l1, *h, best.appearance))
+                .enumerate()
+                .min_by(|a, b| a.1.mean_l1.total_cmp(&b.1.mean_l1))?;
+            Some(RankedLight {
+                mean_l1: best.mean_l1,
+                light: *h,
+                appearance: best.appearance,
+                at: i,
+            })
         })
         .collect();
-    per_light.sort_by(|a, b| a.0.total_cmp(&b.0));
+    per_light.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
     Ok(per_light)
 }
 
@@ -813,7 +832,7 @@ struct Profile {
 fn profile(
     soft: &mut SoftRenderer,
     pool: &[Candidate],
-    lights: &[(f64, Light, Appearance)],
+    lights: &[RankedLight],
     observed: &RgbaImage,
 ) -> Result<Option<Profile>> {
     let (idx, poses) = settled_poses(pool);
@@ -824,7 +843,7 @@ fn profile(
         let m = soft.model();
         (m.fit_observation(observed)?, m.background.clone())
     };
-    let lights: Vec<Light> = lights.iter().map(|(_, l, _)| *l).collect();
+    let lights: Vec<Light> = lights.iter().map(|r| r.light).collect();
     let fitted = fitted_renders(soft, &poses, &lights, &obs, &bg)?;
     let Some(k) =
         (0..fitted.len()).min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
@@ -930,7 +949,9 @@ fn search_steps(
         light_hypotheses(physics.config())[..1].to_vec()
     };
     let per_light = rank_lights(first, &at, &hypotheses, &obs_soft, &bg_soft)?;
-    let (_, light, appearance) = *per_light.first().expect("at least one light");
+    let RankedLight {
+        light, appearance, ..
+    } = *per_light.first().expect("at least one light");
     first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
     split(&mut timings.light);

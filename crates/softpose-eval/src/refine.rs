@@ -642,17 +642,19 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    score is the first chain's start (a turn on the other end only if it also wins with the
 ///    appearance of the best turn on the answer's end and with the first stage's,
 ///    `refit.first`, or if it also wins with its appearance priced: see
-///    [`APPEARANCE_PRICE`]), and the target's observation becomes the observation corrected by its
-///    appearance (the empirical-Bayes plug-in of the start search, made again
-///    at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
+///    [`APPEARANCE_PRICE`]), and the target's observation becomes the observation corrected by
+///    the appearance fitted at the chosen turn (step 3) under the target's light (the
+///    empirical-Bayes plug-in of the start search, made again at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
 ///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
 ///    chain;
-/// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns,
-///    and every turn scanned again under the best light if it is another; the scan whose chosen
-///    turn scores better is kept, and its light becomes the target's (the first stage chose its
+/// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns;
+///    where the best light's best turn is not the scan's choice, every turn is scanned again
+///    under that light and its choice taken if it scores better (the first stage chose its
 ///    light at a coarser size, where the label's detail that fits a light is not drawn: Drake's
-///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.13 under the one
-///    ranked again);
+///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.13 with its turn
+///    chosen under the one ranked again). The chains keep the first stage's light and the
+///    appearance fitted under it at the chosen turn: the ranked light fits Drake's lying cans
+///    better but places them worse;
 /// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
 ///    steps, no data-driven proposals): the first from the scan's best, the others from
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
@@ -725,44 +727,42 @@ pub fn polish(
                     let render = |sc: &mut SoftRenderer, poses: &[Pose], lights: &[Light]| {
                         crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg)
                     };
-                    let mut light = first_light;
-                    let mut fitted = render(sc, &poses, &[light])?;
+                    let fitted = render(sc, &poses, &[first_light])?;
                     scan_renders = poses.len();
                     let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
-                    // The light hypotheses ranked again at the scan's best distinct turns, and
-                    // the turns scanned again under the best when it is another: the first
-                    // stage ranked them at a coarser size (a grey bottom fixes the light poorly,
-                    // and the band of label that shows the turn needs the right one).
+                    // The light the scan's turn was chosen under.
+                    let mut light = first_light;
+                    // The light hypotheses ranked again at the scan's best distinct turns: the
+                    // first stage ranked them at a coarser size (a grey bottom fixes the light
+                    // poorly, and the band of label that shows the turn needs the right one).
+                    // Where the best light's best turn is not the scan's, every turn is scanned
+                    // again under it, and its choice is taken if it scores better.
                     if r.lights.len() > 1 {
-                        let at: Vec<Pose> = distinct_turns(&poses, &scan.own, LIGHT_TURNS)
-                            .into_iter()
-                            .map(|i| poses[i])
-                            .collect();
-                        let ranked = crate::candidates::rank_lights(sc, &at, r.lights, &obs, &bg)?;
+                        let at = distinct_turns(&poses, &scan.own, LIGHT_TURNS);
+                        let at_poses: Vec<Pose> = at.iter().map(|&i| poses[i]).collect();
+                        let ranked =
+                            crate::candidates::rank_lights(sc, &at_poses, r.lights, &obs, &bg)?;
                         scan_renders += at.len() * r.lights.len();
-                        let best_light = ranked.first().map(|x| x.1);
-                        if let Some(l) = best_light.filter(|l| !l.same_as(&first_light)) {
+                        if let Some(l) = light_to_rescan(&ranked, &at, &first_light, scan.chosen) {
                             let again = render(sc, &poses, &[l])?;
                             scan_renders += poses.len();
                             let other = ScanChoice::new(&again, &poses, answer, &first, &obs, &bg);
                             if other.best_own() < scan.best_own() {
-                                (light, fitted, scan) = (l, again, other);
+                                (light, scan) = (l, other);
                             }
                         }
                     }
+                    // The chains keep the first stage's light, with the appearance fitted under
+                    // it at the chosen turn: a light ranked at the polish size fits Drake's lying
+                    // cans better (by 0.003-0.10 meanL1) yet places them worse (1.42 mm against
+                    // 0.99 over 24 images, docs/RESULTS.md, "Any orientation").
                     if let Some(k) = scan.chosen {
-                        let c = if scan.bounded[k] {
+                        let look = &fitted[k].appearance;
+                        let c = if look.at_bound() {
                             r.first.clone()
                         } else {
-                            crate::appearance::corrected(
-                                r.observed,
-                                r.background,
-                                &fitted[k].appearance,
-                            )?
+                            crate::appearance::corrected(r.observed, r.background, look)?
                         };
-                        if !light.same_as(&first_light) {
-                            soft.set_lighting(light.ambient, light.directional, light.direction)?;
-                        }
                         soft.set_observation(&c)?;
                         best = poses[k];
                         corrected = Some(c);
@@ -864,6 +864,20 @@ pub const APPEARANCE_PRICE: f64 = 0.05;
 /// Scanned turns at which [`polish`] ranks the lights again.
 pub const LIGHT_TURNS: usize = 4;
 
+/// The light the polish scan scans every turn again under: the best of `ranked` (the light
+/// hypotheses ranked at the scan's turns `at`, indices into its poses) when it is not `first`,
+/// the scan's light, and its best turn is not the scan's `chosen` one; `None` otherwise, where
+/// the scan already holds that light's choice.
+fn light_to_rescan(
+    ranked: &[crate::candidates::RankedLight],
+    at: &[usize],
+    first: &Light,
+    chosen: Option<usize>,
+) -> Option<Light> {
+    let best = ranked.first()?;
+    (!best.light.same_as(first) && at.get(best.at).copied() != chosen).then_some(best.light)
+}
+
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
 /// before it.
 fn distinct_turns(poses: &[Pose], scores: &[f64], n: usize) -> Vec<usize> {
@@ -914,11 +928,10 @@ fn own_scores(
         .collect()
 }
 
-/// One light's scan of the polish stage: each turn's own score, which fits ran to a bound, the
-/// turn [`pick_turn`] chooses and its [`turn_margin`].
+/// One light's scan of the polish stage: each turn's own score, the turn [`pick_turn`] chooses
+/// and its [`turn_margin`].
 struct ScanChoice {
     own: Vec<f64>,
-    bounded: Vec<bool>,
     chosen: Option<usize>,
     margin: Option<f64>,
 }
@@ -959,7 +972,6 @@ impl ScanChoice {
         let margin = chosen.and_then(|k| turn_margin(poses, &own, k));
         ScanChoice {
             own,
-            bounded,
             chosen,
             margin,
         }
@@ -1028,6 +1040,39 @@ mod tests {
         );
         assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
         assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn the_scan_is_made_again_only_under_a_light_that_moves_its_turn() {
+        use crate::appearance::Appearance;
+        use crate::candidates::RankedLight;
+        let light = |x: f64| Light {
+            ambient: 0.3,
+            directional: 0.7,
+            direction: [x, 0.0, 1.0],
+        };
+        let ranked = |l: Light, at: usize| RankedLight {
+            mean_l1: 1.0,
+            light: l,
+            appearance: Appearance::IDENTITY,
+            at,
+        };
+        let (first, other) = (light(0.0), light(0.5));
+        // The scan's turns 7, 3 and 12, its choice 7.
+        let at = [7, 3, 12];
+        // Another light whose best is another turn: scanned again under it.
+        assert_eq!(
+            light_to_rescan(&[ranked(other, 1)], &at, &first, Some(7)).map(|l| l.direction),
+            Some(other.direction)
+        );
+        // Its best is the scan's choice, or it is the scan's own light: no second scan.
+        assert!(light_to_rescan(&[ranked(other, 0)], &at, &first, Some(7)).is_none());
+        assert!(light_to_rescan(&[ranked(first, 2)], &at, &first, Some(7)).is_none());
+        // Only the best light counts, and nothing is ranked: none.
+        assert!(
+            light_to_rescan(&[ranked(first, 1), ranked(other, 1)], &at, &first, Some(7)).is_none()
+        );
+        assert!(light_to_rescan(&[], &at, &first, Some(7)).is_none());
     }
 
     #[test]

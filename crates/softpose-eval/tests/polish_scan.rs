@@ -11,21 +11,109 @@ use nalgebra::{UnitQuaternion, Vector3};
 use softpose_assets::default_can;
 use softpose_core::{Pose, SceneConfig};
 use softpose_eval::candidates::light_hypotheses;
-use softpose_eval::refine::{Refit, polish, polish_config, scan_config};
-use softpose_eval::{Coordinates, PoseTarget, RefineSettings};
+use softpose_eval::refine::{Polished, Refit, polish, polish_config, scan_config};
+use softpose_eval::{Coordinates, Likelihood, PoseTarget, RefineSettings};
 use softpose_physics::Physics;
-use softpose_render::{Gpu, HardRenderer, SoftRenderer};
+use softpose_render::{Gpu, HardRenderer, Light, SoftRenderer};
+
+/// What the hand-built scans share: the config's physics, the default can, its camera renderer
+/// and the empty bin.
+struct Bin {
+    gpu: Arc<Gpu>,
+    cfg: SceneConfig,
+    physics: Physics,
+    mesh: softpose_assets::Mesh,
+    hard: HardRenderer,
+    bg: softpose_core::RgbaImage,
+}
+
+impl Bin {
+    fn new(cfg: SceneConfig) -> Bin {
+        let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+        let physics = Physics::new(&cfg).unwrap();
+        let mesh = default_can::mesh();
+        let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
+        let bg = hard.render(None).unwrap();
+        Bin {
+            gpu,
+            cfg,
+            physics,
+            mesh,
+            hard,
+            bg,
+        }
+    }
+
+    /// The polish stage (72 turns, chains of 2 steps) from `answer` on the camera's image of
+    /// `truth`, with the light hypotheses `lights`; the polish target lit by `lit` (ambient,
+    /// directional, direction) when given, else by the config's light. With the light the
+    /// target holds after the stage.
+    fn polish(
+        &mut self,
+        truth: &Pose,
+        answer: &Pose,
+        lights: &[Light],
+        lit: Option<(f64, f64, [f64; 3])>,
+        seed: u64,
+    ) -> (Polished, Light) {
+        let observed = self.hard.render(Some(truth)).unwrap();
+        let fine_cfg = polish_config(&self.cfg)
+            .unwrap()
+            .expect("a finer polish size");
+        let (matched, _) =
+            softpose_eval::appearance::match_background(&observed, &self.bg).unwrap();
+        let mut fine =
+            SoftRenderer::new(self.gpu.clone(), &fine_cfg, &self.mesh, &self.bg).unwrap();
+        if let Some((ambient, directional, direction)) = lit {
+            fine.set_lighting(ambient, directional, direction).unwrap();
+        }
+        fine.set_observation(&observed).unwrap();
+        let mut scanner = SoftRenderer::new(
+            self.gpu.clone(),
+            &scan_config(&fine_cfg),
+            &self.mesh,
+            &self.bg,
+        )
+        .unwrap();
+        let settings = RefineSettings {
+            coordinates: Coordinates::Full,
+            tau: 0.01,
+            chains: 2,
+            ..RefineSettings::default()
+        };
+        let mut target =
+            PoseTarget::new(self.physics.clone(), fine, 0.01, Coordinates::Full, *answer).unwrap();
+        let refit = Refit {
+            observed: &matched,
+            first: &observed,
+            background: &self.bg,
+            scanner: Some(&mut scanner),
+            lights,
+        };
+        let out = polish(
+            &mut target,
+            answer,
+            &[],
+            &settings,
+            2,
+            72,
+            Some(refit),
+            seed,
+        )
+        .unwrap();
+        let Likelihood::Soft(soft) = target.likelihood_mut() else {
+            unreachable!("a soft target")
+        };
+        (out, soft.model().light)
+    }
+}
 
 #[test]
 fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
-    let z = cfg.bin.floor_top + 0.5 * default_can::HEIGHT;
+    let mut bin = Bin::new(cfg);
+    let z = bin.cfg.bin.floor_top + 0.5 * default_can::HEIGHT;
     let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
     let standing = |a: f64| {
         Pose::from_parts(
@@ -35,34 +123,22 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
         .unwrap()
     };
     let truth = standing(1.1);
-    let observed = hard.render(Some(&truth)).unwrap();
-    let fine_cfg = polish_config(&cfg).unwrap().expect("a finer polish size");
-    let (matched, _) = softpose_eval::appearance::match_background(&observed, &bg).unwrap();
-    let lights = light_hypotheses(&cfg);
-    let settings = RefineSettings {
-        coordinates: Coordinates::Full,
-        tau: 0.01,
-        chains: 2,
-        ..RefineSettings::default()
-    };
-    let run = |lights: &[softpose_render::Light]| {
-        let mut fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &bg).unwrap();
-        // Lit from the side, half ambient: a grey disc fits it with a tinted appearance.
-        fine.set_lighting(0.5, 0.5, [-0.64, 0.0, 0.77]).unwrap();
-        fine.set_observation(&observed).unwrap();
-        let mut scanner =
-            SoftRenderer::new(gpu.clone(), &scan_config(&fine_cfg), &mesh, &bg).unwrap();
-        let answer = standing(1.1 + std::f64::consts::FRAC_PI_2);
-        let mut target =
-            PoseTarget::new(physics.clone(), fine, 0.01, Coordinates::Full, answer).unwrap();
-        let refit = Refit {
-            observed: &matched,
-            first: &observed,
-            background: &bg,
-            scanner: Some(&mut scanner),
-            lights,
-        };
-        let out = polish(&mut target, &answer, &[], &settings, 2, 72, Some(refit), 5).unwrap();
+    let answer = standing(1.1 + std::f64::consts::FRAC_PI_2);
+    let lights = light_hypotheses(&bin.cfg);
+    // Lit from the side, half ambient: a grey disc fits it with a tinted appearance.
+    let (ambient, directional, direction) = (0.5, 0.5, [-0.64, 0.0, 0.77]);
+    let mut run = |lights: &[Light]| {
+        let side = (ambient, directional, direction);
+        let (out, light) = bin.polish(&truth, &answer, lights, Some(side), 5);
+        // The turn is chosen under the light ranked again; the chains keep the first stage's.
+        assert!(
+            light.same_as(&Light {
+                ambient,
+                directional,
+                direction,
+            }),
+            "{light:?}"
+        );
         let err = out.refined.answer.rotation().angle_to(&truth.rotation());
         (err, out.turn_margin.unwrap(), out.scan_renders)
     };
@@ -161,44 +237,18 @@ fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
 /// renders its four best turns under every light hypothesis.
 #[test]
 fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let cfg = SceneConfig::default();
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
+    let mut bin = Bin::new(SceneConfig::default());
     let lying = Pose::lying_rolled(
         0.03,
         -0.05,
-        cfg.bin.floor_top + default_can::RADIUS,
+        bin.cfg.bin.floor_top + default_can::RADIUS,
         0.6,
         0.9,
     )
     .unwrap();
-    let truth = physics.settle(&lying).unwrap().pose;
-    let observed = hard.render(Some(&truth)).unwrap();
-    let fine_cfg = polish_config(&cfg).unwrap().expect("a finer polish size");
-    let (matched, _) = softpose_eval::appearance::match_background(&observed, &bg).unwrap();
-    let lights = light_hypotheses(&cfg);
-    let mut fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &bg).unwrap();
-    fine.set_observation(&observed).unwrap();
-    let mut scanner = SoftRenderer::new(gpu.clone(), &scan_config(&fine_cfg), &mesh, &bg).unwrap();
-    let settings = RefineSettings {
-        coordinates: Coordinates::Full,
-        tau: 0.01,
-        chains: 2,
-        ..RefineSettings::default()
-    };
-    let mut target =
-        PoseTarget::new(physics.clone(), fine, 0.01, Coordinates::Full, truth).unwrap();
-    let refit = Refit {
-        observed: &matched,
-        first: &observed,
-        background: &bg,
-        scanner: Some(&mut scanner),
-        lights: &lights,
-    };
-    let out = polish(&mut target, &truth, &[], &settings, 2, 72, Some(refit), 3).unwrap();
+    let truth = bin.physics.settle(&lying).unwrap().pose;
+    let lights = light_hypotheses(&bin.cfg);
+    let (out, _) = bin.polish(&truth, &truth, &lights, None, 3);
     let margin = out.turn_margin.unwrap();
     let err = out.refined.answer.rotation().angle_to(&truth.rotation());
     eprintln!(

@@ -825,7 +825,7 @@ fn stage_one(
     sprites: &mut [Option<(Light, SpriteSet)>],
     s: &SceneSearchSettings,
 ) -> Result<(Vec<Scored>, usize)> {
-    if sprites[o].as_ref().is_none_or(|(l, _)| l != light) {
+    if sprites[o].as_ref().is_none_or(|(l, _)| !l.same_as(light)) {
         sprites[o] = Some((*light, cpu.sprites(o, light, s)?));
     }
     let own = &sprites[o].as_ref().expect("just drawn").1;

@@ -652,9 +652,9 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    under that light and its choice taken if it scores better (the first stage chose its
 ///    light at a coarser size, where the label's detail that fits a light is not drawn: Drake's
 ///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.13 with its turn
-///    chosen under the one ranked again). The chains keep the first stage's light and the
-///    appearance fitted under it at the chosen turn: the ranked light fits Drake's lying cans
-///    better but places them worse;
+///    chosen under the one ranked again). The chains run under the first stage's light, with
+///    the appearance fitted under it at the chosen turn, or under the ranked light where it
+///    refits that turn plainly and more plainly ([`PLAIN_LIGHT_FIT`]);
 /// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
 ///    steps, no data-driven proposals): the first from the scan's best, the others from
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
@@ -732,6 +732,10 @@ pub fn polish(
                     let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
                     // The light the scan's turn was chosen under.
                     let mut light = first_light;
+                    // Another light's appearances: the ranking's best at its best turn, and
+                    // every turn's where it was scanned again.
+                    let mut ranked_best = None;
+                    let mut again = None;
                     // The light hypotheses ranked again at the scan's best distinct turns: the
                     // first stage ranked them at a coarser size (a grey bottom fixes the light
                     // poorly, and the band of label that shows the turn needs the right one).
@@ -743,26 +747,46 @@ pub fn polish(
                         let ranked =
                             crate::candidates::rank_lights(sc, &at_poses, r.lights, &obs, &bg)?;
                         scan_renders += at.len() * r.lights.len();
+                        ranked_best = ranked
+                            .first()
+                            .filter(|b| !b.light.same_as(&first_light))
+                            .map(|b| (b.light, b.appearance, at[b.at]));
                         if let Some(l) = light_to_rescan(&ranked, &at, &first_light, scan.chosen) {
-                            let again = render(sc, &poses, &[l])?;
+                            let fitted_l = render(sc, &poses, &[l])?;
                             scan_renders += poses.len();
-                            let other = ScanChoice::new(&again, &poses, answer, &first, &obs, &bg);
+                            let other =
+                                ScanChoice::new(&fitted_l, &poses, answer, &first, &obs, &bg);
                             if other.best_own() < scan.best_own() {
                                 (light, scan) = (l, other);
                             }
+                            again = Some((l, fitted_l));
                         }
                     }
-                    // The chains keep the first stage's light, with the appearance fitted under
-                    // it at the chosen turn: a light ranked at the polish size fits Drake's lying
-                    // cans better (by 0.003-0.10 meanL1) yet places them worse (1.42 mm against
-                    // 0.99 over 24 images, docs/RESULTS.md, "Any orientation").
                     if let Some(k) = scan.chosen {
-                        let look = &fitted[k].appearance;
+                        // The chains run under the first stage's light, or under the light
+                        // ranked again where it explains the chosen turn by itself
+                        // ([`takes_light`]).
+                        let other = match (&again, ranked_best) {
+                            (Some((l, f)), _) => Some((*l, f[k].appearance)),
+                            (None, Some((l, a, i))) if i == k => Some((l, a)),
+                            _ => None,
+                        };
+                        let (chain_light, look) = match other {
+                            Some((l, a)) if takes_light(&a, &fitted[k].appearance) => (l, a),
+                            _ => (first_light, fitted[k].appearance),
+                        };
                         let c = if look.at_bound() {
                             r.first.clone()
                         } else {
-                            crate::appearance::corrected(r.observed, r.background, look)?
+                            crate::appearance::corrected(r.observed, r.background, &look)?
                         };
+                        if !chain_light.same_as(&first_light) {
+                            soft.set_lighting(
+                                chain_light.ambient,
+                                chain_light.directional,
+                                chain_light.direction,
+                            )?;
+                        }
                         soft.set_observation(&c)?;
                         best = poses[k];
                         corrected = Some(c);
@@ -877,6 +901,31 @@ fn light_to_rescan(
     let best = ranked.first()?;
     (!best.light.same_as(first) && at.get(best.at).copied() != chosen).then_some(best.light)
 }
+
+/// Whether the polish chains run under another light than the first stage's: where that
+/// light's appearance at the scan's chosen turn, `a`, is plain (its
+/// [`crate::appearance::Appearance::change`] under [`PLAIN_LIGHT_FIT`]) and plainer than the
+/// first stage's light's there, `b` (or `b` ran to its bounds; `a` never may).
+fn takes_light(a: &crate::appearance::Appearance, b: &crate::appearance::Appearance) -> bool {
+    !a.at_bound() && a.change() < PLAIN_LIGHT_FIT && (b.at_bound() || a.change() < b.change())
+}
+
+/// The appearance change under which a light ranked again at the polish size explains the
+/// image by itself, and the polish chains take it where it is also plainer than the first
+/// stage's light at the chosen turn (see [`polish`]).
+///
+/// On softpose's own renders the image's light is a hypothesis. Of seed 18's first 48, 21
+/// scans had another light ranked best and answers that depended on which light the chains
+/// ran under. In 17 it refitted the chosen turn more plainly, at changes of 0.007-0.072
+/// (the first stage's light: 0.08-0.55); in the other 4 at 0.12-0.43 (0.04-0.30). With it
+/// the 48 ended at 0.6 mm and 0.067 rad, under the first stage's light at 0.8 mm and 0.107
+/// rad (scene 41: 0.10 against 2.61 mm).
+///
+/// No hypothesis is Drake's light: on its lying cans both lights refit at 0.75-0.83
+/// (overhead/000 and 008), and the ranked one, which fitted better, placed the cans worse (1.42
+/// mm against 0.99 over the 24 images without cast shadows; docs/RESULTS.md, "Any
+/// orientation").
+pub const PLAIN_LIGHT_FIT: f64 = 0.15;
 
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
 /// before it.
@@ -1040,6 +1089,29 @@ mod tests {
         );
         assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
         assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn the_chains_take_another_light_only_where_it_fits_plainly() {
+        use crate::appearance::{Appearance, GAIN_RANGE};
+        let look = |g: f64, o: f64| Appearance {
+            gain: [g; 3],
+            offset: [o; 3],
+            pixels: 900,
+        };
+        let (plain, strong) = (look(1.02, 0.01), look(0.7, 0.1));
+        assert!(plain.change() < PLAIN_LIGHT_FIT && strong.change() > PLAIN_LIGHT_FIT);
+        assert!(takes_light(&plain, &strong));
+        assert!(!takes_light(&strong, &plain));
+        // A tie keeps the first stage's light.
+        assert!(!takes_light(&plain, &plain));
+        // Plainer but not plain (Drake's lights: changes of 0.75-0.83): kept.
+        assert!(!takes_light(&look(0.6, 0.1), &look(0.5, 0.15)));
+        // A fit at its bounds is never taken, and a plain one beats one.
+        let bounded = look(GAIN_RANGE[0], 0.0);
+        assert!(!takes_light(&bounded, &strong));
+        assert!(takes_light(&plain, &bounded));
+        assert!(!takes_light(&strong, &bounded));
     }
 
     #[test]

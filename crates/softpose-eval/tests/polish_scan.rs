@@ -127,23 +127,24 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     let lights = light_hypotheses(&bin.cfg);
     // Lit from the side, half ambient: a grey disc fits it with a tinted appearance.
     let (ambient, directional, direction) = (0.5, 0.5, [-0.64, 0.0, 0.77]);
+    let side = Light {
+        ambient,
+        directional,
+        direction,
+    };
     let mut run = |lights: &[Light]| {
-        let side = (ambient, directional, direction);
-        let (out, light) = bin.polish(&truth, &answer, lights, Some(side), 5);
-        // The turn is chosen under the light ranked again; the chains keep the first stage's.
-        assert!(
-            light.same_as(&Light {
-                ambient,
-                directional,
-                direction,
-            }),
-            "{light:?}"
+        let (out, light) = bin.polish(
+            &truth,
+            &answer,
+            lights,
+            Some((ambient, directional, direction)),
+            5,
         );
         let err = out.refined.answer.rotation().angle_to(&truth.rotation());
-        (err, out.turn_margin.unwrap(), out.scan_renders)
+        (err, out.turn_margin.unwrap(), out.scan_renders, light)
     };
-    let (err, margin, renders) = run(&lights);
-    let (err_one, margin_one, renders_one) = run(&[]);
+    let (err, margin, renders, light) = run(&lights);
+    let (err_one, margin_one, renders_one, light_one) = run(&[]);
     eprintln!(
         "with the light hypotheses: {err:.3} rad off, margin {margin:.4}, {renders} renders; \
          without: {err_one:.3} rad, margin {margin_one:.4}, {renders_one} renders"
@@ -155,6 +156,10 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     );
     // The scan ranked the lights and scanned again.
     assert!(renders > renders_one + 144, "{renders} {renders_one}");
+    // The image's own light (the config's, the first hypothesis) explains it with a plainer
+    // appearance than the side light: the chains take it. Without hypotheses they keep theirs.
+    assert!(light.same_as(&lights[0]), "{light:?}");
+    assert!(light_one.same_as(&side), "{light_one:?}");
 }
 
 /// A can upright on one end that the start search puts on the other, under a light that suits

@@ -643,15 +643,15 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    appearance of the best turn on the answer's end and with the first stage's,
 ///    `refit.first`, or if it also wins with its appearance priced: see
 ///    [`APPEARANCE_PRICE`]), and the target's observation becomes the observation corrected by
-///    the appearance fitted at the chosen turn (step 3) under the target's light (the
-///    empirical-Bayes plug-in of the start search, made again at the finer size: a light and appearance fitted at a wrong turn keep that turn ahead,
-///    docs/RESULTS.md, "Any orientation"); without it the plain scan's best starts the first
-///    chain;
+///    the appearance fitted at the chosen turn under the chains' light (step 3; the
+///    empirical-Bayes plug-in of the start search, made again at the finer size: a light and
+///    appearance fitted at a wrong turn keep that turn ahead, docs/RESULTS.md, "Any
+///    orientation"); without it the plain scan's best starts the first chain;
 /// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns;
 ///    where the best light's best turn is not the scan's choice, every turn is scanned again
 ///    under that light and its choice taken if it scores better (the first stage chose its
 ///    light at a coarser size, where the label's detail that fits a light is not drawn: Drake's
-///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.13 with its turn
+///    blurred overhead/009 ends 0.93 rad off under the first stage's light, 0.17 with its turn
 ///    chosen under the one ranked again). The chains run under the first stage's light, with
 ///    the appearance fitted under it at the chosen turn, or under the ranked light where it
 ///    refits that turn plainly and more plainly ([`PLAIN_LIGHT_FIT`]);
@@ -891,7 +891,7 @@ pub const LIGHT_TURNS: usize = 4;
 /// The light the polish scan scans every turn again under: the best of `ranked` (the light
 /// hypotheses ranked at the scan's turns `at`, indices into its poses) when it is not `first`,
 /// the scan's light, and its best turn is not the scan's `chosen` one; `None` otherwise, where
-/// the scan already holds that light's choice.
+/// that light's best of the ranked turns is the scan's choice already.
 fn light_to_rescan(
     ranked: &[crate::candidates::RankedLight],
     at: &[usize],
@@ -914,12 +914,14 @@ fn takes_light(a: &crate::appearance::Appearance, b: &crate::appearance::Appeara
 /// image by itself, and the polish chains take it where it is also plainer than the first
 /// stage's light at the chosen turn (see [`polish`]).
 ///
-/// On softpose's own renders the image's light is a hypothesis. Of seed 18's first 48, 21
-/// scans had another light ranked best and answers that depended on which light the chains
-/// ran under. In 17 it refitted the chosen turn more plainly, at changes of 0.007-0.072
-/// (the first stage's light: 0.08-0.55); in the other 4 at 0.12-0.43 (0.04-0.30). With it
-/// the 48 ended at 0.6 mm and 0.067 rad, under the first stage's light at 0.8 mm and 0.107
-/// rad (scene 41: 0.10 against 2.61 mm).
+/// On softpose's own renders the image's light is a hypothesis. In 21 of seed 18's first 48 the
+/// answers depended on which light the chains ran under (session 20's binary, always the ranked
+/// one, against one that always kept the first stage's). In 17 of them the ranked light
+/// refitted the chosen turn more plainly, at changes of 0.007-0.072 (the first stage's light:
+/// 0.08-0.55), in the other 4 at 0.12-0.43 (0.04-0.30); docs/results/any/session21/
+/// seed18_light_changes.txt. With the chains always under the ranked light the 48 ended at 0.6
+/// mm and 0.067 rad, always under the first stage's at 0.8 mm and 0.107 rad (scene 41: 0.10
+/// against 2.61 mm).
 ///
 /// No hypothesis is Drake's light: on its lying cans both lights refit at 0.75-0.83
 /// (overhead/000 and 008), and the ranked one, which fitted better, placed the cans worse (1.42
@@ -1106,7 +1108,10 @@ mod tests {
         // A tie keeps the first stage's light.
         assert!(!takes_light(&plain, &plain));
         // Plainer but not plain (Drake's lights: changes of 0.75-0.83): kept.
-        assert!(!takes_light(&look(0.6, 0.1), &look(0.5, 0.15)));
+        let (drake_ranked, drake_first) = (look(0.5, 0.1), look(0.47, 0.1));
+        assert!((0.75..0.9).contains(&drake_ranked.change()));
+        assert!(drake_ranked.change() < drake_first.change());
+        assert!(!takes_light(&drake_ranked, &drake_first));
         // A fit at its bounds is never taken, and a plain one beats one.
         let bounded = look(GAIN_RANGE[0], 0.0);
         assert!(!takes_light(&bounded, &strong));

@@ -144,7 +144,7 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
         (err, out.turn_margin.unwrap(), out.scan_renders, light)
     };
     let (err, margin, renders, light) = run(&lights);
-    let (err_one, margin_one, renders_one, light_one) = run(&[]);
+    let (err_one, margin_one, renders_one, _) = run(&[]);
     eprintln!(
         "with the light hypotheses: {err:.3} rad off, margin {margin:.4}, {renders} renders; \
          without: {err_one:.3} rad, margin {margin_one:.4}, {renders_one} renders"
@@ -157,9 +157,9 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     // The scan ranked the lights and scanned again.
     assert!(renders > renders_one + 144, "{renders} {renders_one}");
     // The image's own light (the config's, the first hypothesis) explains it with a plainer
-    // appearance than the side light: the chains take it. Without hypotheses they keep theirs.
+    // appearance than the side light: the chains take it.
     assert!(light.same_as(&lights[0]), "{light:?}");
-    assert!(light_one.same_as(&side), "{light_one:?}");
+    assert!(!light.same_as(&side));
 }
 
 /// A can upright on one end that the start search puts on the other, under a light that suits

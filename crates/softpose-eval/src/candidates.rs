@@ -949,9 +949,15 @@ fn search_steps(
         light_hypotheses(physics.config())[..1].to_vec()
     };
     let per_light = rank_lights(first, &at, &hypotheses, &obs_soft, &bg_soft)?;
-    let RankedLight {
+    // No light is ranked when no candidate scored (settle_all has kept one in the bin).
+    let Some(&RankedLight {
         light, appearance, ..
-    } = *per_light.first().expect("at least one light");
+    }) = per_light.first()
+    else {
+        return Err(Error::NoStart(
+            "no candidate start could be rendered and scored against the image".into(),
+        ));
+    };
     first.set_lighting(light.ambient, light.directional, light.direction)?;
     let corrected = crate::appearance::corrected(observed, background, &appearance)?;
     split(&mut timings.light);

@@ -647,7 +647,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    empirical-Bayes plug-in of the start search, made again at the finer size: a light and
 ///    appearance fitted at a wrong turn keep that turn ahead, docs/RESULTS.md, "Any
 ///    orientation"); without it the plain scan's best starts the first chain;
-/// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns;
+/// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns,
+///    and, where its margin is under [`WIDE_LIGHT_MARGIN`], at turns all round the chosen one;
 ///    where the best light's best turn is not the scan's choice, every turn is scanned again
 ///    under that light and its choice taken if it scores better (the first stage chose its
 ///    light at a coarser size, where the label's detail that fits a light is not drawn: Drake's
@@ -704,13 +705,15 @@ pub fn polish(
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.
             Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
-                let poses: Vec<Pose> = scanned
+                // Each settled pose with its index in `scanned`.
+                let (poses, origin): (Vec<Pose>, Vec<usize>) = scanned
                     .iter()
-                    .filter_map(|p| {
+                    .enumerate()
+                    .filter_map(|(i, p)| {
                         let u = target.coordinates(p);
-                        target.settle(&u)
+                        target.settle(&u).map(|s| (s, i))
                     })
-                    .collect();
+                    .unzip();
                 if let (Likelihood::Soft(soft), false) = (target.likelihood_mut(), poses.is_empty())
                 {
                     let first_light = soft.model().light;
@@ -742,7 +745,16 @@ pub fn polish(
                     // Where the best light's best turn is not the scan's, every turn is scanned
                     // again under it, and its choice is taken if it scores better.
                     if r.lights.len() > 1 {
-                        let at = distinct_turns(&poses, &scan.own, LIGHT_TURNS);
+                        let mut at = distinct_turns(&poses, &scan.own, LIGHT_TURNS);
+                        if let (Some(k), Some(m)) = (scan.chosen, scan.margin)
+                            && m < WIDE_LIGHT_MARGIN
+                        {
+                            for i in around_turns(&origin, k, turns, WIDE_LIGHT_STEP) {
+                                if !at.contains(&i) {
+                                    at.push(i);
+                                }
+                            }
+                        }
                         let at_poses: Vec<Pose> = at.iter().map(|&i| poses[i]).collect();
                         let ranked =
                             crate::candidates::rank_lights(sc, &at_poses, r.lights, &obs, &bg)?;
@@ -887,6 +899,35 @@ pub const APPEARANCE_PRICE: f64 = 0.05;
 
 /// Scanned turns at which [`polish`] ranks the lights again.
 pub const LIGHT_TURNS: usize = 4;
+
+/// Below this margin of the polish scan's turn under the first stage's light (meanL1, 0-255) the
+/// lights are ranked at turns all round the chosen one as well as at the scan's best distinct
+/// turns ([`WIDE_LIGHT_STEP`]): under a wrong light the right turn need not be among the best
+/// four, so the right light is never asked there.
+///
+/// Seed 19 scene 38 (a can on its lid, 14 cm from the point under the camera; the start search's
+/// light comes from the side opposite the scene's): under the first stage's light the scan put
+/// a quarter turn ahead by 0.0078, and the right turn was not among its best four; under the
+/// scene's light, ranked there, the right turn scores 0.082 against that light's 0.164 at the
+/// quarter turn (docs/RESULTS.md, "Any orientation").
+pub const WIDE_LIGHT_MARGIN: f64 = 0.01;
+
+/// Where the scan's margin is under [`WIDE_LIGHT_MARGIN`], the lights are also ranked at every
+/// this-many-th scanned turn at the chosen turn's place, both ends (72 turns: every 30 degrees,
+/// 24 turns).
+pub const WIDE_LIGHT_STEP: usize = 6;
+
+/// Indices into the scan's settled poses (`origin[i]`: pose `i`'s index among the scanned
+/// poses, `2 turns` per place, see [`turned`]) at the place of pose `k`, both ends, every
+/// `step`-th turn from `k`'s.
+fn around_turns(origin: &[usize], k: usize, turns: usize, step: usize) -> Vec<usize> {
+    let (turns, step) = (turns.max(1), step.max(1));
+    let place = |i: usize| origin[i] / (2 * turns);
+    let phase = |i: usize| origin[i] % turns % step;
+    (0..origin.len())
+        .filter(|&i| place(i) == place(k) && phase(i) == phase(k))
+        .collect()
+}
 
 /// The light the polish scan scans every turn again under: the best of `ranked` (the light
 /// hypotheses ranked at the scan's turns `at`, indices into its poses) when it is not `first`,
@@ -1091,6 +1132,26 @@ mod tests {
         );
         assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
         assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn the_wide_light_turns_stand_at_the_chosen_place_every_step_from_it() {
+        // Two places of 2 x 4 turns; scanned pose 5 (place 0, other end, turn 1) and pose 12
+        // (place 1) left the bin.
+        let origin: Vec<usize> = (0..16).filter(|&i| i != 5 && i != 12).collect();
+        let at = |k: usize, step: usize| -> Vec<usize> {
+            around_turns(&origin, k, 4, step)
+                .into_iter()
+                .map(|i| origin[i])
+                .collect()
+        };
+        // From turn 1 of place 0: turns 1 and 3 at both ends, less the one that left.
+        assert_eq!(at(1, 2), vec![1, 3, 7]);
+        // From place 1's other end, turn 2 (scanned 14, settled index 12).
+        assert_eq!(at(12, 2), vec![8, 10, 14]);
+        assert_eq!(at(12, 4), vec![10, 14]);
+        // Step 1: the whole place.
+        assert_eq!(at(0, 1), vec![0, 1, 2, 3, 4, 6, 7]);
     }
 
     #[test]

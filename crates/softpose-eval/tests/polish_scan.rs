@@ -5,45 +5,18 @@
 //! end check on an upright can the search put on its other end: it turns it over when the other
 //! end scores better with the appearance it needs paid for.
 
-use std::sync::Arc;
+mod common;
 
+use common::Bin;
 use nalgebra::{UnitQuaternion, Vector3};
 use softpose_assets::default_can;
 use softpose_core::{Pose, SceneConfig};
 use softpose_eval::candidates::light_hypotheses;
 use softpose_eval::refine::{Polished, Refit, polish, polish_config, scan_config};
 use softpose_eval::{Coordinates, Likelihood, PoseTarget, RefineSettings};
-use softpose_physics::Physics;
-use softpose_render::{Gpu, HardRenderer, Light, SoftRenderer};
-
-/// What the hand-built scans share: the config's physics, the default can, its camera renderer
-/// and the empty bin.
-struct Bin {
-    gpu: Arc<Gpu>,
-    cfg: SceneConfig,
-    physics: Physics,
-    mesh: softpose_assets::Mesh,
-    hard: HardRenderer,
-    bg: softpose_core::RgbaImage,
-}
+use softpose_render::{Light, SoftRenderer};
 
 impl Bin {
-    fn new(cfg: SceneConfig) -> Bin {
-        let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-        let physics = Physics::new(&cfg).unwrap();
-        let mesh = default_can::mesh();
-        let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-        let bg = hard.render(None).unwrap();
-        Bin {
-            gpu,
-            cfg,
-            physics,
-            mesh,
-            hard,
-            bg,
-        }
-    }
-
     /// The polish stage (72 turns, chains of 2 steps) from `answer` on the camera's image of
     /// `truth`, with the light hypotheses `lights`; the polish target lit by `lit` (ambient,
     /// directional, direction) when given, else by the config's light. With the light the
@@ -162,12 +135,55 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
     assert!(!light.same_as(&side));
 }
 
+/// Seed 19 scene 38: a can on its lid 14 cm from the point under the camera, lit from the side
+/// opposite the scene's light by the start search's choice. Under that light the scan puts a
+/// quarter turn ahead, and the right turn is not among its best four, where the lights are
+/// ranked again; ranked at turns all round the chosen one too (its margin is under
+/// `refine::WIDE_LIGHT_MARGIN`), the scene's light finds the heading.
+#[test]
+fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
+    use softpose_eval::refine::WIDE_LIGHT_STEP;
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let mut bin = Bin::new(cfg);
+    let truth = bin.physics.generate(19, 38).unwrap().settled.pose;
+    assert!(
+        truth.axis().z < -0.999,
+        "seed 19 scene 38 no longer stands on its lid"
+    );
+    let quarter = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.55);
+    let answer = Pose::from_parts(truth.translation(), quarter * truth.rotation()).unwrap();
+    let lights = light_hypotheses(&bin.cfg);
+    let (out, _) = bin.polish(
+        &truth,
+        &answer,
+        &lights,
+        Some((0.5, 0.5, [-0.321, 0.557, 0.766])),
+        7,
+    );
+    let err = out.refined.answer.rotation().angle_to(&truth.rotation());
+    eprintln!(
+        "{err:.3} rad off, margin {:?}, {} renders",
+        out.turn_margin, out.scan_renders
+    );
+    assert!(err < 0.2, "{err} rad");
+    // The lights were ranked at the wide turns (144 / WIDE_LIGHT_STEP of them, the best four
+    // among them or besides), not at four alone.
+    let wide = 144 / WIDE_LIGHT_STEP * lights.len();
+    assert!(
+        out.scan_renders >= 144 + wide,
+        "{} renders: the lights were not ranked all round ({wide})",
+        out.scan_renders
+    );
+}
+
 /// A can upright on one end that the start search puts on the other, under a light that suits
 /// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
 /// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
 /// within bounds and scores better. The scan turns the can over (`refine::APPEARANCE_PRICE`;
-/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs gains of 1.3, no longer tests this: the
-/// first stage finds its end since the silhouette's mask is closed.
+/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs
+/// gains of 1.3, no longer tests this: the first stage finds its end since the silhouette's mask
+/// is closed.
 #[test]
 fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
     use softpose_eval::{InitMode, SamplerKind, Workbench};
@@ -176,7 +192,7 @@ fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
     let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../assets/posenet/posenet.json");
     let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
+    let gpu = std::sync::Arc::new(softpose_render::Gpu::new().expect("a wgpu adapter"));
     let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
     let settings = RefineSettings {
         sampler: SamplerKind::Mala,

@@ -3,8 +3,11 @@
 //! Chains are short (20 warm-up + 30 steps) and tau = 0.1: at tau = 1 and the 160x120 soft
 //! image the likelihood is too flat for 50 steps to concentrate (measured: MALA 7/10, MH 6/10).
 
+mod common;
+
 use std::sync::Arc;
 
+use common::Bin;
 use softpose_assets::default_can;
 use softpose_core::pose::angle_distance;
 use softpose_core::{SceneConfig, rng};
@@ -131,47 +134,19 @@ fn batched_chains_equal_chains_run_alone_and_share_renders() {
     );
 }
 
-/// What the lying-scene tests share: the default config's physics, the default can, its camera
-/// renderer and the empty bin.
-struct Lying {
-    gpu: Arc<Gpu>,
-    cfg: SceneConfig,
-    physics: Physics,
-    mesh: softpose_assets::Mesh,
-    hard: HardRenderer,
-    bg: softpose_core::RgbaImage,
-}
-
-fn lying_scenes() -> Lying {
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
-    let cfg = SceneConfig::default();
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
-    Lying {
-        gpu,
-        cfg,
-        physics,
-        mesh,
-        hard,
-        bg,
-    }
-}
-
 /// The lying target's roll coordinate turns the can about its own axis, and its gradient is
 /// the renderer's omega along the settled axis: it matches a central difference of the soft
 /// loss over the settled pose rolled both ways.
 #[test]
 fn lying_roll_gradient_matches_a_central_difference() {
-    let Lying {
+    let Bin {
         gpu,
         cfg,
         physics,
         mesh,
         mut hard,
         bg,
-    } = lying_scenes();
+    } = Bin::new(SceneConfig::default());
     let mut checked = 0;
     for i in 0..4 {
         let truth = physics.generate(21, i).unwrap().settled.pose;
@@ -226,14 +201,14 @@ fn lying_roll_gradient_matches_a_central_difference() {
 fn data_driven_proposals_move_chains_to_the_better_mode() {
     use softpose_eval::refine::{RefineSettings, SamplerKind, proposal_mixture, refine};
     use softpose_sampler::DataDriven;
-    let Lying {
+    let Bin {
         gpu,
         cfg,
         physics,
         mesh,
         mut hard,
         bg,
-    } = lying_scenes();
+    } = Bin::new(SceneConfig::default());
     let truth = physics.generate(11, 0).unwrap().settled.pose;
     let observed = hard.render(Some(&truth)).unwrap();
     let t = truth.translation();

@@ -949,7 +949,7 @@ fn search_steps(
         light_hypotheses(physics.config())[..1].to_vec()
     };
     let per_light = rank_lights(first, &at, &hypotheses, &obs_soft, &bg_soft)?;
-    // No light is ranked when no candidate scored (settle_all has kept one in the bin).
+    // settle_all keeps at least one candidate in the bin, but none may have scored finitely.
     let Some(&RankedLight {
         light, appearance, ..
     }) = per_light.first()

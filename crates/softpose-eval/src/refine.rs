@@ -739,7 +739,8 @@ pub fn polish(
                     // every turn's where it was scanned again.
                     let mut ranked_best = None;
                     let mut again = None;
-                    // The light hypotheses ranked again at the scan's best distinct turns: the
+                    // The light hypotheses ranked again at the scan's best distinct turns, and
+                    // all round the chosen one where the scan cannot tell the turn: the
                     // first stage ranked them at a coarser size (a grey bottom fixes the light
                     // poorly, and the band of label that shows the turn needs the right one).
                     // Where the best light's best turn is not the scan's, every turn is scanned
@@ -897,13 +898,15 @@ pub const JUDGE_TIE: f64 = 0.02;
 /// replaced, a plain appearance under 0.3, saw neither end as plain and kept the can over.)
 pub const APPEARANCE_PRICE: f64 = 0.05;
 
-/// Scanned turns at which [`polish`] ranks the lights again.
+/// How many of the scan's best distinct turns [`polish`] ranks the lights again at (turns all
+/// round the chosen one join them below [`WIDE_LIGHT_MARGIN`]).
 pub const LIGHT_TURNS: usize = 4;
 
-/// Below this margin of the polish scan's turn under the first stage's light (meanL1, 0-255) the
-/// lights are ranked at turns all round the chosen one as well as at the scan's best distinct
-/// turns ([`WIDE_LIGHT_STEP`]): under a wrong light the right turn need not be among the best
-/// four, so the right light is never asked there.
+/// Below this margin of the polish scan's turn under the first stage's light (meanL1, 0-255; a
+/// negative margin, where the end check kept a turn that scored worse, too) the lights are
+/// ranked at turns all round the chosen one ([`WIDE_LIGHT_STEP`]) as well as at the scan's
+/// [`LIGHT_TURNS`] best distinct turns: under a wrong light the right turn need not be among
+/// those, so the right light is never asked there.
 ///
 /// Seed 19 scene 38 (a can on its lid, 14 cm from the point under the camera; the start search's
 /// light comes from the side opposite the scene's): under the first stage's light the scan put
@@ -913,8 +916,9 @@ pub const LIGHT_TURNS: usize = 4;
 pub const WIDE_LIGHT_MARGIN: f64 = 0.01;
 
 /// Where the scan's margin is under [`WIDE_LIGHT_MARGIN`], the lights are also ranked at every
-/// this-many-th scanned turn at the chosen turn's place, both ends (72 turns: every 30 degrees,
-/// 24 turns).
+/// this-many-th scanned turn from the chosen one, at its place and both ends: about `2 turns /
+/// WIDE_LIGHT_STEP` turns (the default 72 turns: every 30 degrees, 24 turns; where `turns` is
+/// not a multiple of it, the gap across turn 0 is shorter).
 pub const WIDE_LIGHT_STEP: usize = 6;
 
 /// Indices into the scan's settled poses (`origin[i]`: pose `i`'s index among the scanned

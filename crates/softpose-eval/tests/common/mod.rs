@@ -1,6 +1,6 @@
 //! What the integration tests that render a scene by hand share.
 
-// Each test crate that includes this module uses part of it.
+// Each test crate compiles this module on its own; one that leaves a field unused must not warn.
 #![allow(dead_code)]
 
 use std::sync::Arc;

@@ -5,27 +5,26 @@
 
 mod common;
 
-use std::sync::Arc;
-
 use common::Bin;
-use softpose_assets::default_can;
 use softpose_core::pose::angle_distance;
 use softpose_core::{SceneConfig, rng};
 use softpose_eval::{Coordinates, PoseTarget};
-use softpose_physics::Physics;
-use softpose_render::{Gpu, HardRenderer, SoftRenderer};
+use softpose_render::SoftRenderer;
 use softpose_sampler::{Hmc, Kernel, Mala, Mh, run, run_chains};
 
 #[test]
 fn samplers_improve_yaw_from_a_nearby_start() {
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     // Planar chains sample the write-up's fixed-roll scenes.
     let mut cfg = SceneConfig::default();
     cfg.spawn.roll = softpose_core::config::SpawnRoll::Fixed;
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
+    let Bin {
+        gpu,
+        cfg,
+        physics,
+        mesh,
+        mut hard,
+        bg,
+    } = Bin::new(cfg);
     let scenes = 10;
     for name in ["mh", "mala", "hmc"] {
         let (mut better, mut start_err, mut end_err, mut renders) = (0, 0.0, 0.0, 0);
@@ -73,14 +72,17 @@ fn samplers_improve_yaw_from_a_nearby_start() {
 
 #[test]
 fn batched_chains_equal_chains_run_alone_and_share_renders() {
-    let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
     // Planar chains sample the write-up's fixed-roll scenes.
     let mut cfg = SceneConfig::default();
     cfg.spawn.roll = softpose_core::config::SpawnRoll::Fixed;
-    let physics = Physics::new(&cfg).unwrap();
-    let mesh = default_can::mesh();
-    let mut hard = HardRenderer::new(gpu.clone(), &cfg, &mesh).unwrap();
-    let bg = hard.render(None).unwrap();
+    let Bin {
+        gpu,
+        cfg,
+        physics,
+        mesh,
+        mut hard,
+        bg,
+    } = Bin::new(cfg);
     let truth = physics.generate(3, 0).unwrap().settled.pose;
     let observed = hard.render(Some(&truth)).unwrap();
     let target = |_: ()| {

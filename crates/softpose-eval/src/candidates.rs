@@ -761,13 +761,23 @@ pub(crate) fn rank_lights(
     bg_soft: &RgbaImage,
 ) -> Result<Vec<RankedLight>> {
     let fitted = fitted_renders(first, at, hypotheses, obs_soft, bg_soft)?;
+    let n = at.len();
+    Ok(rank_fitted(hypotheses, n, |l, i| &fitted[l * n + i]))
+}
+
+/// [`rank_lights`] from renders made already: `fitted(l, i)` is light `hypotheses[l]` at
+/// candidate `i` of `n`.
+pub(crate) fn rank_fitted<'a>(
+    hypotheses: &[Light],
+    n: usize,
+    fitted: impl Fn(usize, usize) -> &'a Fitted,
+) -> Vec<RankedLight> {
     let mut per_light: Vec<RankedLight> = hypotheses
         .iter()
-        .zip(fitted.chunks(at.len().max(1)))
-        .filter_map(|(h, group)| {
-            let (i, best) = group
-                .iter()
-                .enumerate()
+        .enumerate()
+        .filter_map(|(l, h)| {
+            let (i, best) = (0..n)
+                .map(|i| (i, fitted(l, i)))
                 .min_by(|a, b| a.1.mean_l1.total_cmp(&b.1.mean_l1))?;
             Some(RankedLight {
                 mean_l1: best.mean_l1,
@@ -778,7 +788,7 @@ pub(crate) fn rank_lights(
         })
         .collect();
     per_light.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
-    Ok(per_light)
+    per_light
 }
 
 /// The same candidate (copies of one: its settled pose may differ between scorings). The pose

@@ -180,6 +180,10 @@ pub struct TrialRecord {
     /// first-stage renders at the default sizes); `None` without a polish stage.
     #[serde(default)]
     pub polish_renders: Option<usize>,
+    /// Passes of the polish stage (2 where it scanned again from its first answer, see
+    /// [`crate::refine::polish`]); `None` without a polish stage.
+    #[serde(default)]
+    pub polish_passes: Option<usize>,
     /// Of `renders`, those that also computed the pose gradient.
     pub gradients: usize,
     /// Acceptance rate of the draws after warm-up, mean over chains.
@@ -309,6 +313,7 @@ pub fn run(
             let polish_renders = polished
                 .as_ref()
                 .map(|p| p.scan_renders + p.refined.stats.renders);
+            let polish_passes = polished.as_ref().map(|p| p.passes);
             let polished = polished.map(|p| p.refined);
             if let Some(p) = &polished {
                 r.answer = p.answer;
@@ -346,6 +351,7 @@ pub fn run(
                 search_seconds,
                 renders: r.stats.renders,
                 polish_renders,
+                polish_passes,
                 gradients: r.stats.gradients,
                 acceptance: stats::mean(
                     &r.chains

@@ -493,7 +493,7 @@ pub fn polish_config(
 
 /// Edge sharpness (px^2) of the polish scan's renders (`soft.sigma` is 0.5 by default): the
 /// camera's raster image has hard edges, and a blurred rim hides the narrow band of label that
-/// is all an upright can on its lid shows of its heading (docs/RESULTS.md, "Any orientation").
+/// is all an upright can on its lid shows of its heading (docs/history/any-orientation.md).
 /// Chosen on seed 15's upright scenes.
 pub const SCAN_SIGMA: f64 = 0.05;
 
@@ -524,7 +524,7 @@ pub fn polish_size(camera: &softpose_core::camera::Intrinsics) -> Option<(u32, u
 /// Turns of the polish stage's scan (see [`turn_scan`]): 5 degrees apart. The start search
 /// places candidates 30 degrees apart at its size, and its chains do not always cross the
 /// label's local optima in between; an upright can's tab moves about a pixel in 5 degrees
-/// (docs/RESULTS.md, "Any orientation").
+/// (docs/history/any-orientation.md).
 pub const DEFAULT_POLISH_TURNS: usize = 72;
 
 /// A pose [`polish`] is given besides the answer has its turns scanned when it stands farther
@@ -609,6 +609,8 @@ pub struct Polished {
     /// plain scan renders through the target: its renders are in `refined.stats` with the
     /// chains').
     pub scan_renders: usize,
+    /// Passes of the stage: 2 where it ran again from its first answer (see [`polish`]).
+    pub passes: usize,
 }
 
 /// A scanned pose is the chosen turn's rival when it is turned more than this from it (rad).
@@ -635,7 +637,7 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// 1. a scan of `turns` turns at both ends from `answer` and from each pose of `also` more than
 ///    1 mm from it (none when `turns` is 0): the start search places a can from its silhouette
 ///    and the chains can carry it millimetres away while its turn is wrong, so the start's place
-///    is scanned too (docs/RESULTS.md, "Any orientation");
+///    is scanned too (docs/history/any-orientation.md);
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]), by `refit.scanner` (the
 ///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
@@ -645,8 +647,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    [`APPEARANCE_PRICE`]), and the target's observation becomes the observation corrected by
 ///    the appearance fitted at the chosen turn under the chains' light (step 3; the
 ///    empirical-Bayes plug-in of the start search, made again at the finer size: a light and
-///    appearance fitted at a wrong turn keep that turn ahead, docs/RESULTS.md, "Any
-///    orientation"); without it the plain scan's best starts the first chain;
+///    appearance fitted at a wrong turn keep that turn ahead,
+///    docs/history/any-orientation.md); without it the plain scan's best starts the first chain;
 /// 3. the lights of `refit.lights` ranked at that scan's [`LIGHT_TURNS`] best distinct turns,
 ///    and, where its margin is under [`WIDE_LIGHT_MARGIN`], at turns all round the chosen one;
 ///    where the best light's best turn is not the scan's choice, every turn is scanned again
@@ -665,8 +667,13 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// included, so with two or more chains it never scores worse than `answer` there; except that
 /// with a scanner, a chain's best turned more than [`RIVAL_TURN`] from it and scoring within
 /// [`JUDGE_TIE`] of it is scored against it by the scanner (own appearance), and the better of
-/// them is the answer: the chains' soft model cannot tell the heading of a can on its lid. Its
-/// `start_mean_l1` is the scan's best, and its `seconds` the whole stage's.
+/// them is the answer: the chains' soft model cannot tell the heading of a can on its lid.
+///
+/// Where the refit scan's margin is under [`WIDE_LIGHT_MARGIN`] and the chains carried the answer
+/// more than [`SCAN_AGAIN_MOVE`] from the scanned place, steps 1-4 run once more from that answer
+/// (no other place scanned), under the light and observation the first pass's chains used; the
+/// second pass's answer and margin are the stage's. Its `start_mean_l1` is the (last) scan's
+/// best, its `seconds` the whole stage's, and `scan_renders` both passes'.
 #[allow(clippy::too_many_arguments)]
 pub fn polish(
     target: &mut PoseTarget,
@@ -679,10 +686,6 @@ pub fn polish(
     seed: u64,
 ) -> Result<Polished> {
     let t0 = std::time::Instant::now();
-    let mut best = *answer;
-    let mut corrected = None;
-    let mut margin = None;
-    let mut scan_renders = 0;
     let (refit, mut scanner) = match refit {
         Some(mut r) => {
             let sc = r.scanner.take();
@@ -690,6 +693,74 @@ pub fn polish(
         }
         None => (None, None),
     };
+    let (first, scanned_at) = polish_pass(
+        target,
+        answer,
+        also,
+        s,
+        steps,
+        turns,
+        refit.as_ref(),
+        scanner.as_deref_mut(),
+        seed,
+    )?;
+    let moved = |p: &Pose| (first.refined.answer.translation() - p.translation()).norm();
+    let again = refit.is_some()
+        && first.turn_margin.is_some_and(|m| m < WIDE_LIGHT_MARGIN)
+        && scanned_at.is_some_and(|p| moved(&p) > SCAN_AGAIN_MOVE);
+    if !again {
+        return Ok(first);
+    }
+    let answer = first.refined.answer;
+    let (mut second, _) = polish_pass(
+        target,
+        &answer,
+        &[],
+        s,
+        steps,
+        turns,
+        refit.as_ref(),
+        scanner,
+        seed ^ SCAN_AGAIN_SALT,
+    )?;
+    second.scan_renders += first.scan_renders;
+    second.passes = 2;
+    second.corrected = second.corrected.or(first.corrected);
+    second.refined.seconds = t0.elapsed().as_secs_f64();
+    Ok(second)
+}
+
+/// Where the polish scan cannot tell the turn (its margin under [`WIDE_LIGHT_MARGIN`]) and the
+/// chains carried the answer more than this (metres) from the scanned place, the stage runs
+/// again from its answer: the first stage places a can to about a millimetre, and a lid's tab
+/// misplaced by that fits a wrong turn as well as the right one (seed 20 scenes 73 and 89:
+/// scanned 1.1 mm from the truth, both a wrong turn; scanned at the chains' answer, 0.3 mm from
+/// it, both the truth's, margins 0.017 and 0.019).
+pub const SCAN_AGAIN_MOVE: f64 = 0.5e-3;
+
+/// Seeds the chains of the polish stage's second pass (see [`SCAN_AGAIN_MOVE`]).
+const SCAN_AGAIN_SALT: u64 = 0x5ca9_a6a1;
+
+/// One pass of [`polish`]: the stage, and the scanned pose its first chain started from (`None`
+/// without a refit scan).
+#[allow(clippy::too_many_arguments)]
+fn polish_pass(
+    target: &mut PoseTarget,
+    answer: &Pose,
+    also: &[Pose],
+    s: &RefineSettings,
+    steps: usize,
+    turns: usize,
+    refit: Option<&Refit<'_>>,
+    mut scanner: Option<&mut SoftRenderer>,
+    seed: u64,
+) -> Result<(Polished, Option<Pose>)> {
+    let t0 = std::time::Instant::now();
+    let mut best = *answer;
+    let mut scanned_at = None;
+    let mut corrected = None;
+    let mut margin = None;
+    let mut scan_renders = 0;
     // What the scan's model needs to judge the chains' bests: the observation and the empty
     // scene at the stage's size, the first stage's observation, and the stage's light.
     let mut judge = None;
@@ -701,7 +772,7 @@ pub fn polish(
             )
             .flat_map(|p| turned(p, turns))
             .collect();
-        match &refit {
+        match refit {
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.
             Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
@@ -757,9 +828,22 @@ pub fn polish(
                             }
                         }
                         let at_poses: Vec<Pose> = at.iter().map(|&i| poses[i]).collect();
+                        // The scan rendered the first stage's light at these turns already.
+                        let own = r.lights.iter().position(|l| l.same_as(&first_light));
+                        let others: Vec<Light> = (0..r.lights.len())
+                            .filter(|&l| Some(l) != own)
+                            .map(|l| r.lights[l])
+                            .collect();
+                        let f_others = render(sc, &at_poses, &others)?;
+                        let n = at.len();
                         let ranked =
-                            crate::candidates::rank_lights(sc, &at_poses, r.lights, &obs, &bg)?;
-                        scan_renders += at.len() * r.lights.len();
+                            crate::candidates::rank_fitted(r.lights, n, |l, i| match other_render(
+                                l, own, n, i,
+                            ) {
+                                Some(j) => &f_others[j],
+                                None => &fitted[at[i]],
+                            });
+                        scan_renders += n * others.len();
                         ranked_best = ranked
                             .first()
                             .filter(|b| !b.light.same_as(&first_light))
@@ -802,6 +886,7 @@ pub fn polish(
                         }
                         soft.set_observation(&c)?;
                         best = poses[k];
+                        scanned_at = Some(best);
                         corrected = Some(c);
                         margin = scan.margin;
                     }
@@ -862,12 +947,16 @@ pub fn polish(
     }
     // The stage's time is the scan's and the refit's as well as the chains'.
     refined.seconds = t0.elapsed().as_secs_f64();
-    Ok(Polished {
-        refined,
-        corrected,
-        turn_margin: margin,
-        scan_renders,
-    })
+    Ok((
+        Polished {
+            refined,
+            corrected,
+            turn_margin: margin,
+            scan_renders,
+            passes: 1,
+        },
+        scanned_at,
+    ))
 }
 
 /// A polish chain's best turned apart from the stage's answer is judged by the scan's model only
@@ -885,7 +974,7 @@ pub const JUDGE_TIE: f64 = 0.02;
 /// the margin at which `refine` warns ([`CLEAR_TURN_MARGIN`]).
 ///
 /// Every scan of the upright strata of seeds 12, 13 and 15-18 whose best turn stood on the
-/// other end (docs/RESULTS.md, "Any orientation"):
+/// other end (docs/history/any-orientation.md):
 /// - seed 12 scenes 7 and 65 and seed 18 scene 40: the wrong end scores 0.0011-0.0031 better at
 ///   changes of 0.30-0.43 against the right end's 0.02-0.15, and loses at a price of 0.012 or
 ///   more;
@@ -912,7 +1001,7 @@ pub const LIGHT_TURNS: usize = 4;
 /// light comes from the side opposite the scene's): under the first stage's light the scan put
 /// a quarter turn ahead by 0.0078, and the right turn was not among its best four; under the
 /// scene's light, ranked there, the right turn scores 0.082 against that light's 0.164 at the
-/// quarter turn (docs/RESULTS.md, "Any orientation").
+/// quarter turn (docs/history/any-orientation.md).
 pub const WIDE_LIGHT_MARGIN: f64 = 0.01;
 
 /// Where the scan's margin is under [`WIDE_LIGHT_MARGIN`], the lights are also ranked at every
@@ -931,6 +1020,16 @@ fn around_turns(origin: &[usize], k: usize, turns: usize, step: usize) -> Vec<us
     (0..origin.len())
         .filter(|&i| place(i) == place(k) && phase(i) == phase(k))
         .collect()
+}
+
+/// Where light `l`'s render at ranked turn `i` of `n` lies among the renders of every light but
+/// `own` (light-major); `None` for `own` itself, whose renders are the scan's.
+fn other_render(l: usize, own: Option<usize>, n: usize, i: usize) -> Option<usize> {
+    match own {
+        Some(o) if l == o => None,
+        Some(o) if l > o => Some((l - 1) * n + i),
+        _ => Some(l * n + i),
+    }
 }
 
 /// The light the polish scan scans every turn again under: the best of `ranked` (the light
@@ -970,8 +1069,7 @@ fn takes_light(a: &crate::appearance::Appearance, b: &crate::appearance::Appeara
 ///
 /// No hypothesis is Drake's light: on its lying cans both lights refit at 0.75-0.83
 /// (overhead/000 and 008), and the ranked one, which fitted better, placed the cans worse (1.42
-/// mm against 0.99 over the 24 images without cast shadows; docs/RESULTS.md, "Any
-/// orientation").
+/// mm against 0.99 over the 24 images without cast shadows; docs/history/any-orientation.md).
 pub const PLAIN_LIGHT_FIT: f64 = 0.15;
 
 /// Up to `n` of `poses`, best `scores` first, each turned more than [`RIVAL_TURN`] from those
@@ -1136,6 +1234,29 @@ mod tests {
         );
         assert_eq!(pick_turn(&[0.3, 0.2], &[true, true], |_, _| false), Some(1));
         assert_eq!(pick_turn(&[], &[], |_, _| false), None);
+    }
+
+    #[test]
+    fn the_ranking_takes_the_first_light_s_renders_from_the_scan() {
+        // Four lights, the first stage's third among them, three ranked turns: the other
+        // lights' renders are light-major without it.
+        let (own, n) = (Some(2), 3);
+        let got: Vec<Vec<Option<usize>>> = (0..4)
+            .map(|l| (0..n).map(|i| other_render(l, own, n, i)).collect())
+            .collect();
+        let want = vec![
+            vec![Some(0), Some(1), Some(2)],
+            vec![Some(3), Some(4), Some(5)],
+            vec![None, None, None],
+            vec![Some(6), Some(7), Some(8)],
+        ];
+        assert_eq!(got, want);
+        // Every other render is used once.
+        let mut used: Vec<usize> = got.iter().flatten().flatten().copied().collect();
+        used.sort();
+        assert_eq!(used, (0..9).collect::<Vec<_>>());
+        // Without the first stage's light among them, every light is the others'.
+        assert_eq!(other_render(2, None, n, 1), Some(7));
     }
 
     #[test]

@@ -29,6 +29,19 @@ impl Bin {
         lit: Option<(f64, f64, [f64; 3])>,
         seed: u64,
     ) -> (Polished, Light) {
+        self.polish_steps(truth, answer, lights, lit, seed, 2)
+    }
+
+    /// [`Bin::polish`] with chains of `steps` steps.
+    fn polish_steps(
+        &mut self,
+        truth: &Pose,
+        answer: &Pose,
+        lights: &[Light],
+        lit: Option<(f64, f64, [f64; 3])>,
+        seed: u64,
+        steps: usize,
+    ) -> (Polished, Light) {
         let observed = self.hard.render(Some(truth)).unwrap();
         let fine_cfg = polish_config(&self.cfg)
             .unwrap()
@@ -68,7 +81,7 @@ impl Bin {
             answer,
             &[],
             &settings,
-            2,
+            steps,
             72,
             Some(refit),
             seed,
@@ -168,8 +181,8 @@ fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
     );
     assert!(err < 0.2, "{err} rad");
     // The lights were ranked at the wide turns (144 / WIDE_LIGHT_STEP of them, the best four
-    // among them or besides), not at four alone.
-    let wide = 144 / WIDE_LIGHT_STEP * lights.len();
+    // among them or besides), not at four alone; the first stage's light there is the scan's.
+    let wide = 144 / WIDE_LIGHT_STEP * (lights.len() - 1);
     assert!(
         out.scan_renders >= 144 + wide,
         "{} renders: the lights were not ranked all round ({wide})",
@@ -281,11 +294,49 @@ fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
         margin > 2.0 * softpose_eval::refine::CLEAR_TURN_MARGIN,
         "{margin}"
     );
-    let ranked = softpose_eval::refine::LIGHT_TURNS * lights.len();
+    // The first stage's light (the config's) is ranked from the scan's renders.
+    let ranked = softpose_eval::refine::LIGHT_TURNS * (lights.len() - 1);
     assert!(
         out.scan_renders >= 144 + ranked,
         "{} renders: the lights were not ranked again ({ranked} renders)",
         out.scan_renders
     );
     assert!(err < 0.1, "{err} rad");
+}
+
+/// Seed 20 scene 89: a can on its bottom, lid up, 13 cm from the point under the camera, that
+/// the first stage left 1.1 mm off at a wrong turn, lit by the start search from the side
+/// opposite the scene's light. Scanned there, the turn is unclear (margin under
+/// `refine::WIDE_LIGHT_MARGIN`); the chains carry the can more than `refine::SCAN_AGAIN_MOVE`,
+/// and the stage scanned again at their answer finds the truth's turn.
+#[test]
+fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let mut bin = Bin::new(cfg);
+    let truth = bin.physics.generate(20, 89).unwrap().settled.pose;
+    assert!(
+        truth.axis().z > 0.999,
+        "seed 20 scene 89 no longer stands on its bottom"
+    );
+    // The first stage's answer in `experiment --seed 20 --rest upright` (session 22's binary).
+    let wrong =
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(0.7934, 0.0, 0.0, -0.6088));
+    let place = Vector3::new(-0.12489, -0.012584, truth.translation().z);
+    let answer = Pose::from_parts(place, wrong).unwrap();
+    assert!(answer.rotation().angle_to(&truth.rotation()) > 1.5);
+    let lights = light_hypotheses(&bin.cfg);
+    let lit = Some((0.5, 0.5, [-0.321, 0.557, 0.766]));
+    let (out, _) = bin.polish_steps(&truth, &answer, &lights, lit, 7, 15);
+    let err = out.refined.answer.rotation().angle_to(&truth.rotation());
+    let pos = (out.refined.answer.translation() - truth.translation()).norm();
+    eprintln!(
+        "{err:.3} rad, {:.2} mm off, margin {:?}, {} renders",
+        pos * 1e3,
+        out.turn_margin,
+        out.scan_renders
+    );
+    assert!(err < 0.2, "{err} rad");
+    // Two scans of 144 turns each, both with the lights ranked.
+    assert!(out.scan_renders >= 2 * 144, "{} renders", out.scan_renders);
 }

@@ -291,7 +291,7 @@ fn polish(
         let polish = &fine_run.chains[0];
         if verbose {
             say!(
-                "polish at {fw}x{fh}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3} ({:.1} s)",
+                "polish at {fw}x{fh}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps){}, meanL1 {:.3} -> {:.3} ({:.1} s)",
                 2 * f.polish_turns,
                 if polished.corrected.is_some() {
                     " (each with its own appearance; the best's kept)"
@@ -301,6 +301,11 @@ fn polish(
                 f.chains,
                 polish.warmup.len(),
                 polish.draws.len(),
+                if polished.passes > 1 {
+                    "; scanned and run again from that answer (the turn was unclear and the chains moved the object)"
+                } else {
+                    ""
+                },
                 fine_run.start_mean_l1,
                 fine_run.answer_mean_l1,
                 fine_run.seconds

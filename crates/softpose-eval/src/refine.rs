@@ -733,9 +733,10 @@ pub fn polish(
 /// Where the polish scan cannot tell the turn (its margin under [`WIDE_LIGHT_MARGIN`]) and the
 /// chains carried the answer more than this (metres) from the scanned place, the stage runs
 /// again from its answer: the first stage places a can to about a millimetre, and a lid's tab
-/// misplaced by that fits a wrong turn as well as the right one (seed 20 scenes 73 and 89:
-/// scanned 1.1 mm from the truth, both a wrong turn; scanned at the chains' answer, 0.3 mm from
-/// it, both the truth's, margins 0.017 and 0.019).
+/// misplaced by that fits a wrong turn as well as the right one (seed 20 scenes 73 and 89, on
+/// their bottom: scanned 1.05 and 1.10 mm from the truth, both a wrong turn; scanned under the
+/// scene's light at the chains' answers, 0.25 and 0.30 mm from it, both the truth's, margins
+/// 0.017 and 0.019).
 pub const SCAN_AGAIN_MOVE: f64 = 0.5e-3;
 
 /// Seeds the chains of the polish stage's second pass (see [`SCAN_AGAIN_MOVE`]).

@@ -230,8 +230,8 @@ fn settings(f: &RefineFlags) -> anyhow::Result<softpose_eval::RefineSettings> {
 
 /// The polish stage (see `softpose_eval::refine::polish`): a turn scan with the appearance
 /// fitted again, then short chains at the camera's size (up to 320x240) from the answer, which
-/// they replace; with the detection made at that size and the scan's turn margin. None when it
-/// does not run.
+/// they replace; with the detection made at that size, the scan's turn margin and the stage's
+/// passes. None when it does not run.
 #[allow(clippy::too_many_arguments)]
 fn polish(
     f: &RefineFlags,
@@ -242,7 +242,7 @@ fn polish(
     observed: &RgbaImage,
     background: &RgbaImage,
     refined: &mut Refined,
-) -> anyhow::Result<Option<(Detection, Option<f64>)>> {
+) -> anyhow::Result<Option<(Detection, Option<f64>, usize)>> {
     if let Some(cfg) = softpose_eval::refine::polish_config(&ctx.config)?
         && f.polish > 0
         && f.render == RenderKind::Soft
@@ -329,6 +329,7 @@ fn polish(
             return Ok(Some((
                 soft_detection(fine, &refined.answer, corrected, f.min_explained)?,
                 polished.turn_margin,
+                polished.passes,
             )));
         }
     }
@@ -584,8 +585,9 @@ pub fn solve(
     )?;
     let answer = refined.answer;
     let turn_margin = detection.as_ref().and_then(|d| d.1);
+    let polish_passes = detection.as_ref().map(|d| d.2);
     let detection = match detection {
-        Some((d, _)) => d,
+        Some((d, _, _)) => d,
         None => detect(
             &mut target,
             &answer,
@@ -613,6 +615,7 @@ pub fn solve(
             "pose": answer,
             "mean_l1": refined.answer_mean_l1,
             "turn_margin": turn_margin,
+            "polish_passes": polish_passes,
         },
         "detection": detection,
         "start_mean_l1": refined.start_mean_l1,

@@ -609,7 +609,8 @@ pub struct Polished {
     /// plain scan renders through the target: its renders are in `refined.stats` with the
     /// chains').
     pub scan_renders: usize,
-    /// Passes of the stage: 2 where it ran again from its first answer (see [`polish`]).
+    /// Passes of the stage: 2 where it ran again from its first answer (see [`polish`]); then
+    /// `refined` (but its seconds) and `turn_margin` are the second pass's.
     pub passes: usize,
 }
 
@@ -669,11 +670,12 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// [`JUDGE_TIE`] of it is scored against it by the scanner (own appearance), and the better of
 /// them is the answer: the chains' soft model cannot tell the heading of a can on its lid.
 ///
-/// Where the refit scan's margin is under [`WIDE_LIGHT_MARGIN`] and the chains carried the answer
-/// more than [`SCAN_AGAIN_MOVE`] from the scanned place, steps 1-4 run once more from that answer
-/// (no other place scanned), under the light and observation the first pass's chains used; the
-/// second pass's answer and margin are the stage's. Its `start_mean_l1` is the (last) scan's
-/// best, its `seconds` the whole stage's, and `scan_renders` both passes'.
+/// Where the refit scan's margin is under [`WIDE_LIGHT_MARGIN`] and the answer stands more than
+/// [`SCAN_AGAIN_MOVE`] from the scanned place, steps 1-4 run once more from that answer (no
+/// other place scanned); there the light the first pass's chains ran under takes the first
+/// stage's light's part. The stage's answer, chains, margin and `start_mean_l1` (the chains'
+/// score of the first chain's start) are the last pass's; its `seconds` and `scan_renders` are
+/// both passes'.
 #[allow(clippy::too_many_arguments)]
 pub fn polish(
     target: &mut PoseTarget,
@@ -731,8 +733,8 @@ pub fn polish(
 }
 
 /// Where the polish scan cannot tell the turn (its margin under [`WIDE_LIGHT_MARGIN`]) and the
-/// chains carried the answer more than this (metres) from the scanned place, the stage runs
-/// again from its answer: the first stage places a can to about a millimetre, and a lid's tab
+/// stage's answer stands more than this (metres) from the scanned place, the stage runs again
+/// from its answer: the first stage places a can to about a millimetre, and a lid's tab
 /// misplaced by that fits a wrong turn as well as the right one (seed 20 scenes 73 and 89, on
 /// their bottom: scanned 1.05 and 1.10 mm from the truth, both a wrong turn; scanned under the
 /// scene's light at the chains' answers, 0.25 and 0.30 mm from it, both the truth's, margins

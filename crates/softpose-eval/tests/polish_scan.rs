@@ -294,21 +294,25 @@ fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
         margin > 2.0 * softpose_eval::refine::CLEAR_TURN_MARGIN,
         "{margin}"
     );
-    // The first stage's light (the config's) is ranked from the scan's renders.
+    // The lights are ranked at the four best turns, the first stage's (the config's, the first
+    // hypothesis) from the scan's own renders; the turn is clear and the image's light is the
+    // first stage's, so nothing is scanned again.
     let ranked = softpose_eval::refine::LIGHT_TURNS * (lights.len() - 1);
-    assert!(
-        out.scan_renders >= 144 + ranked,
-        "{} renders: the lights were not ranked again ({ranked} renders)",
-        out.scan_renders
+    assert_eq!(
+        out.scan_renders,
+        144 + ranked,
+        "the lights were not ranked again, or the first stage's light was rendered twice"
     );
+    assert_eq!(out.passes, 1);
     assert!(err < 0.1, "{err} rad");
 }
 
-/// Seed 20 scene 89: a can on its bottom, lid up, 13 cm from the point under the camera, that
-/// the first stage left 1.1 mm off at a wrong turn, lit by the start search from the side
-/// opposite the scene's light. Scanned there, the turn is unclear (margin under
-/// `refine::WIDE_LIGHT_MARGIN`); the chains carry the can more than `refine::SCAN_AGAIN_MOVE`,
-/// and the stage scanned again at their answer finds the truth's turn.
+/// Seed 20 scene 89: a can on its bottom, lid up, 13 cm from the point under the camera. The
+/// polish starts where session 22's polish scan put it: at the start search's place, 1.1 mm
+/// off, at a wrong turn, lit by the start search from the side opposite the scene's light.
+/// Scanned there, the turn is unclear (margin under `refine::WIDE_LIGHT_MARGIN`); the chains
+/// carry the can more than `refine::SCAN_AGAIN_MOVE`, and the stage scanned again at their
+/// answer finds the truth's turn (1.72 rad off without the second pass).
 #[test]
 fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
     let mut cfg = SceneConfig::default();
@@ -337,6 +341,6 @@ fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
         out.scan_renders
     );
     assert!(err < 0.2, "{err} rad");
-    // Two scans of 144 turns each, both with the lights ranked.
+    assert_eq!(out.passes, 2, "the stage did not run again");
     assert!(out.scan_renders >= 2 * 144, "{} renders", out.scan_renders);
 }

@@ -302,7 +302,7 @@ fn polish(
                 polish.warmup.len(),
                 polish.draws.len(),
                 if polished.passes > 1 {
-                    "; scanned and run again from that answer (the turn was unclear and the chains moved the object)"
+                    "; scanned and run again from that answer, as below (the turn was unclear and the chains moved the object)"
                 } else {
                     ""
                 },

@@ -6,7 +6,7 @@ use softpose_sampler::{
     Chain, DataDriven, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until,
 };
 
-use crate::candidates::Mode;
+use crate::candidates::{AppearanceFit::Quantiles, Mode};
 use crate::target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
@@ -802,7 +802,7 @@ fn polish_pass(
                         None => &mut *soft,
                     };
                     let render = |sc: &mut SoftRenderer, poses: &[Pose], lights: &[Light]| {
-                        crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg)
+                        crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg, Quantiles)
                     };
                     let fitted = render(sc, &poses, &[first_light])?;
                     scan_renders = poses.len();
@@ -852,8 +852,25 @@ fn polish_pass(
                             .filter(|b| !b.light.same_as(&first_light))
                             .map(|b| (b.light, b.appearance, at[b.at]));
                         if let Some(l) = light_to_rescan(&ranked, &at, &first_light, scan.chosen) {
-                            let fitted_l = render(sc, &poses, &[l])?;
-                            scan_renders += poses.len();
+                            // Its renders at the ranked turns are made; the rest are rendered.
+                            let lr = r.lights.iter().position(|h| h.same_as(&l));
+                            let mut made: Vec<Option<_>> = f_others.into_iter().map(Some).collect();
+                            let mut fitted_l: Vec<Option<_>> =
+                                (0..poses.len()).map(|_| None).collect();
+                            for (i, &t) in at.iter().enumerate() {
+                                if let Some(j) = lr.and_then(|lr| other_render(lr, own, n, i)) {
+                                    fitted_l[t] = made[j].take();
+                                }
+                            }
+                            let rest: Vec<usize> = (0..poses.len())
+                                .filter(|&t| fitted_l[t].is_none())
+                                .collect();
+                            let rest_poses: Vec<Pose> = rest.iter().map(|&t| poses[t]).collect();
+                            for (t, f) in rest.iter().zip(render(sc, &rest_poses, &[l])?) {
+                                fitted_l[*t] = Some(f);
+                            }
+                            scan_renders += rest.len();
+                            let fitted_l: Vec<_> = fitted_l.into_iter().flatten().collect();
                             let other =
                                 ScanChoice::new(&fitted_l, &poses, answer, &first, &obs, &bg);
                             if other.best_own() < scan.best_own() {
@@ -939,7 +956,8 @@ fn polish_pass(
         }
         if bests.len() > 1 {
             let poses: Vec<Pose> = bests.iter().map(|b| b.0).collect();
-            let fitted = crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg)?;
+            let fitted =
+                crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg, Quantiles)?;
             scan_renders += poses.len();
             let own = own_scores(&fitted, first, bg);
             let k = (0..own.len())

@@ -291,7 +291,15 @@ fn polish(
         let polish = &fine_run.chains[0];
         if verbose {
             say!(
-                "polish at {fw}x{fh}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps){}, meanL1 {:.3} -> {:.3} ({:.1} s)",
+                "polish at {fw}x{fh}{}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3}{} ({:.1} s)",
+                if polished.passes > 1 {
+                    format!(
+                        " in {} passes (the turn was unclear and the chains moved the object, so it scanned and ran again from their answer)",
+                        polished.passes
+                    )
+                } else {
+                    String::new()
+                },
                 2 * f.polish_turns,
                 if polished.corrected.is_some() {
                     " (each with its own appearance; the best's kept)"
@@ -301,13 +309,13 @@ fn polish(
                 f.chains,
                 polish.warmup.len(),
                 polish.draws.len(),
+                fine_run.start_mean_l1,
+                fine_run.answer_mean_l1,
                 if polished.passes > 1 {
-                    "; scanned and run again from that answer, as below (the turn was unclear and the chains moved the object)"
+                    " in the last pass"
                 } else {
                     ""
                 },
-                fine_run.start_mean_l1,
-                fine_run.answer_mean_l1,
                 fine_run.seconds
             );
             if let Some(m) = polished.turn_margin {

@@ -120,14 +120,7 @@ fn main() -> anyhow::Result<()> {
                 r.model().background.clone(),
             );
             let lights = candidates::light_hypotheses(&ctx.config);
-            let fitted = candidates::fitted_renders(
-                r,
-                &poses,
-                &lights,
-                &obs,
-                &bg,
-                candidates::AppearanceFit::Quantiles,
-            )?;
+            let fitted = candidates::fitted_renders(r, &poses, &lights, &obs, &bg)?;
             let mut best = vec![f64::INFINITY; poses.len()];
             for (k, f) in fitted.iter().enumerate() {
                 let i = k % poses.len();

@@ -383,8 +383,8 @@ pub fn score_fitted(
         c.mean_l1 = f64::INFINITY;
     }
     for (i, r) in idx.into_iter().zip(&renders) {
-        let (a, l1) = fitted_appearance(r, background, observed)?;
-        cands[i].mean_l1 = l1;
+        let a = crate::appearance::fit(r, background, observed)?;
+        cands[i].mean_l1 = predicted_l1(r, background, observed, &a);
         fitted[i] = a;
     }
     let mut order: Vec<usize> = (0..cands.len()).collect();
@@ -593,7 +593,8 @@ fn pool_under(
         for (&i, r) in idx.iter().zip(&renders) {
             candidates[i].mean_l1 = r.mean_l1(&corrected_soft);
             if s.rescore_fitted > 0 {
-                fitted[i].mean_l1 = fitted_appearance(r, bg_soft, obs_soft)?.1;
+                let a = crate::appearance::fit(r, bg_soft, obs_soft)?;
+                fitted[i].mean_l1 = predicted_l1(r, bg_soft, obs_soft, &a);
             }
         }
         candidates.sort_by(|a, b| a.mean_l1.total_cmp(&b.mean_l1));
@@ -654,46 +655,15 @@ pub struct Fitted {
     pub render: SoftImage,
 }
 
-/// How a render's appearance is fitted to an observation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AppearanceFit {
-    /// The colours' quantiles matched ([`crate::appearance::fit`]). The polish scan's turns
-    /// use it: with the guard below seed 20's upright stratum lost a can on its lid (scene 83,
-    /// 0.011 -> 1.583 rad).
-    Quantiles,
-    /// The quantiles' fit, or no change where that scores better ([`fitted_appearance`]). The
-    /// start search uses it.
-    NoWorseThanNone,
-}
-
-impl AppearanceFit {
-    /// The appearance fitted to `render` and the meanL1 (0-255) it scores.
-    pub fn fit(
-        self,
-        render: &SoftImage,
-        background: &RgbaImage,
-        observed: &RgbaImage,
-    ) -> Result<(Appearance, f64)> {
-        match self {
-            AppearanceFit::Quantiles => {
-                let a = crate::appearance::fit(render, background, observed)?;
-                Ok((a, predicted_l1(render, background, observed, &a)))
-            }
-            AppearanceFit::NoWorseThanNone => fitted_appearance(render, background, observed),
-        }
-    }
-}
-
 /// Every pose of `poses` under every light of `lights`, in one submission, each render with its
-/// own appearance fitted by `fit` against `observed` and `background` (at `soft`'s size).
-/// Light-major: light `i` with pose `j` is entry `i * poses.len() + j`.
+/// own appearance fitted (see [`crate::appearance::fit`]) against `observed` and `background`
+/// (at `soft`'s size). Light-major: light `i` with pose `j` is entry `i * poses.len() + j`.
 pub fn fitted_renders(
     soft: &mut SoftRenderer,
     poses: &[Pose],
     lights: &[Light],
     observed: &RgbaImage,
     background: &RgbaImage,
-    fit: AppearanceFit,
 ) -> Result<Vec<Fitted>> {
     let all: Vec<Pose> = lights.iter().flat_map(|_| poses.iter().copied()).collect();
     let per_pose: Vec<Light> = lights
@@ -703,7 +673,8 @@ pub fn fitted_renders(
     soft.render_lit(&all, &per_pose)?
         .into_iter()
         .map(|render| {
-            let (appearance, mean_l1) = fit.fit(&render, background, observed)?;
+            let appearance = crate::appearance::fit(&render, background, observed)?;
+            let mean_l1 = predicted_l1(&render, background, observed, &appearance);
             Ok(Fitted {
                 mean_l1,
                 appearance,
@@ -711,30 +682,6 @@ pub fn fitted_renders(
             })
         })
         .collect()
-}
-
-/// The appearance fitted to `render` (see [`crate::appearance::fit`]) and the meanL1 (0-255)
-/// it scores; no change where that scores better. The fit matches the colours' quantiles, not
-/// the meanL1, and a render whose outline misses the image's can fit a strong appearance that
-/// scores worse than none: under the scene's own light, seed 24 scene 43's upright can
-/// scored worse than a leaning one with gains of 1.8-2.0, and the search took the leaning one.
-pub fn fitted_appearance(
-    render: &SoftImage,
-    background: &RgbaImage,
-    observed: &RgbaImage,
-) -> Result<(Appearance, f64)> {
-    let fitted = crate::appearance::fit(render, background, observed)?;
-    let l1_fit = predicted_l1(render, background, observed, &fitted);
-    let l1_plain = predicted_l1(render, background, observed, &Appearance::IDENTITY);
-    Ok(if l1_plain < l1_fit {
-        let plain = Appearance {
-            pixels: fitted.pixels,
-            ..Appearance::IDENTITY
-        };
-        (plain, l1_plain)
-    } else {
-        (fitted, l1_fit)
-    })
 }
 
 impl Fitted {
@@ -813,14 +760,7 @@ pub(crate) fn rank_lights(
     obs_soft: &RgbaImage,
     bg_soft: &RgbaImage,
 ) -> Result<Vec<RankedLight>> {
-    let fitted = fitted_renders(
-        first,
-        at,
-        hypotheses,
-        obs_soft,
-        bg_soft,
-        AppearanceFit::NoWorseThanNone,
-    )?;
+    let fitted = fitted_renders(first, at, hypotheses, obs_soft, bg_soft)?;
     let n = at.len();
     Ok(rank_fitted(hypotheses, n, |l, i| &fitted[l * n + i]))
 }
@@ -914,14 +854,7 @@ fn profile(
         (m.fit_observation(observed)?, m.background.clone())
     };
     let lights: Vec<Light> = lights.iter().map(|r| r.light).collect();
-    let fitted = fitted_renders(
-        soft,
-        &poses,
-        &lights,
-        &obs,
-        &bg,
-        AppearanceFit::NoWorseThanNone,
-    )?;
+    let fitted = fitted_renders(soft, &poses, &lights, &obs, &bg)?;
     let Some(k) =
         (0..fitted.len()).min_by(|&a, &b| fitted[a].mean_l1.total_cmp(&fitted[b].mean_l1))
     else {
@@ -1193,59 +1126,6 @@ mod tests {
         let best = distinct_best(&cands, 2, &SearchSettings::default()).unwrap();
         assert_eq!(best.len(), 2);
         assert!(best.iter().all(|c| c.settled.is_some()));
-    }
-
-    #[test]
-    fn a_fitted_appearance_never_scores_worse_than_none() {
-        // A 20 x 20 render whose object (alpha 1) is grey 0.4-0.6, against an observation whose
-        // object pixels spread 0.2-0.8 but do not follow the render's: the quantiles ask for a
-        // gain of about 3, which scores worse than no change.
-        let (w, h) = (20u32, 20u32);
-        let n = (w * h) as usize;
-        let mut render = vec![0f32; 4 * n];
-        let mut observed = vec![0u8; 4 * n];
-        let background = RgbaImage::new(w, h, [10u8, 10, 10, 255].repeat(n)).unwrap();
-        for i in 0..n {
-            let f = 0.4 + 0.2 * ((i * 7) % 20) as f32 / 19.0;
-            let o = 0.2 + 0.6 * ((i * 13) % 17) as f64 / 16.0;
-            render[4 * i..4 * i + 4].copy_from_slice(&[f, f, f, 1.0]);
-            let v = (255.0 * o).round() as u8;
-            observed[4 * i..4 * i + 4].copy_from_slice(&[v, v, v, 255]);
-        }
-        let render = SoftImage {
-            width: w,
-            height: h,
-            data: render,
-        };
-        let observed = RgbaImage::new(w, h, observed).unwrap();
-        let quantile = crate::appearance::fit(&render, &background, &observed).unwrap();
-        assert!(quantile.gain[0] > 2.0, "{quantile:?}");
-        let worse = predicted_l1(&render, &background, &observed, &quantile);
-        let plain = predicted_l1(&render, &background, &observed, &Appearance::IDENTITY);
-        assert!(plain < worse, "{plain} {worse}");
-        let (a, l1) = fitted_appearance(&render, &background, &observed).unwrap();
-        assert_eq!((a.gain, a.offset), ([1.0; 3], [0.0; 3]));
-        assert_eq!(l1, plain);
-        let guarded = AppearanceFit::NoWorseThanNone.fit(&render, &background, &observed);
-        assert_eq!(guarded.unwrap().1, plain);
-        // The polish scan's fit keeps the quantiles' appearance and its score.
-        let (a, l1) = AppearanceFit::Quantiles
-            .fit(&render, &background, &observed)
-            .unwrap();
-        assert_eq!((a.gain, l1), (quantile.gain, worse));
-        // Where the fit helps it is kept: the observation twice as bright as the render.
-        let bright: Vec<u8> = render
-            .data
-            .chunks_exact(4)
-            .flat_map(|c| {
-                let v = (255.0 * (2.0 * c[0] - 0.3)).round() as u8;
-                [v, v, v, 255]
-            })
-            .collect();
-        let bright = RgbaImage::new(w, h, bright).unwrap();
-        let (a, l1) = fitted_appearance(&render, &background, &bright).unwrap();
-        assert!((a.gain[0] - 2.0).abs() < 0.05, "{a:?}");
-        assert!(l1 < predicted_l1(&render, &background, &bright, &Appearance::IDENTITY));
     }
 
     #[test]

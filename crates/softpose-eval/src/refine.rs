@@ -6,7 +6,7 @@ use softpose_sampler::{
     Chain, DataDriven, GaussianMixture, Hmc, Kernel, Mala, Mh, ModeJump, run_chains_until,
 };
 
-use crate::candidates::{AppearanceFit::Quantiles, Mode};
+use crate::candidates::Mode;
 use crate::target::{Coordinates, Likelihood, PoseTarget, TargetStats};
 
 use crate::{Error, Result};
@@ -802,7 +802,7 @@ fn polish_pass(
                         None => &mut *soft,
                     };
                     let render = |sc: &mut SoftRenderer, poses: &[Pose], lights: &[Light]| {
-                        crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg, Quantiles)
+                        crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg)
                     };
                     let fitted = render(sc, &poses, &[first_light])?;
                     scan_renders = poses.len();
@@ -956,8 +956,7 @@ fn polish_pass(
         }
         if bests.len() > 1 {
             let poses: Vec<Pose> = bests.iter().map(|b| b.0).collect();
-            let fitted =
-                crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg, Quantiles)?;
+            let fitted = crate::candidates::fitted_renders(sc, &poses, &[*light], obs, bg)?;
             scan_renders += poses.len();
             let own = own_scores(&fitted, first, bg);
             let k = (0..own.len())

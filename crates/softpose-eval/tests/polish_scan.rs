@@ -190,33 +190,78 @@ fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
     );
 }
 
-/// A can upright on one end (seed 16 scene 34) that the start search of session 23's binary put
-/// on the other, 1 mm off, under a light from the side with a strong appearance (gains 1.5-1.7)
-/// that suits that end. The scan turns the can over: the other end wins under the best
-/// same-end turn's appearance and under the first stage's (with no change of end allowed it
-/// stays 3.14 rad off). The priced comparison (`refine::APPEARANCE_PRICE`) does not decide
-/// here; `refine`'s unit test `an_end_that_needs_a_stronger_appearance_pays_for_it` checks it.
+/// A can upright on one end that the start search puts on the other, under a light that suits
+/// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
+/// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
+/// within bounds and scores better. The scan turns the can over (`refine::APPEARANCE_PRICE`;
+/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs
+/// gains of 1.3, no longer tests this: the first stage finds its end since the silhouette's mask
+/// is closed.
 #[test]
-fn the_scan_turns_a_can_over_where_the_other_end_wins_under_both_appearances() {
+fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
+    use softpose_eval::{InitMode, SamplerKind, Workbench};
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let mut bin = Bin::new(cfg);
-    let truth = bin.physics.generate(16, 34).unwrap().settled.pose;
-    assert!(
-        truth.axis().z > 0.999,
-        "seed 16 scene 34 no longer stands upright"
-    );
-    let other_end =
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(0.0, 0.965926, 0.258819, 0.0));
-    let place = Vector3::new(-0.065964, -0.096532, truth.translation().z);
-    let answer = Pose::from_parts(place, other_end).unwrap();
-    assert!(answer.axis().dot(&truth.axis()) < -0.99);
-    let lights = light_hypotheses(&bin.cfg);
-    let lit = Some((0.5, 0.5, [-0.321, -0.557, 0.766]));
-    let (out, _) = bin.polish(&truth, &answer, &lights, lit, 17);
-    let err = out.refined.answer.rotation().angle_to(&truth.rotation());
-    eprintln!("{err:.3} rad off, margin {:?}", out.turn_margin);
-    assert!(err < 0.2, "{err} rad");
+    let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/posenet/posenet.json");
+    let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
+    let gpu = std::sync::Arc::new(softpose_render::Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let settings = RefineSettings {
+        sampler: SamplerKind::Mala,
+        coordinates: Coordinates::Auto,
+        tau: 0.03,
+        jump: 0.0,
+        proposals: 0.0,
+        chains: 2,
+        ..RefineSettings::default()
+    };
+    {
+        let (seed, scene) = (16, 34);
+        let trial = bench.trial(seed, scene, InitMode::Scored, 2).unwrap();
+        let r = bench
+            .refine(
+                &trial.chain_observation,
+                &trial.starts,
+                &trial.modes,
+                &settings,
+                seed,
+                &mut |_| false,
+            )
+            .unwrap();
+        // The case: the first stage's answer stands on the other end.
+        let truth = trial.truth;
+        assert!(
+            r.answer.axis().dot(&truth.axis()) < -0.99,
+            "seed {seed} scene {scene}: the first stage found the right end, so the scene no \
+             longer tests the end check"
+        );
+        let polished = bench
+            .polish(
+                &trial.chain_observation,
+                &r.answer,
+                &trial.starts[..1],
+                &settings.for_start(&trial.starts[0]),
+                30,
+                72,
+                Some(&trial.observed),
+                seed + 1,
+            )
+            .unwrap()
+            .expect("a polish size");
+        let err = polished
+            .refined
+            .answer
+            .rotation()
+            .angle_to(&truth.rotation());
+        eprintln!(
+            "seed {seed} scene {scene}: first stage {:.3} rad off, polished {err:.3} rad, margin \
+             {:?}",
+            r.answer.rotation().angle_to(&truth.rotation()),
+            polished.turn_margin
+        );
+        assert!(err < 0.2, "seed {seed} scene {scene}: {err} rad");
+    }
 }
 
 /// The polish scan ranks the lights again at its size even when its turn is clear: the first

@@ -4,8 +4,9 @@
     python3 tools/rest_table.py RUN/trials.json LABEL [--header]
 
 Groups the trials by how the true can rests (side: axis within 10 degrees of horizontal;
-upright: within 10 degrees of vertical, either end; leaning: between) and prints one markdown
-row per kind and one for all: trials, mean and median geodesic rotation error (rad), mean axis
+upright: within 10 degrees of vertical, either end; leaning: between; "not at rest" where the
+record says the scene's can is not at rest, `at_rest` false, softpose since session 24) and
+prints one markdown row per kind and one for all: trials, mean and median geodesic rotation error (rad), mean axis
 error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
 per trial and median start-search seconds. Records with `truth_mean_l1` (softpose since
 session 14) add, for the trials over 0.5 rad, how many have a truth that scores lower than the
@@ -52,10 +53,12 @@ def main():
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     trials = json.load(open(path))["trials"]
     groups = {}
+    kinds = ("side", "upright", "leaning", "not at rest")
     for t in trials:
-        groups.setdefault(kind(t["truth"][3:7]), []).append(t)
-    everything = [t for k in ("side", "upright", "leaning") for t in groups.get(k, [])]
-    for k in ("side", "upright", "leaning", "all"):
+        k = "not at rest" if t.get("at_rest") is False else kind(t["truth"][3:7])
+        groups.setdefault(k, []).append(t)
+    everything = [t for k in kinds for t in groups.get(k, [])]
+    for k in kinds + ("all",):
         v = everything if k == "all" else groups.get(k, [])
         if not v or (k == "all" and len(groups) == 1):
             continue

@@ -54,16 +54,20 @@ impl RestFilter {
             (RestFilter::Upright, k) => {
                 k == RestKind::UprightTopUp || k == RestKind::UprightTopDown
             }
-            (RestFilter::Leaning, k) => {
-                k == RestKind::Leaning
-                    && settled.asleep
-                    && physics.settle(&settled.pose).is_ok_and(|again| {
-                        (again.pose.translation() - settled.pose.translation()).norm() < AT_REST.0
-                            && again.pose.rotation().angle_to(&settled.pose.rotation()) < AT_REST.1
-                    })
-            }
+            (RestFilter::Leaning, k) => k == RestKind::Leaning && at_rest(settled, physics),
         }
     }
+}
+
+/// Whether a scene's can is at rest: asleep when the simulated time ran out, and settled again
+/// by `physics` within [`AT_REST`]. A can still falling, or one the physics put to sleep
+/// balanced on its rim, is not.
+pub fn at_rest(settled: &softpose_physics::Settled, physics: &softpose_physics::Physics) -> bool {
+    settled.asleep
+        && physics.settle(&settled.pose).is_ok_and(|again| {
+            (again.pose.translation() - settled.pose.translation()).norm() < AT_REST.0
+                && again.pose.rotation().angle_to(&settled.pose.rotation()) < AT_REST.1
+        })
 }
 
 /// Scenes looked at per trial asked for before a rest filter gives up.
@@ -180,6 +184,10 @@ pub struct TrialRecord {
     /// first-stage renders at the default sizes); `None` without a polish stage.
     #[serde(default)]
     pub polish_renders: Option<usize>,
+    /// Whether the scene's can is at rest ([`at_rest`]); `None` in records made before the
+    /// field.
+    #[serde(default)]
+    pub at_rest: Option<bool>,
     /// Passes of the polish stage (2 where it scanned again from its first answer, see
     /// [`crate::refine::polish`]); `None` without a polish stage.
     #[serde(default)]
@@ -268,6 +276,10 @@ pub fn run(
             search,
             ..
         } = bench.trial(cfg.seed, trial, cfg.init, cfg.refine.chains)?;
+        let resting = at_rest(
+            &bench.physics.generate(cfg.seed, trial as u64)?.settled,
+            &bench.physics,
+        );
         let start_source = search.as_ref().map(|f| f.starts[0].describe());
         let search_seconds = search.as_ref().map(|f| f.seconds);
         let settled_start = bench
@@ -352,6 +364,7 @@ pub fn run(
                 renders: r.stats.renders,
                 polish_renders,
                 polish_passes,
+                at_rest: Some(resting),
                 gradients: r.stats.gradients,
                 acceptance: stats::mean(
                     &r.chains
@@ -513,5 +526,22 @@ mod tests {
             let moved = (again.pose.translation() - s.pose.translation()).norm();
             assert!(moved < AT_REST.0, "scene {i} moves {moved} m");
         }
+    }
+
+    /// Seed 25 scene 34 is asleep tilted 0.63 rad, balanced on its rim 55 mm from a wall;
+    /// settled again it falls (58 mm, 0.94 rad). Its first scene is a can on its side at rest.
+    #[test]
+    fn a_can_balanced_on_its_rim_is_not_at_rest() {
+        use softpose_physics::scene::RestKind;
+        let mut cfg = softpose_core::SceneConfig::default();
+        cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+        let physics = softpose_physics::Physics::new(&cfg).unwrap();
+        let balanced = physics.generate(25, 34).unwrap().settled;
+        assert_eq!(RestKind::of(&balanced.pose), RestKind::Leaning);
+        assert!(!at_rest(&balanced, &physics));
+        assert!(!RestFilter::Leaning.keeps(&balanced, &physics));
+        let lying = physics.generate(25, 0).unwrap().settled;
+        assert_eq!(RestKind::of(&lying.pose), RestKind::Side);
+        assert!(at_rest(&lying, &physics));
     }
 }

@@ -176,6 +176,8 @@ fn the_polish_stage_keeps_a_better_answer_and_scores_the_truth_in_its_likelihood
     assert!(r.unpolished.is_some() && r.unpolished_errors.is_some());
     let truth = r.truth_mean_l1.unwrap();
     assert!(truth.is_finite() && truth > 0.0 && truth != r.refined_mean_l1);
+    // A can lying on the floor is at rest.
+    assert_eq!(r.at_rest, Some(true));
 }
 
 /// The polish tests' case: a lying bench, its scene 1 (observation and truth), a turn of 3 rad

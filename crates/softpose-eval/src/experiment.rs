@@ -60,7 +60,7 @@ impl RestFilter {
 }
 
 /// Whether a scene's can is at rest: asleep when the simulated time ran out, and settled again
-/// by `physics` within [`AT_REST`]. A can still falling, or one the physics put to sleep
+/// by `physics` within 2 mm and 0.05 rad. A can still falling, or one the physics put to sleep
 /// balanced on its rim, is not.
 pub fn at_rest(settled: &softpose_physics::Settled, physics: &softpose_physics::Physics) -> bool {
     settled.asleep

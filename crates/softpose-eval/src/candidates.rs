@@ -1098,7 +1098,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_search_with_no_start_in_the_bin_says_so() {
+    fn settling_with_no_candidate_in_the_bin_says_so() {
         let cfg = softpose_core::SceneConfig::default();
         let physics = Physics::new(&cfg).unwrap();
         let outside = |x: f64| {
@@ -1125,7 +1125,7 @@ mod tests {
         cands[2].mean_l1 = 0.5;
         let best = distinct_best(&cands, 2, &SearchSettings::default()).unwrap();
         assert_eq!(best.len(), 2);
-        assert!(best.iter().all(|c| c.settled.is_some()));
+        assert_eq!(best[0].settled, cands[2].settled);
     }
 
     #[test]

@@ -538,6 +538,11 @@ mod tests {
         let physics = softpose_physics::Physics::new(&cfg).unwrap();
         let balanced = physics.generate(25, 34).unwrap().settled;
         assert_eq!(RestKind::of(&balanced.pose), RestKind::Leaning);
+        // Asleep, so only settling it again tells.
+        assert!(balanced.asleep);
+        let again = physics.settle(&balanced.pose).unwrap();
+        let fell = (again.pose.translation() - balanced.pose.translation()).norm();
+        assert!(fell > 0.02, "it moved {fell} m when settled again");
         assert!(!at_rest(&balanced, &physics));
         assert!(!RestFilter::Leaning.keeps(&balanced, &physics));
         let lying = physics.generate(25, 0).unwrap().settled;

@@ -291,7 +291,7 @@ fn polish(
         let polish = &fine_run.chains[0];
         if verbose {
             say!(
-                "polish at {fw}x{fh}{}: {} turns scanned{}, then {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3}{} ({:.1} s)",
+                "polish at {fw}x{fh}{}: {} turns scanned{}{}, then {} chain(s) x ({} warm-up + {} steps), meanL1 {:.3} -> {:.3}{} ({:.1} s)",
                 if polished.passes > 1 {
                     format!(
                         " in {} passes (the turn was unclear and the chains moved the object, so it scanned and ran again from their answer)",
@@ -301,6 +301,7 @@ fn polish(
                     String::new()
                 },
                 2 * f.polish_turns,
+                if polished.passes > 1 { " per pass" } else { "" },
                 if polished.corrected.is_some() {
                     " (each with its own appearance; the best's kept)"
                 } else {

@@ -6,8 +6,8 @@
 Groups the trials by how the true can rests (side: axis within 10 degrees of horizontal;
 upright: within 10 degrees of vertical, either end; leaning: between; "not at rest" where the
 record says the scene's can is not at rest, `at_rest` false, softpose since session 24) and
-prints one markdown row per kind and one for all: trials, mean and median geodesic rotation error (rad), mean axis
-error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
+prints one markdown row per kind and one for all: trials, mean and median geodesic rotation
+error (rad), mean axis error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
 per trial and median start-search seconds. Records with `truth_mean_l1` (softpose since
 session 14) add, for the trials over 0.5 rad, how many have a truth that scores lower than the
 answer under the answer's likelihood (the search and the chains missed it) against higher (the

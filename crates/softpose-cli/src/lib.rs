@@ -134,6 +134,9 @@ pub enum Command {
     Refine(commands::refine::Args),
     /// Train the pose interpreter network on datasets written by `generate`.
     Train(commands::train::Args),
+    /// Train the orientation network (a crop around the can at full resolution: its axis and
+    /// turn) on datasets written by `generate`.
+    TrainOrient(commands::train_orient::Args),
     /// The network's pose estimate for a camera image.
     Estimate(commands::estimate::Args),
     /// The write-up's experiment: fresh scenes, network starts, refinement, errors before and after.
@@ -182,6 +185,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Settle { pose, scene } => commands::render::settle(&scene, &pose),
         Command::Refine(args) => commands::refine::run(&args),
         Command::Train(args) => commands::train::run(&args),
+        Command::TrainOrient(args) => commands::train_orient::run(&args),
         Command::Experiment(args) => commands::experiment::run(&args),
         Command::Compare(args) => commands::compare::run(&args),
         Command::Estimate(args) => commands::estimate::run(&args),

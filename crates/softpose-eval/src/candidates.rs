@@ -257,7 +257,13 @@ pub fn propose(
         }
     }
     if let Some(est) = estimator {
-        match est.predict_one(observed) {
+        // The orientation network's crop is centred on the silhouette's can when there is one
+        // (closer than the pose network's position on images unlike its training set).
+        let prediction = match &p.silhouette {
+            Some(sil) => est.predict_one_near(observed, &sil.pose.translation()),
+            None => est.predict_one(observed),
+        };
+        match prediction {
             Ok(prediction) => {
                 match network_candidates(&prediction, s.rolls, config, s.lying_only) {
                     Ok(c) => p.candidates.extend(c),

@@ -101,6 +101,19 @@ impl ModuleMapper for CastFloats {
     }
 }
 
+/// Writes `model`'s parameters to `bpk` at `precision`.
+pub(crate) fn write_record<M: Module>(
+    model: M,
+    precision: Precision,
+    bpk: &Path,
+) -> std::result::Result<(), String> {
+    let model = match precision {
+        Precision::F32 => model,
+        Precision::F16 => model.map(&mut CastFloats(DType::F16)),
+    };
+    model.into_record().save(bpk).map_err(|e| e.to_string())
+}
+
 impl Checkpoint {
     /// Writes `NAME.json` and `NAME.bpk`; returns the json path.
     pub fn save(&self, path: &Path) -> Result<PathBuf> {
@@ -113,15 +126,7 @@ impl Checkpoint {
             std::fs::create_dir_all(dir)
                 .map_err(|e| err(dir, format!("cannot create folder: {e}")))?;
         }
-        let model = self.model.valid();
-        let model = match self.meta.precision {
-            Precision::F32 => model,
-            Precision::F16 => model.map(&mut CastFloats(DType::F16)),
-        };
-        model
-            .into_record()
-            .save(&bpk)
-            .map_err(|e| err(&bpk, e.to_string()))?;
+        write_record(self.model.valid(), self.meta.precision, &bpk).map_err(|e| err(&bpk, e))?;
         let text = serde_json::to_string_pretty(&self.meta).expect("meta serialises");
         std::fs::write(&json, text + "\n").map_err(|e| err(&json, format!("cannot write: {e}")))?;
         Ok(json)

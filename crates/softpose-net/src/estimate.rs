@@ -1,38 +1,66 @@
-//! The network as a pose estimator for camera images.
+//! The networks as a pose estimator for camera images: the pose network, and the
+//! orientation network when its checkpoint sits beside the pose network's.
 
 use std::path::Path;
 
 use burn::tensor::Device;
+use nalgebra::Vector3;
 use softpose_core::{Pose, RgbaImage};
 
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{Checkpoint, checkpoint_paths};
 use crate::eval::{Prediction, predict};
+use crate::orient::checkpoint::{OrientCheckpoint, STEM};
+use crate::orient::crop::{Crop, project};
+use crate::orient::predict_crops;
 use crate::{Error, Result};
 
 /// A checkpoint ready to estimate poses from camera images on [`crate::inference_device`].
 pub struct PoseEstimator {
-    /// The network and its description.
+    /// The pose network and its description.
     pub checkpoint: Checkpoint,
+    /// The orientation network, whose axis and turn replace the pose network's orientation
+    /// heads' when it is there.
+    pub orientation: Option<OrientCheckpoint>,
     device: Device,
 }
 
 impl PoseEstimator {
     /// Loads the checkpoint at `path` (`NAME`, `NAME.json`, `NAME.bpk` or a folder holding
-    /// `posenet.json`).
+    /// `posenet.json`) and, when its folder holds `orientnet.json`, the orientation network.
     pub fn load(path: &Path) -> Result<Self> {
         let device = crate::inference_device();
+        let checkpoint = Checkpoint::load(path, &device)?;
+        let (json, _) = checkpoint_paths(path);
+        let beside = json
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(STEM)
+            .with_extension("json");
+        let orientation = if beside.exists() {
+            Some(OrientCheckpoint::load(&beside, &device)?)
+        } else {
+            None
+        };
         Ok(PoseEstimator {
-            checkpoint: Checkpoint::load(path, &device)?,
+            checkpoint,
+            orientation,
             device,
         })
     }
 
-    /// Wraps a checkpoint already in memory.
+    /// Wraps a checkpoint already in memory (no orientation network).
     pub fn from_checkpoint(checkpoint: Checkpoint) -> Self {
         PoseEstimator {
             checkpoint,
+            orientation: None,
             device: crate::inference_device(),
         }
+    }
+
+    /// The estimator with `orientation` as its orientation network.
+    pub fn with_orientation(mut self, orientation: Option<OrientCheckpoint>) -> Self {
+        self.orientation = orientation;
+        self
     }
 
     /// One pose per camera image, the position and quaternion heads'; every image must have
@@ -62,18 +90,68 @@ impl PoseEstimator {
             small.push(meta.input.resize(img)?);
         }
         let refs: Vec<&RgbaImage> = small.iter().collect();
-        Ok(predict(
+        let mut out = predict(
             &self.checkpoint.model,
             &meta.input,
             (&meta.position_mean, &meta.position_std),
             &refs,
             &self.device,
-        ))
+        );
+        let centres: Vec<Vector3<f64>> = out
+            .iter()
+            .map(|p| Vector3::new(p.row[0] as f64, p.row[1] as f64, p.row[2] as f64))
+            .collect();
+        self.orient(images, &centres, &mut out)?;
+        Ok(out)
     }
 
     /// [`PoseEstimator::predict`] for one image.
     pub fn predict_one(&self, image: &RgbaImage) -> Result<Prediction> {
         Ok(self.predict(&[image])?.remove(0))
+    }
+
+    /// [`PoseEstimator::predict_one`] with the orientation network's crop centred on where
+    /// `centre` (world, metres: the silhouette's estimate, say) projects instead of the pose
+    /// network's position.
+    pub fn predict_one_near(&self, image: &RgbaImage, centre: &Vector3<f64>) -> Result<Prediction> {
+        let mut out = self.predict(&[image])?;
+        self.orient(&[image], std::slice::from_ref(centre), &mut out)?;
+        Ok(out.remove(0))
+    }
+
+    /// Puts the orientation network's axis and turn bins, from crops around `centres`, in
+    /// place of `predictions`' own (nothing without an orientation network).
+    fn orient(
+        &self,
+        images: &[&RgbaImage],
+        centres: &[Vector3<f64>],
+        predictions: &mut [Prediction],
+    ) -> Result<()> {
+        let Some(o) = &self.orientation else {
+            return Ok(());
+        };
+        let cam = &o.meta.camera;
+        let mut crops = Vec::with_capacity(images.len());
+        for (img, c) in images.iter().zip(centres) {
+            if (img.width, img.height) != (cam.width, cam.height) {
+                return Err(Error::Input(format!(
+                    "the image is {}x{} but the orientation network was trained on {}x{} \
+                     camera images; render or resize the observation to {}x{}",
+                    img.width, img.height, cam.width, cam.height, cam.width, cam.height
+                )));
+            }
+            let (u, v) = project(cam, c).ok_or_else(|| {
+                Error::Input(format!(
+                    "the position {c:?} is behind the orientation network's camera"
+                ))
+            })?;
+            crops.push(Crop::around(img, u, v, o.meta.crop.size)?);
+        }
+        let found = predict_crops(&o.model, &o.meta.crop, cam, &crops, &self.device);
+        for (p, f) in predictions.iter_mut().zip(found) {
+            p.orientation = Some(f);
+        }
+        Ok(())
     }
 
     /// The pose for one camera image; see [`PoseEstimator::estimate`].

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod input;
 pub mod loss;
 pub mod model;
+pub mod orient;
 pub mod resnet;
 pub mod train;
 

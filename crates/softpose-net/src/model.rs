@@ -58,14 +58,15 @@ pub struct OrientationHeads {
 }
 
 impl OrientationHeads {
-    fn new(device: &Device) -> Self {
+    /// The two heads over `features` inputs.
+    pub(crate) fn new(features: usize, device: &Device) -> Self {
         OrientationHeads {
-            axis: LinearConfig::new(256, 3).init(device),
-            turn: LinearConfig::new(256, TURN_BINS).init(device),
+            axis: LinearConfig::new(features, 3).init(device),
+            turn: LinearConfig::new(features, TURN_BINS).init(device),
         }
     }
 
-    fn forward(&self, x: Tensor<2>) -> OrientationOutput {
+    pub(crate) fn forward(&self, x: Tensor<2>) -> OrientationOutput {
         let a = self.axis.forward(x.clone());
         let norm = (a.clone() * a.clone())
             .sum_dim(1)
@@ -105,7 +106,7 @@ pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// Draws every lazily initialised parameter now (in declaration order, the order of use).
-struct DrawAll;
+pub(crate) struct DrawAll;
 
 impl ModuleVisitor for DrawAll {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
@@ -134,7 +135,7 @@ impl PoseNet {
             hidden: LinearConfig::new(1000, 256).init(device),
             position_head: LinearConfig::new(256, 3).init(device),
             quaternion_head: LinearConfig::new(256, 4).init(device),
-            orientation: orientation_heads.then(|| OrientationHeads::new(device)),
+            orientation: orientation_heads.then(|| OrientationHeads::new(256, device)),
         }
     }
 
@@ -149,7 +150,7 @@ impl PoseNet {
         if self.orientation.is_none() {
             let _guard = init_lock();
             device.seed(seed);
-            let heads = OrientationHeads::new(device);
+            let heads = OrientationHeads::new(256, device);
             heads.visit(&mut DrawAll);
             self.orientation = Some(heads);
         }

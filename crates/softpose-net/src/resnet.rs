@@ -26,7 +26,7 @@ pub struct BasicBlock {
     downsample: Option<Downsample>,
 }
 
-fn conv(
+pub(crate) fn conv(
     cin: usize,
     cout: usize,
     kernel: usize,
@@ -42,7 +42,7 @@ fn conv(
 }
 
 impl BasicBlock {
-    fn new(cin: usize, cout: usize, stride: usize, device: &Device) -> Self {
+    pub(crate) fn new(cin: usize, cout: usize, stride: usize, device: &Device) -> Self {
         let downsample = (stride != 1 || cin != cout).then(|| Downsample {
             conv: conv(cin, cout, 1, stride, 0, device),
             bn: BatchNormConfig::new(cout).init(device),
@@ -56,7 +56,7 @@ impl BasicBlock {
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    pub(crate) fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let out = relu(self.bn1.forward(self.conv1.forward(x.clone())));
         let out = self.bn2.forward(self.conv2.forward(out));
         let shortcut = match &self.downsample {

@@ -8,6 +8,7 @@ pub mod generate;
 pub mod refine;
 pub mod render;
 pub mod train;
+pub mod train_orient;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

@@ -259,8 +259,12 @@ pub fn propose(
     if let Some(est) = estimator {
         // The orientation network's crop is centred on the silhouette's can when there is one
         // (closer than the pose network's position on images unlike its training set).
-        let prediction = match &p.silhouette {
-            Some(sil) => est.predict_one_near(observed, &sil.pose.translation()),
+        let at = p
+            .silhouette
+            .as_ref()
+            .and_then(|sil| camera.project(&nalgebra::Point3::from(sil.pose.translation())));
+        let prediction = match at {
+            Some((u, v, _)) => est.predict_one_at(observed, u, v),
             None => est.predict_one(observed),
         };
         match prediction {

@@ -66,12 +66,28 @@ impl PoseEstimator {
     /// One pose per camera image, the position and quaternion heads'; every image must have
     /// the camera size the network was trained on.
     pub fn estimate(&self, images: &[&RgbaImage]) -> Result<Vec<Pose>> {
-        self.predict(images)?.iter().map(Prediction::pose).collect()
+        self.predict_pose(images)?
+            .iter()
+            .map(Prediction::pose)
+            .collect()
     }
 
-    /// Everything the network says about each camera image (with the axis and turn bins when
-    /// it has orientation heads); every image must have the camera size it was trained on.
+    /// Everything the networks say about each camera image: the pose network's row, and the
+    /// axis and turn bins of the orientation network (its crop around the pose network's
+    /// position) or else of the pose network's own orientation heads, when it has them. Every
+    /// image must have the camera size the networks were trained on.
     pub fn predict(&self, images: &[&RgbaImage]) -> Result<Vec<Prediction>> {
+        let mut out = self.predict_pose(images)?;
+        let centres: Vec<Vector3<f64>> = out
+            .iter()
+            .map(|p| Vector3::new(p.row[0] as f64, p.row[1] as f64, p.row[2] as f64))
+            .collect();
+        self.orient(images, &centres, &mut out)?;
+        Ok(out)
+    }
+
+    /// The pose network's predictions alone.
+    fn predict_pose(&self, images: &[&RgbaImage]) -> Result<Vec<Prediction>> {
         let meta = &self.checkpoint.meta;
         let mut small = Vec::with_capacity(images.len());
         for img in images {
@@ -90,19 +106,13 @@ impl PoseEstimator {
             small.push(meta.input.resize(img)?);
         }
         let refs: Vec<&RgbaImage> = small.iter().collect();
-        let mut out = predict(
+        Ok(predict(
             &self.checkpoint.model,
             &meta.input,
             (&meta.position_mean, &meta.position_std),
             &refs,
             &self.device,
-        );
-        let centres: Vec<Vector3<f64>> = out
-            .iter()
-            .map(|p| Vector3::new(p.row[0] as f64, p.row[1] as f64, p.row[2] as f64))
-            .collect();
-        self.orient(images, &centres, &mut out)?;
-        Ok(out)
+        ))
     }
 
     /// [`PoseEstimator::predict`] for one image.
@@ -110,17 +120,18 @@ impl PoseEstimator {
         Ok(self.predict(&[image])?.remove(0))
     }
 
-    /// [`PoseEstimator::predict_one`] with the orientation network's crop centred on where
-    /// `centre` (world, metres: the silhouette's estimate, say) projects instead of the pose
-    /// network's position.
-    pub fn predict_one_near(&self, image: &RgbaImage, centre: &Vector3<f64>) -> Result<Prediction> {
-        let mut out = self.predict(&[image])?;
-        self.orient(&[image], std::slice::from_ref(centre), &mut out)?;
+    /// [`PoseEstimator::predict_one`] with the orientation network's crop centred on camera
+    /// pixel `(u, v)` (where the silhouette's can is, say) instead of where the pose network's
+    /// position projects.
+    pub fn predict_one_at(&self, image: &RgbaImage, u: f64, v: f64) -> Result<Prediction> {
+        let mut out = self.predict_pose(&[image])?;
+        self.orient_at(&[image], &[(u, v)], &mut out)?;
         Ok(out.remove(0))
     }
 
-    /// Puts the orientation network's axis and turn bins, from crops around `centres`, in
-    /// place of `predictions`' own (nothing without an orientation network).
+    /// Puts the orientation network's axis and turn bins, from crops around where `centres`
+    /// (world, metres) project in its camera, in place of `predictions`' own (nothing without
+    /// an orientation network).
     fn orient(
         &self,
         images: &[&RgbaImage],
@@ -130,9 +141,32 @@ impl PoseEstimator {
         let Some(o) = &self.orientation else {
             return Ok(());
         };
+        let pixels = centres
+            .iter()
+            .map(|c| {
+                project(&o.meta.camera, c).ok_or_else(|| {
+                    Error::Input(format!(
+                        "the position {c:?} is behind the orientation network's camera"
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.orient_at(images, &pixels, predictions)
+    }
+
+    /// [`PoseEstimator::orient`] with the crops centred on camera pixels.
+    fn orient_at(
+        &self,
+        images: &[&RgbaImage],
+        pixels: &[(f64, f64)],
+        predictions: &mut [Prediction],
+    ) -> Result<()> {
+        let Some(o) = &self.orientation else {
+            return Ok(());
+        };
         let cam = &o.meta.camera;
         let mut crops = Vec::with_capacity(images.len());
-        for (img, c) in images.iter().zip(centres) {
+        for (img, &(u, v)) in images.iter().zip(pixels) {
             if (img.width, img.height) != (cam.width, cam.height) {
                 return Err(Error::Input(format!(
                     "the image is {}x{} but the orientation network was trained on {}x{} \
@@ -140,11 +174,6 @@ impl PoseEstimator {
                     img.width, img.height, cam.width, cam.height, cam.width, cam.height
                 )));
             }
-            let (u, v) = project(cam, c).ok_or_else(|| {
-                Error::Input(format!(
-                    "the position {c:?} is behind the orientation network's camera"
-                ))
-            })?;
             crops.push(Crop::around(img, u, v, o.meta.crop.size)?);
         }
         let found = predict_crops(&o.model, &o.meta.crop, cam, &crops, &self.device);

@@ -221,8 +221,8 @@ fn the_estimator_answers_with_the_orientation_network_from_a_crop_at_the_centre(
     let with = PoseEstimator::load(dir.path()).unwrap();
     assert!(with.orientation.is_some());
     let centre = Vector3::new(0.03, -0.02, 0.05);
-    let near = with.predict_one_near(&image, &centre).unwrap();
     let (u, v) = project(&cam, &centre).unwrap();
+    let near = with.predict_one_at(&image, u, v).unwrap();
     let expected = predict_crops(
         &orient.model,
         &orient.meta.crop,
@@ -248,5 +248,5 @@ fn the_estimator_answers_with_the_orientation_network_from_a_crop_at_the_centre(
     assert_ne!(own.orientation, plain.orientation);
     // The wrong image size is an error naming the sizes.
     let small = RgbaImage::filled(32, 24, [0, 0, 0, 255]);
-    assert!(with.predict_one_near(&small, &centre).is_err());
+    assert!(with.predict_one_at(&small, u, v).is_err());
 }

@@ -2,14 +2,16 @@ use anyhow::Context as _;
 use std::path::PathBuf;
 
 use softpose_net::Precision;
+use softpose_net::eval::OrientationSummary;
+use softpose_net::orient::OrientCheckpoint;
 use softpose_net::orient::data::CropDataset;
-use softpose_net::orient::train::{OrientEvent, OrientTrainConfig, train_orient};
+use softpose_net::orient::train::{OrientEvent, OrientTrainConfig, evaluate_orient, train_orient};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Training set written by `softpose generate` (its dataset.json gives the camera).
-    #[arg(long)]
-    pub data: PathBuf,
+    #[arg(long, required_unless_present = "evaluate")]
+    pub data: Option<PathBuf>,
     /// Validation set (another seed); per-epoch scores and the checkpoint choice use it.
     #[arg(long)]
     pub val: PathBuf,
@@ -50,9 +52,79 @@ pub struct Args {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     pub force: bool,
+    /// Score this orientation checkpoint on --val (over all crops and per rest kind, at the
+    /// validation shifts of --shift), write OUT/scores.json and train nothing.
+    #[arg(long, value_name = "CHECKPOINT")]
+    pub evaluate: Option<PathBuf>,
+}
+
+/// The scores of the heads on one line; the turn's only where some axis is within 0.5 rad.
+fn scores_line(o: &OrientationSummary) -> String {
+    let turn = if o.axis_within_0_5 > 0.0 {
+        format!("turn {:.3} rad  top-3 {:.0} %", o.turn, 100.0 * o.turn_top3)
+    } else {
+        "turn - (no axis within 0.5 rad)".into()
+    };
+    format!(
+        "rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  {turn}  nll {:.2}  calibration error {:.3}",
+        o.rotation,
+        o.axis,
+        o.axis_line,
+        100.0 * o.axis_within_0_5,
+        o.turn_nll,
+        o.turn_calibration_error
+    )
+}
+
+fn evaluate(args: &Args, path: &PathBuf) -> anyhow::Result<()> {
+    let ck = OrientCheckpoint::load(path, &softpose_net::inference_device())?;
+    let bar = super::progress(0, "loading validation set");
+    let val = CropDataset::load(&args.val, ck.meta.crop.size, args.shift, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    if val.camera != ck.meta.camera {
+        anyhow::bail!(
+            "--val {} has another camera than the one {} was trained on; score it on images of \
+             its camera",
+            args.val.display(),
+            path.display()
+        );
+    }
+    let scores = evaluate_orient(&ck, &val, args.shift, args.beta, args.gamma);
+    for s in &scores {
+        let o = &s.summary;
+        say!(
+            "{:>8} ({:>4}): loss {:.4}  {}",
+            s.kind,
+            s.count,
+            s.loss,
+            scores_line(o)
+        );
+    }
+    let _out = super::prepare_output(&args.out, args.force)?;
+    let file = args.out.join("scores.json");
+    let text = serde_json::json!({
+        "checkpoint": path,
+        "val": args.val,
+        "shift": args.shift,
+        "scores": scores,
+    });
+    std::fs::write(&file, serde_json::to_string_pretty(&text)? + "\n")
+        .with_context(|| format!("cannot write {}", file.display()))?;
+    say!("scores {}", file.display());
+    Ok(())
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
+    if let Some(path) = &args.evaluate {
+        return evaluate(args, path);
+    }
+    let data = args
+        .data
+        .as_ref()
+        .expect("clap requires --data without --evaluate");
     let cfg = OrientTrainConfig {
         epochs: args.epochs,
         batch: args.batch,
@@ -83,7 +155,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         bar.finish_and_clear();
         Ok(ds)
     };
-    let train_set = load(&args.data, "loading training set")?;
+    let train_set = load(data, "loading training set")?;
     let val_set = load(&args.val, "loading validation set")?;
     eprintln!(
         "training the orientation network on {} crops, validating on {} ({} px crops, shifts up \
@@ -107,20 +179,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             if let Some(b) = bar.take() {
                 b.finish_and_clear();
             }
-            let o = &r.val;
             say!(
-                "epoch {:>2}: train loss {:.4}  val loss {:.4}  rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  turn {:.3} rad  top-3 {:.0} %  nll {:.2}  calibration error {:.3}  {:.0} s{}",
+                "epoch {:>2}: train loss {:.4}  val loss {:.4}  {}  {:.0} s{}",
                 r.epoch,
                 r.train_loss,
                 r.val_loss,
-                o.rotation,
-                o.axis,
-                o.axis_line,
-                100.0 * o.axis_within_0_5,
-                o.turn,
-                100.0 * o.turn_top3,
-                o.turn_nll,
-                o.turn_calibration_error,
+                scores_line(&r.val),
                 r.seconds,
                 if r.best { "  [saved]" } else { "" }
             );

@@ -360,3 +360,84 @@ pub fn train_orient(
         log: log_path,
     })
 }
+
+/// How a can rests, by the tilt of its axis from the floor: on its side (under 0.3 rad),
+/// upright (over 1.27 rad) or leaning.
+pub fn rest_kind(pose: &softpose_core::Pose) -> &'static str {
+    match pose.tilt() {
+        t if t < 0.3 => "side",
+        t if t > 1.27 => "upright",
+        _ => "leaning",
+    }
+}
+
+/// One row of [`evaluate_orient`]: the crops of one rest kind (or `"all"`).
+#[derive(Clone, Debug, Serialize)]
+pub struct OrientScore {
+    /// `"all"`, or a [`rest_kind`].
+    pub kind: String,
+    /// Crops scored.
+    pub count: usize,
+    /// Mean loss at the given weights.
+    pub loss: f64,
+    /// The scores.
+    pub summary: OrientationSummary,
+}
+
+/// Scores `checkpoint` on `val` at the validation shifts of `shift` pixels (as training
+/// validates), over all crops and per rest kind.
+pub fn evaluate_orient(
+    checkpoint: &OrientCheckpoint,
+    val: &CropDataset,
+    shift: u32,
+    beta: f64,
+    gamma: f64,
+) -> Vec<OrientScore> {
+    let cfg = OrientTrainConfig {
+        size: checkpoint.meta.crop.size,
+        shift,
+        beta,
+        gamma,
+        ..OrientTrainConfig::default()
+    };
+    let device = crate::inference_device();
+    let mut out = Vec::new();
+    for kind in ["all", "side", "upright", "leaning"] {
+        let keep: Vec<usize> = (0..val.len())
+            .filter(|&i| kind == "all" || rest_kind(&val.poses[i]) == kind)
+            .collect();
+        if keep.is_empty() {
+            continue;
+        }
+        let part = CropDataset {
+            dir: val.dir.clone(),
+            crops: keep.iter().map(|&i| val.crops[i].clone()).collect(),
+            poses: keep.iter().map(|&i| val.poses[i]).collect(),
+            camera: val.camera.clone(),
+            margin: val.margin,
+        };
+        // Each crop keeps the shift of its place in the whole set.
+        let crops: Vec<Crop> = keep
+            .iter()
+            .map(|&i| {
+                let (dx, dy) = validation_shift(i, shift.min(val.margin));
+                val.shifted(i, dx, dy, cfg.size)
+            })
+            .collect();
+        let (loss, summary) = validate(
+            &checkpoint.model,
+            &checkpoint.meta.crop,
+            &part,
+            &crops,
+            &cfg,
+            &device,
+        );
+        out.push(OrientScore {
+            kind: kind.into(),
+            count: keep.len(),
+            loss,
+            summary,
+        });
+    }
+    out
+}

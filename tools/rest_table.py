@@ -5,7 +5,8 @@
 
 Groups the trials by how the true can rests (side: axis within 10 degrees of horizontal;
 upright: within 10 degrees of vertical, either end; leaning: between; "not at rest" where the
-record says the scene's can is not at rest, `at_rest` false, softpose since session 24) and
+record says a leaning can is not at rest, `at_rest` false, softpose since session 24: a can on
+its side or upright that rolls or turns a little when settled again keeps its kind) and
 prints one markdown row per kind and one for all: trials, mean and median geodesic rotation
 error (rad), mean axis error (rad), mean position error (mm), mean ADD-S (mm), rotation under 0.5 rad, median seconds
 per trial and median start-search seconds. Records with `truth_mean_l1` (softpose since
@@ -55,7 +56,9 @@ def main():
     groups = {}
     kinds = ("side", "upright", "leaning", "not at rest")
     for t in trials:
-        k = "not at rest" if t.get("at_rest") is False else kind(t["truth"][3:7])
+        k = kind(t["truth"][3:7])
+        if t.get("at_rest") is False and k == "leaning":
+            k = "not at rest"
         groups.setdefault(k, []).append(t)
     everything = [t for k in kinds for t in groups.get(k, [])]
     for k in kinds + ("all",):

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use burn::module::{Module, ModuleMapper, Param};
 use burn::store::ModuleRecord;
 use burn::tensor::{DType, Device, Tensor};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::input::InputSpec;
@@ -79,8 +80,14 @@ pub struct Checkpoint {
 /// Paths of the two files for `path` given as `NAME`, `NAME.json` or `NAME.bpk`, or a folder
 /// holding `posenet.json`.
 pub fn checkpoint_paths(path: &Path) -> (PathBuf, PathBuf) {
+    pair_paths(path, "posenet")
+}
+
+/// `NAME.json` and `NAME.bpk` for `path` given as `NAME`, `NAME.json` or `NAME.bpk`, or a
+/// folder holding `STEM.json`.
+pub(crate) fn pair_paths(path: &Path, stem: &str) -> (PathBuf, PathBuf) {
     let base = if path.is_dir() {
-        path.join("posenet")
+        path.join(stem)
     } else if matches!(
         path.extension().and_then(|e| e.to_str()),
         Some("json" | "bpk")
@@ -90,6 +97,14 @@ pub fn checkpoint_paths(path: &Path) -> (PathBuf, PathBuf) {
         path.to_path_buf()
     };
     (base.with_extension("json"), base.with_extension("bpk"))
+}
+
+/// A checkpoint error about `path`.
+pub(crate) fn checkpoint_error(path: &Path, msg: impl Into<String>) -> Error {
+    Error::Checkpoint {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
 }
 
 struct CastFloats(DType);
@@ -102,7 +117,7 @@ impl ModuleMapper for CastFloats {
 }
 
 /// Writes `model`'s parameters to `bpk` at `precision`.
-pub(crate) fn write_record<M: Module>(
+fn write_record<M: Module>(
     model: M,
     precision: Precision,
     bpk: &Path,
@@ -114,36 +129,87 @@ pub(crate) fn write_record<M: Module>(
     model.into_record().save(bpk).map_err(|e| e.to_string())
 }
 
+/// Writes `model` to `bpk` (at `precision`) and `meta` to `json`, creating the folder; returns
+/// the json path.
+pub(crate) fn save_pair<M: Module, T: Serialize>(
+    model: &M,
+    meta: &T,
+    precision: Precision,
+    (json, bpk): (PathBuf, PathBuf),
+) -> Result<PathBuf> {
+    if let Some(dir) = json.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| checkpoint_error(dir, format!("cannot create folder: {e}")))?;
+    }
+    write_record(model.valid(), precision, &bpk).map_err(|e| checkpoint_error(&bpk, e))?;
+    let text = serde_json::to_string_pretty(meta).expect("meta serialises");
+    std::fs::write(&json, text + "\n")
+        .map_err(|e| checkpoint_error(&json, format!("cannot write: {e}")))?;
+    Ok(json)
+}
+
+/// Reads and parses `json`, the description half of a pair written by `softpose WRITER`;
+/// `what` names the kind of file in the error.
+pub(crate) fn read_meta<T: DeserializeOwned>(json: &Path, writer: &str, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(json).map_err(|e| {
+        checkpoint_error(
+            json,
+            format!("cannot read ({e}); {what} is NAME.json + NAME.bpk as written by `softpose {writer}`"),
+        )
+    })?;
+    serde_json::from_str(&text)
+        .map_err(|e| checkpoint_error(json, format!("not {what} description ({e})")))
+}
+
+/// Loads `bpk` into the network `build` constructs and checks its parameter count against
+/// `parameters`, which `json` states.
+pub(crate) fn load_params<M: Module>(
+    build: impl FnOnce() -> M,
+    count: impl FnOnce(&M) -> usize,
+    parameters: usize,
+    (json, bpk): (&Path, &Path),
+) -> Result<M> {
+    let record = ModuleRecord::load(bpk).map_err(|e| {
+        checkpoint_error(
+            bpk,
+            format!(
+                "{e} (is it a burnpack file written with {json:?}?)",
+                json = json.file_name().unwrap_or_default()
+            ),
+        )
+    })?;
+    let model = {
+        let _guard = crate::model::init_lock();
+        build()
+            .try_load_record(record.cast_to_module_dtype())
+            .map_err(|e| checkpoint_error(bpk, format!("does not fit the network: {e}")))?
+    };
+    let count = count(&model);
+    if count != parameters {
+        return Err(checkpoint_error(
+            json,
+            format!("says {parameters} parameters, the network has {count}"),
+        ));
+    }
+    Ok(model)
+}
+
 impl Checkpoint {
     /// Writes `NAME.json` and `NAME.bpk`; returns the json path.
     pub fn save(&self, path: &Path) -> Result<PathBuf> {
-        let (json, bpk) = checkpoint_paths(path);
-        let err = |p: &Path, msg: String| Error::Checkpoint {
-            path: p.to_path_buf(),
-            msg,
-        };
-        if let Some(dir) = json.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| err(dir, format!("cannot create folder: {e}")))?;
-        }
-        write_record(self.model.valid(), self.meta.precision, &bpk).map_err(|e| err(&bpk, e))?;
-        let text = serde_json::to_string_pretty(&self.meta).expect("meta serialises");
-        std::fs::write(&json, text + "\n").map_err(|e| err(&json, format!("cannot write: {e}")))?;
-        Ok(json)
+        save_pair(
+            &self.model,
+            &self.meta,
+            self.meta.precision,
+            checkpoint_paths(path),
+        )
     }
 
     /// Loads and checks a checkpoint; every mismatch is an error naming the file and the fix.
     pub fn load(path: &Path, device: &Device) -> Result<Checkpoint> {
         let (json, bpk) = checkpoint_paths(path);
-        let err = |p: &Path, msg: String| Error::Checkpoint {
-            path: p.to_path_buf(),
-            msg,
-        };
-        let text = std::fs::read_to_string(&json).map_err(|e| {
-            err(&json, format!("cannot read ({e}); a checkpoint is NAME.json + NAME.bpk as written by `softpose train`"))
-        })?;
-        let meta: CheckpointMeta = serde_json::from_str(&text)
-            .map_err(|e| err(&json, format!("not a softpose network description ({e})")))?;
+        let err = |p: &Path, msg: String| checkpoint_error(p, msg);
+        let meta: CheckpointMeta = read_meta(&json, "train", "a softpose network")?;
         if meta.format != FORMAT {
             return Err(err(
                 &json,
@@ -198,31 +264,12 @@ impl Checkpoint {
                 "normalisation statistics must be finite, standard deviations positive".into(),
             ));
         }
-        let record = ModuleRecord::load(&bpk).map_err(|e| {
-            err(
-                &bpk,
-                format!(
-                    "{e} (is it a burnpack file written with {json:?}?)",
-                    json = json.file_name().unwrap_or_default()
-                ),
-            )
-        })?;
-        let model = {
-            let _guard = crate::model::init_lock();
-            PoseNet::new(device, orientation_heads)
-                .try_load_record(record.cast_to_module_dtype())
-                .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?
-        };
-        let count = model.parameter_count();
-        if count != meta.parameters {
-            return Err(err(
-                &json,
-                format!(
-                    "says {} parameters, the network has {count}",
-                    meta.parameters
-                ),
-            ));
-        }
+        let model = load_params(
+            || PoseNet::new(device, orientation_heads),
+            PoseNet::parameter_count,
+            meta.parameters,
+            (&json, &bpk),
+        )?;
         Ok(Checkpoint { meta, model })
     }
 }

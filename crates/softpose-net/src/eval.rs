@@ -9,7 +9,7 @@ use softpose_core::{Pose, RgbaImage};
 use crate::checkpoint::CheckpointMeta;
 use crate::data::input_tensor;
 use crate::input::InputSpec;
-use crate::loss::{LossWeights, pose_loss_per_sample};
+use crate::loss::{LossWeights, orientation_loss_of, pose_loss_per_sample};
 use crate::model::{PoseNet, TURN_BINS, turn_bin, turn_bin_centre};
 use crate::{Error, Result};
 
@@ -95,7 +95,8 @@ impl Prediction {
     }
 }
 
-fn to_rows<const K: usize>(t: Tensor<2>) -> Vec<[f32; K]> {
+/// A `[B, K]` tensor as B rows.
+pub(crate) fn to_rows<const K: usize>(t: Tensor<2>) -> Vec<[f32; K]> {
     let v = t.into_data().try_to_vec::<f32>().expect("f32 output");
     v.chunks(K).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
@@ -310,13 +311,9 @@ pub fn evaluate(
         .zip(truth)
         .map(|(row, t)| Ok(PoseErrors::between(&row_to_pose(row)?, t)))
         .collect::<Result<Vec<_>>>()?;
-    // The orientation terms of the loss, as `orientation_loss_per_sample` computes them.
     for (p, t) in predictions.iter().zip(truth) {
         if let Some(o) = &p.orientation {
-            let a = t.axis();
-            let dot = o.axis[0] as f64 * a.x + o.axis[1] as f64 * a.y + o.axis[2] as f64 * a.z;
-            let p_true = (o.turn_probabilities[turn_bin(t.axis_turn())] as f64).max(1e-30);
-            loss += weights.beta * (1.0 - dot) - weights.gamma * p_true.ln();
+            loss += orientation_loss_of(o, t, weights.beta, weights.gamma);
         }
     }
     let n = rows.len().max(1) as f64;

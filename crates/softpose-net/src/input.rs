@@ -65,25 +65,39 @@ impl InputSpec {
 
     /// Per-channel mean and standard deviation over `images` (all at input size).
     pub fn with_statistics<'a>(mut self, images: impl IntoIterator<Item = &'a RgbaImage>) -> Self {
-        let (mut sum, mut sq, mut count) = ([0f64; 4], [0f64; 4], 0f64);
-        for img in images {
-            for px in img.data.chunks_exact(4) {
-                for c in 0..4 {
-                    let v = px[c] as f64 / 255.0;
-                    sum[c] += v;
-                    sq[c] += v * v;
-                }
-                count += 1.0;
-            }
-        }
-        if count > 0.0 {
-            for c in 0..4 {
-                let mean = sum[c] / count;
-                let var = (sq[c] / count - mean * mean).max(0.0);
-                self.mean[c] = mean as f32;
-                self.std[c] = (var.sqrt() as f32).max(MIN_STD);
-            }
+        if let Some((mean, std)) = channel_statistics(images.into_iter().map(|i| i.data.as_slice()))
+        {
+            (self.mean, self.std) = (mean, std);
         }
         self
     }
+}
+
+/// Mean and standard deviation (at least 1e-3) of each of the `C` interleaved u8 channels of
+/// `pixels`, scaled to 0..1; `None` where there are none.
+pub(crate) fn channel_statistics<'a, const C: usize>(
+    pixels: impl IntoIterator<Item = &'a [u8]>,
+) -> Option<([f32; C], [f32; C])> {
+    let (mut sum, mut sq, mut count) = ([0f64; C], [0f64; C], 0f64);
+    for block in pixels {
+        for px in block.chunks_exact(C) {
+            for c in 0..C {
+                let v = px[c] as f64 / 255.0;
+                sum[c] += v;
+                sq[c] += v * v;
+            }
+            count += 1.0;
+        }
+    }
+    if count == 0.0 {
+        return None;
+    }
+    let mean = std::array::from_fn(|c| sum[c] / count);
+    Some((
+        mean.map(|m| m as f32),
+        std::array::from_fn(|c| {
+            let var = (sq[c] / count - mean[c] * mean[c]).max(0.0);
+            (var.sqrt() as f32).max(MIN_STD)
+        }),
+    ))
 }

@@ -4,7 +4,10 @@
 use burn::tensor::Tensor;
 use burn::tensor::activation::{log_softmax, relu};
 
-use crate::model::{OrientationOutput, PoseOutput};
+use softpose_core::Pose;
+
+use crate::eval::OrientationPrediction;
+use crate::model::{OrientationOutput, PoseOutput, turn_bin};
 
 /// The weights of the loss's terms.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -62,4 +65,13 @@ pub fn orientation_loss_per_sample(
         .sum_dim(1)
         .neg();
     (axis_term + cross_entropy.mul_scalar(gamma)).flatten(0, 1)
+}
+
+/// [`orientation_loss_per_sample`] of one prediction already on the host, against the one-hot
+/// target of [`crate::data::orientation_labels`] at `truth`'s turn bin.
+pub fn orientation_loss_of(o: &OrientationPrediction, truth: &Pose, beta: f64, gamma: f64) -> f64 {
+    let a = truth.axis();
+    let dot = o.axis[0] as f64 * a.x + o.axis[1] as f64 * a.y + o.axis[2] as f64 * a.z;
+    let p_true = (o.turn_probabilities[turn_bin(truth.axis_turn())] as f64).max(1e-30);
+    beta * (1.0 - dot) - gamma * p_true.ln()
 }

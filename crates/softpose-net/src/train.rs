@@ -274,12 +274,15 @@ fn initial_checkpoint(cfg: &TrainConfig, device: &Device) -> Result<Option<Check
 /// The learning rate at `step` (0-based) of `epoch` (1-based): constant, or cosine from `lr` to
 /// `lr_final` over the whole run.
 fn learning_rate(cfg: &TrainConfig, epoch: usize, step: usize, steps: usize) -> f64 {
-    match cfg.lr_final {
-        None => cfg.lr,
-        Some(end) => {
-            let done = ((epoch - 1) * steps + step) as f64 / (cfg.epochs * steps).max(1) as f64;
-            end + 0.5 * (cfg.lr - end) * (1.0 + (std::f64::consts::PI * done).cos())
-        }
+    let done = ((epoch - 1) * steps + step) as f64 / (cfg.epochs * steps).max(1) as f64;
+    cosine_rate(cfg.lr, cfg.lr_final, done)
+}
+
+/// `start` throughout, or cosine from `start` to `end` as `done` goes from 0 to 1.
+pub(crate) fn cosine_rate(start: f64, end: Option<f64>, done: f64) -> f64 {
+    match end {
+        None => start,
+        Some(end) => end + 0.5 * (start - end) * (1.0 + (std::f64::consts::PI * done).cos()),
     }
 }
 

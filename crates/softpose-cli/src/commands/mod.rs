@@ -24,6 +24,63 @@ pub fn progress(len: u64, what: &str) -> ProgressBar {
     bar
 }
 
+/// Runs `load` with a progress bar labelled `what`; `load` reports (done, total).
+pub fn load_with_progress<T, E>(
+    what: &str,
+    load: impl FnOnce(&mut dyn FnMut(usize, usize)) -> Result<T, E>,
+) -> anyhow::Result<T>
+where
+    anyhow::Error: From<E>,
+{
+    let bar = progress(0, what);
+    let loaded = load(&mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    Ok(loaded)
+}
+
+/// A training step on the epoch's progress bar, made at its first step.
+pub fn step_bar(
+    bar: &mut Option<ProgressBar>,
+    (epoch, epochs): (usize, usize),
+    (step, steps): (usize, usize),
+    running_loss: f64,
+) {
+    let b = bar.get_or_insert_with(|| progress(steps as u64, &format!("epoch {epoch}/{epochs}")));
+    b.set_position(step as u64);
+    b.set_message(format!("loss {running_loss:.4}"));
+}
+
+/// A training error, with the fix for a diverged loss.
+pub fn training_error(e: softpose_net::Error) -> anyhow::Error {
+    match e {
+        softpose_net::Error::Training(m) if m.contains("loss became") => {
+            anyhow::anyhow!("{m}: try a smaller --lr")
+        }
+        e => e.into(),
+    }
+}
+
+/// The orientation heads' scores on one line; the turn's only where some axis is within 0.5 rad.
+pub fn orientation_scores(o: &softpose_net::eval::OrientationSummary) -> String {
+    let turn = if o.axis_within_0_5 > 0.0 {
+        format!("turn {:.3} rad  top-3 {:.0} %", o.turn, 100.0 * o.turn_top3)
+    } else {
+        "turn - (no axis within 0.5 rad)".into()
+    };
+    format!(
+        "rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  {turn}  nll {:.2}  calibration error {:.3}",
+        o.rotation,
+        o.axis,
+        o.axis_line,
+        100.0 * o.axis_within_0_5,
+        o.turn_nll,
+        o.turn_calibration_error
+    )
+}
+
 /// Creates `out` unless it holds files and `force` is not set.
 /// The command's output folder, locked until the returned guard is dropped.
 pub fn prepare_output(

@@ -91,14 +91,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     cfg.validate()
         .context("check --epochs, --batch, --lr, --lr-final, --alpha, --beta and --gamma")?;
     let _out = super::prepare_output(&args.out, args.force)?;
-    let load = |dir: &PathBuf, what: &str| -> anyhow::Result<PoseDataset> {
-        let bar = super::progress(0, what);
-        let ds = PoseDataset::load(dir, width, height, |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        })?;
-        bar.finish_and_clear();
-        Ok(ds)
+    let load = |dir: &PathBuf, what: &str| {
+        super::load_with_progress(what, |progress| {
+            PoseDataset::load(dir, width, height, progress)
+        })
     };
     let train_set = load(&args.data, "loading training set")?;
     let val_set = load(&args.val, "loading validation set")?;
@@ -118,11 +114,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             steps,
             running_loss,
         } => {
-            let b = bar.get_or_insert_with(|| {
-                super::progress(steps as u64, &format!("epoch {epoch}/{}", cfg.epochs))
-            });
-            b.set_position(step as u64);
-            b.set_message(format!("loss {running_loss:.4}"));
+            super::step_bar(&mut bar, (epoch, cfg.epochs), (step, steps), running_loss)
         }
         TrainEvent::Epoch(r) => {
             if let Some(b) = bar.take() {
@@ -146,25 +138,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             );
             if let Some(o) = &r.val.orientation {
                 say!(
-                    "          axis and turn heads: rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  turn {:.3} rad  top-3 {:.0} %  nll {:.2}  calibration error {:.3}",
-                    o.rotation,
-                    o.axis,
-                    o.axis_line,
-                    100.0 * o.axis_within_0_5,
-                    o.turn,
-                    100.0 * o.turn_top3,
-                    o.turn_nll,
-                    o.turn_calibration_error
+                    "          axis and turn heads: {}",
+                    super::orientation_scores(o)
                 );
             }
         }
     })
-    .map_err(|e| match e {
-        softpose_net::Error::Training(m) if m.contains("loss became") => {
-            anyhow::anyhow!("{m}: try a smaller --lr")
-        }
-        e => e.into(),
-    })?;
+    .map_err(super::training_error)?;
     say!(
         "checkpoint {}; log {}",
         report.checkpoint.display(),

@@ -2,7 +2,6 @@ use anyhow::Context as _;
 use std::path::PathBuf;
 
 use softpose_net::Precision;
-use softpose_net::eval::OrientationSummary;
 use softpose_net::orient::OrientCheckpoint;
 use softpose_net::orient::data::CropDataset;
 use softpose_net::orient::train::{OrientEvent, OrientTrainConfig, evaluate_orient, train_orient};
@@ -58,32 +57,11 @@ pub struct Args {
     pub evaluate: Option<PathBuf>,
 }
 
-/// The scores of the heads on one line; the turn's only where some axis is within 0.5 rad.
-fn scores_line(o: &OrientationSummary) -> String {
-    let turn = if o.axis_within_0_5 > 0.0 {
-        format!("turn {:.3} rad  top-3 {:.0} %", o.turn, 100.0 * o.turn_top3)
-    } else {
-        "turn - (no axis within 0.5 rad)".into()
-    };
-    format!(
-        "rotation {:.3} rad  axis {:.3} rad (as a line {:.3}; {:.0} % within 0.5)  {turn}  nll {:.2}  calibration error {:.3}",
-        o.rotation,
-        o.axis,
-        o.axis_line,
-        100.0 * o.axis_within_0_5,
-        o.turn_nll,
-        o.turn_calibration_error
-    )
-}
-
 fn evaluate(args: &Args, path: &PathBuf) -> anyhow::Result<()> {
     let ck = OrientCheckpoint::load(path, &softpose_net::inference_device())?;
-    let bar = super::progress(0, "loading validation set");
-    let val = CropDataset::load(&args.val, ck.meta.crop.size, args.shift, |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
+    let val = super::load_with_progress("loading validation set", |progress| {
+        CropDataset::load(&args.val, ck.meta.crop.size, args.shift, progress)
     })?;
-    bar.finish_and_clear();
     if val.camera != ck.meta.camera {
         anyhow::bail!(
             "--val {} has another camera than the one {} was trained on; score it on images of \
@@ -100,7 +78,7 @@ fn evaluate(args: &Args, path: &PathBuf) -> anyhow::Result<()> {
             s.kind,
             s.count,
             s.loss,
-            scores_line(o)
+            super::orientation_scores(o)
         );
     }
     let _out = super::prepare_output(&args.out, args.force)?;
@@ -146,14 +124,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "check --epochs, --batch, --lr, --lr-final, --beta, --gamma, --size and --shift",
     )?;
     let _out = super::prepare_output(&args.out, args.force)?;
-    let load = |dir: &PathBuf, what: &str| -> anyhow::Result<CropDataset> {
-        let bar = super::progress(0, what);
-        let ds = CropDataset::load(dir, cfg.size, cfg.shift, |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        })?;
-        bar.finish_and_clear();
-        Ok(ds)
+    let load = |dir: &PathBuf, what: &str| {
+        super::load_with_progress(what, |progress| {
+            CropDataset::load(dir, cfg.size, cfg.shift, progress)
+        })
     };
     let train_set = load(data, "loading training set")?;
     let val_set = load(&args.val, "loading validation set")?;
@@ -169,11 +143,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut bar = None;
     let report = train_orient(&cfg, &train_set, &val_set, &args.out, |event| match event {
         OrientEvent::Step(epoch, step, steps, running) => {
-            let b = bar.get_or_insert_with(|| {
-                super::progress(steps as u64, &format!("epoch {epoch}/{}", cfg.epochs))
-            });
-            b.set_position(step as u64);
-            b.set_message(format!("loss {running:.4}"));
+            super::step_bar(&mut bar, (epoch, cfg.epochs), (step, steps), running)
         }
         OrientEvent::Epoch(r) => {
             if let Some(b) = bar.take() {
@@ -184,18 +154,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 r.epoch,
                 r.train_loss,
                 r.val_loss,
-                scores_line(&r.val),
+                super::orientation_scores(&r.val),
                 r.seconds,
                 if r.best { "  [saved]" } else { "" }
             );
         }
     })
-    .map_err(|e| match e {
-        softpose_net::Error::Training(m) if m.contains("loss became") => {
-            anyhow::anyhow!("{m}: try a smaller --lr")
-        }
-        e => e.into(),
-    })?;
+    .map_err(super::training_error)?;
     say!(
         "checkpoint {}; log {}",
         report.checkpoint.display(),

@@ -4,16 +4,16 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::module::Module;
-use burn::store::ModuleRecord;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use softpose_core::dataset::CameraRecord;
 
 use super::crop::CropSpec;
 use super::model::OrientNet;
-use crate::checkpoint::{Precision, write_record};
-use crate::{Error, Result};
+use crate::Result;
+use crate::checkpoint::{
+    Precision, checkpoint_error, load_params, pair_paths, read_meta, save_pair,
+};
 
 /// The `format` field of every orientation checkpoint's `.json`.
 pub const FORMAT: &str = "softpose-orientnet";
@@ -60,55 +60,25 @@ pub struct OrientCheckpoint {
 /// Paths of the two files for `path` given as `NAME`, `NAME.json`, `NAME.bpk` or a folder
 /// holding `orientnet.json`.
 pub fn orient_paths(path: &Path) -> (PathBuf, PathBuf) {
-    let base = if path.is_dir() {
-        path.join(STEM)
-    } else if matches!(
-        path.extension().and_then(|e| e.to_str()),
-        Some("json" | "bpk")
-    ) {
-        path.with_extension("")
-    } else {
-        path.to_path_buf()
-    };
-    (base.with_extension("json"), base.with_extension("bpk"))
+    pair_paths(path, STEM)
 }
 
 impl OrientCheckpoint {
     /// Writes `NAME.json` and `NAME.bpk`; returns the json path.
     pub fn save(&self, path: &Path) -> Result<PathBuf> {
-        let (json, bpk) = orient_paths(path);
-        let err = |p: &Path, msg: String| Error::Checkpoint {
-            path: p.to_path_buf(),
-            msg,
-        };
-        if let Some(dir) = json.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| err(dir, format!("cannot create folder: {e}")))?;
-        }
-        write_record(self.model.valid(), self.meta.precision, &bpk).map_err(|e| err(&bpk, e))?;
-        let text = serde_json::to_string_pretty(&self.meta).expect("meta serialises");
-        std::fs::write(&json, text + "\n").map_err(|e| err(&json, format!("cannot write: {e}")))?;
-        Ok(json)
+        save_pair(
+            &self.model,
+            &self.meta,
+            self.meta.precision,
+            orient_paths(path),
+        )
     }
 
     /// Loads and checks an orientation checkpoint.
     pub fn load(path: &Path, device: &Device) -> Result<OrientCheckpoint> {
         let (json, bpk) = orient_paths(path);
-        let err = |p: &Path, msg: String| Error::Checkpoint {
-            path: p.to_path_buf(),
-            msg,
-        };
-        let text = std::fs::read_to_string(&json).map_err(|e| {
-            err(
-                &json,
-                format!(
-                    "cannot read ({e}); an orientation checkpoint is NAME.json + NAME.bpk as \
-                     written by `softpose train-orient`"
-                ),
-            )
-        })?;
-        let meta: OrientMeta = serde_json::from_str(&text)
-            .map_err(|e| err(&json, format!("not a softpose orientation network ({e})")))?;
+        let err = |p: &Path, msg: String| checkpoint_error(p, msg);
+        let meta: OrientMeta = read_meta(&json, "train-orient", "an orientation network")?;
         if meta.format != FORMAT || meta.version != VERSION || meta.architecture != ARCHITECTURE {
             return Err(err(
                 &json,
@@ -134,24 +104,12 @@ impl OrientCheckpoint {
                 "crop statistics must be finite, standard deviations positive".into(),
             ));
         }
-        let record = ModuleRecord::load(&bpk)
-            .map_err(|e| err(&bpk, format!("{e} (is it the burnpack file of {json:?}?)")))?;
-        let model = {
-            let _guard = crate::model::init_lock();
-            OrientNet::new(c.size as usize, device)
-                .try_load_record(record.cast_to_module_dtype())
-                .map_err(|e| err(&bpk, format!("does not fit the network: {e}")))?
-        };
-        let count = model.parameter_count();
-        if count != meta.parameters {
-            return Err(err(
-                &json,
-                format!(
-                    "says {} parameters, the network has {count}",
-                    meta.parameters
-                ),
-            ));
-        }
+        let model = load_params(
+            || OrientNet::new(c.size as usize, device),
+            OrientNet::parameter_count,
+            meta.parameters,
+            (&json, &bpk),
+        )?;
         Ok(OrientCheckpoint { meta, model })
     }
 }

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use softpose_core::RgbaImage;
 use softpose_core::dataset::CameraRecord;
 
+use crate::input::channel_statistics;
 use crate::{Error, Result};
 
 /// Input channels: R, G, B and the two ray coordinates.
@@ -16,9 +17,6 @@ pub const CHANNELS: usize = 5;
 /// The ray channels hold `(u - cx) / fx / RAY_SCALE` and `(v - cy) / fy / RAY_SCALE`: about
 /// unit size over the overhead camera's image (its half width is 0.55).
 pub const RAY_SCALE: f32 = 0.3;
-
-/// Smallest standard deviation used for a colour channel.
-const MIN_STD: f32 = 1e-3;
 
 /// The crop's size and colour normalisation (stored in checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -118,23 +116,8 @@ impl CropSpec {
 
     /// Per-channel mean and standard deviation of the colours of `crops`.
     pub fn with_statistics<'a>(mut self, crops: impl IntoIterator<Item = &'a Crop>) -> Self {
-        let (mut sum, mut sq, mut count) = ([0f64; 3], [0f64; 3], 0f64);
-        for crop in crops {
-            for px in crop.rgb.chunks_exact(3) {
-                for c in 0..3 {
-                    let v = px[c] as f64 / 255.0;
-                    sum[c] += v;
-                    sq[c] += v * v;
-                }
-                count += 1.0;
-            }
-        }
-        if count > 0.0 {
-            for c in 0..3 {
-                let mean = sum[c] / count;
-                self.mean[c] = mean as f32;
-                self.std[c] = (((sq[c] / count - mean * mean).max(0.0)).sqrt() as f32).max(MIN_STD);
-            }
+        if let Some((mean, std)) = channel_statistics(crops.into_iter().map(|c| c.rgb.as_slice())) {
+            (self.mean, self.std) = (mean, std);
         }
         self
     }

@@ -15,16 +15,11 @@ use burn::module::Module;
 use burn::tensor::Device;
 use softpose_core::dataset::CameraRecord;
 
-use crate::eval::{OrientationPrediction, PREDICT_BATCH};
+use crate::eval::{OrientationPrediction, PREDICT_BATCH, to_rows};
 use crate::model::TURN_BINS;
 pub use checkpoint::{OrientCheckpoint, OrientMeta};
 pub use crop::{Crop, CropSpec};
 pub use model::OrientNet;
-
-fn rows<const K: usize>(t: burn::tensor::Tensor<2>) -> Vec<[f32; K]> {
-    let v = t.into_data().try_to_vec::<f32>().expect("f32 output");
-    v.chunks(K).map(|c| std::array::from_fn(|i| c[i])).collect()
-}
 
 /// The network's axis and turn bins for each crop (each `spec.size` square, cut from an image
 /// of `camera`).
@@ -41,8 +36,9 @@ pub fn predict_crops(
     let mut out = Vec::with_capacity(crops.len());
     for chunk in crops.chunks(PREDICT_BATCH) {
         let o = model.forward(data::crop_tensor(spec, chunk, camera, &device));
-        let axes: Vec<[f32; 3]> = rows(o.axis);
-        let bins: Vec<[f32; TURN_BINS]> = rows(burn::tensor::activation::softmax(o.turn_logits, 1));
+        let axes: Vec<[f32; 3]> = to_rows(o.axis);
+        let bins: Vec<[f32; TURN_BINS]> =
+            to_rows(burn::tensor::activation::softmax(o.turn_logits, 1));
         out.extend(
             axes.into_iter()
                 .zip(bins)

@@ -22,8 +22,7 @@ use super::predict_crops;
 use crate::checkpoint::Precision;
 use crate::data::orientation_labels;
 use crate::eval::{OrientationSummary, Prediction, orientation_summary};
-use crate::loss::orientation_loss_per_sample;
-use crate::model::turn_bin;
+use crate::loss::{orientation_loss_of, orientation_loss_per_sample};
 use crate::{Error, Result};
 
 /// Every knob of [`train_orient`], with its default.
@@ -90,12 +89,6 @@ impl OrientTrainConfig {
                 self.size
             ));
         }
-        if self.shift > self.size {
-            return bad(format!(
-                "shift {} is more than the crop size {}",
-                self.shift, self.size
-            ));
-        }
         let lr_ok = |v: f64| v.is_finite() && v > 0.0;
         if !lr_ok(self.lr)
             || self.lr_final.is_some_and(|v| !lr_ok(v))
@@ -113,10 +106,7 @@ impl OrientTrainConfig {
     }
 
     fn learning_rate(&self, done: f64) -> f64 {
-        match self.lr_final {
-            None => self.lr,
-            Some(end) => end + 0.5 * (self.lr - end) * (1.0 + (std::f64::consts::PI * done).cos()),
-        }
+        crate::train::cosine_rate(self.lr, self.lr_final, done)
     }
 }
 
@@ -181,10 +171,7 @@ fn validate(
         .into_iter()
         .zip(&val.poses)
         .map(|(o, t)| {
-            let a = t.axis();
-            let dot = o.axis[0] as f64 * a.x + o.axis[1] as f64 * a.y + o.axis[2] as f64 * a.z;
-            let p = (o.turn_probabilities[turn_bin(t.axis_turn())] as f64).max(1e-30);
-            loss += cfg.beta * (1.0 - dot) - cfg.gamma * p.ln();
+            loss += orientation_loss_of(&o, t, cfg.beta, cfg.gamma);
             let c = t.translation();
             Prediction {
                 row: [c.x as f32, c.y as f32, c.z as f32, 1.0, 0.0, 0.0, 0.0],

@@ -88,6 +88,10 @@ pub struct ExperimentConfig {
     /// Which scenes are trials (default every scene: trial i is scene i); otherwise the first
     /// `trials` scenes of the seed that the filter keeps, each trial numbered by its scene.
     pub rest: RestFilter,
+    /// These scenes of the seed are the trials, in this order, when not empty (`rest` must be
+    /// `Any` and `trials` their number): a rerun of the trials a record picked out.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scenes: Vec<usize>,
     /// How every trial is refined; its `sampler` is replaced by each of `samplers` in turn.
     #[serde(flatten)]
     pub refine: RefineSettings,
@@ -109,6 +113,7 @@ impl Default for ExperimentConfig {
             seed: 0,
             init: InitMode::NetworkPosition,
             rest: RestFilter::Any,
+            scenes: vec![],
             refine: RefineSettings::default(),
             polish: 0,
             polish_turns: crate::refine::DEFAULT_POLISH_TURNS,
@@ -263,7 +268,19 @@ pub fn run(
     mut on_record: impl FnMut(&TrialRecord, Option<TrialImages>),
 ) -> Result<Vec<TrialRecord>> {
     let mut out = Vec::with_capacity(cfg.trials * cfg.samplers.len());
-    let trials = scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)?;
+    let trials = if cfg.scenes.is_empty() {
+        scene_indices(cfg.seed, cfg.trials, cfg.rest, &bench.physics)?
+    } else if cfg.rest != RestFilter::Any || cfg.trials != cfg.scenes.len() {
+        return Err(crate::Error::Settings(format!(
+            "{} scenes named with {} trials and rest {:?}: named scenes are the trials, with \
+             any rest",
+            cfg.scenes.len(),
+            cfg.trials,
+            cfg.rest
+        )));
+    } else {
+        cfg.scenes.clone()
+    };
     for (n, trial) in trials.into_iter().enumerate() {
         let Trial {
             truth,

@@ -660,7 +660,9 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    the appearance fitted under it at the chosen turn, or under the ranked light where it
 ///    refits that turn plainly and more plainly ([`PLAIN_LIGHT_FIT`]);
 /// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
-///    steps, no data-driven proposals): the first from the scan's best, the others from
+///    steps, no data-driven proposals): the first from the scan's best (where it is turned
+///    more than [`RIVAL_TURN`] from `answer`, at a place searched for its turn:
+///    [`PLACE_STEPS`]), the others from
 ///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
 ///    it (all from `answer` without a scan).
 ///
@@ -923,9 +925,15 @@ fn polish_pass(
             }
         }
     }
+    // The first stage fitted the answer's place to the answer's turn: a scanned turn apart from
+    // it starts from a place fitted to its own turn, or the chains' race is not even.
+    target.recentre(best);
+    if best.rotation().angle_to(&answer.rotation()) > RIVAL_TURN {
+        best = fit_place(target, &best, &PLACE_STEPS);
+        target.recentre(best);
+    }
     let mut starts = vec![*answer; s.chains];
     starts[0] = best;
-    target.recentre(best);
     let steps = steps.min(s.steps).max(1);
     let settings = RefineSettings {
         warmup: steps.div_ceil(3),
@@ -977,6 +985,43 @@ fn polish_pass(
         },
         scanned_at,
     ))
+}
+
+/// The steps (metres, largest first) of the place search for a polish start turned apart from
+/// the answer ([`fit_place`]). Seed 27 scene 37, upright: the scan chose the truth's turn
+/// (0.007 rad from it) at the first stage's place, fitted to a turn a quarter off and 1.1 mm
+/// from the truth's; there the chains' model scores it 0.266 (the truth's place 0.186, the
+/// answer's quarter turn 0.212), and 30 steps of MALA did not carry it the millimetre.
+pub const PLACE_STEPS: [f64; 3] = [1.0e-3, 0.5e-3, 0.25e-3];
+
+/// Moves of the place search at one step at most.
+const PLACE_MOVES: usize = 3;
+
+/// `pose` moved on the floor by a pattern search under `target`'s likelihood: at each of
+/// `steps`, its eight neighbours that far along x, y and both diagonals are settled and scored
+/// in one batch, and the best is taken while it scores better (at most [`PLACE_MOVES`] times).
+fn fit_place(target: &mut PoseTarget, pose: &Pose, steps: &[f64]) -> Pose {
+    let Some(mut here) = scored(target, std::slice::from_ref(pose)).pop() else {
+        return *pose;
+    };
+    for &h in steps {
+        for _ in 0..PLACE_MOVES {
+            let t = here.0.translation();
+            let around: Vec<Pose> = (-1..=1)
+                .flat_map(|i| (-1..=1).map(move |j| (i, j)))
+                .filter(|&ij| ij != (0, 0))
+                .filter_map(|(i, j)| {
+                    let d = nalgebra::Vector3::new(i as f64 * h, j as f64 * h, 0.0);
+                    Pose::from_parts(t + d, here.0.rotation()).ok()
+                })
+                .collect();
+            match scored(target, &around).into_iter().next() {
+                Some(b) if b.1 < here.1 => here = b,
+                _ => break,
+            }
+        }
+    }
+    here.0
 }
 
 /// A polish chain's best turned apart from the stage's answer is judged by the scan's model only

@@ -344,3 +344,58 @@ fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
     assert_eq!(out.passes, 2, "the stage did not run again");
     assert!(out.scan_renders >= 2 * 144, "{} renders", out.scan_renders);
 }
+
+/// Seed 27 scene 37, `experiment --poses full --coordinates auto --sampler mala --polish 30
+/// --seed 27 --scenes 37`: a can upright on its bottom that the first stage leaves a quarter
+/// turn off, at a place fitted to that turn 1.1 mm from the truth's. The polish scan chooses the
+/// truth's turn; at the first stage's place the chains' model scores it worse than the answer's
+/// turn, and its chain did not walk the millimetre in 30 steps (1.48 rad off). With its place
+/// searched for its turn first (`refine::PLACE_STEPS`) it wins.
+#[test]
+fn a_scanned_turn_apart_from_the_answer_starts_at_a_place_fitted_to_it() {
+    use softpose_eval::experiment::{self, ExperimentConfig};
+    use softpose_eval::{InitMode, SamplerKind, Workbench};
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/posenet/posenet.json");
+    let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
+    let gpu = std::sync::Arc::new(softpose_render::Gpu::new().expect("a wgpu adapter"));
+    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    let exp = ExperimentConfig {
+        trials: 1,
+        scenes: vec![37],
+        samplers: vec![SamplerKind::Mala],
+        seed: 27,
+        init: InitMode::Scored,
+        refine: RefineSettings {
+            sampler: SamplerKind::Mala,
+            coordinates: Coordinates::Auto,
+            tau: 0.03,
+            jump: 0.0,
+            proposals: 0.0,
+            chains: 2,
+            steps: 100,
+            warmup: 20,
+            leapfrog: 4,
+            ..RefineSettings::default()
+        },
+        polish: 30,
+        ..ExperimentConfig::default()
+    };
+    let r = &experiment::run(&exp, &mut bench, |_, _| {}).unwrap()[0];
+    assert_eq!(r.trial, 37);
+    let first = r.unpolished_errors.as_ref().unwrap().rotation;
+    let e = &r.refined_errors;
+    eprintln!(
+        "first stage {first:.3} rad off; polished {:.3} rad, {:.2} mm",
+        e.rotation,
+        e.position * 1e3
+    );
+    assert!(
+        first > 1.0,
+        "{first} rad: the first stage found the turn, so the scene no longer tests the place search"
+    );
+    assert!(e.rotation < 0.1, "{} rad", e.rotation);
+    assert!(e.position < 0.5e-3, "{} m", e.position);
+}

@@ -33,6 +33,10 @@ pub struct Args {
     /// rests on its side, upright (either end) or leaning on a wall (with --poses full).
     #[arg(long, value_enum, default_value_t = softpose_eval::experiment::RestFilter::Any)]
     pub rest: softpose_eval::experiment::RestFilter,
+    /// These scenes of the seed (comma-separated indices, e.g. 37,40 from a record's `trial`
+    /// fields) are the trials instead of --trials and --rest: reruns the trials that missed.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with_all = ["rest", "trials"])]
+    pub scenes: Vec<usize>,
     /// Joint inference on a cluttered bin: every scene drops these objects together
     /// (comma-separated names as for `generate --objects`), and the chains move every object's
     /// pose, one block per object. Starts are the truth moved (needs --init perturbed);
@@ -55,6 +59,9 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     if a.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
     }
+    if !a.scenes.is_empty() && a.objects.is_some() {
+        anyhow::bail!("--scenes reruns single-object trials: leave out --objects");
+    }
     if let Some(names) = &a.objects {
         return clutter(a, names);
     }
@@ -63,7 +70,12 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
     }
     let samplers = SamplerKind::parse_list(&a.sampler)?;
     let cfg = ExperimentConfig {
-        trials: a.trials,
+        trials: if a.scenes.is_empty() {
+            a.trials
+        } else {
+            a.scenes.len()
+        },
+        scenes: a.scenes.clone(),
         refine: a.trial.settings(samplers[0], a.steps)?,
         samplers,
         seed: a.trial.seed,

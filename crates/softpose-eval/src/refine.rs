@@ -988,7 +988,7 @@ fn polish_pass(
 }
 
 /// The steps (metres, largest first) of the place search for a polish start turned apart from
-/// the answer ([`fit_place`]). Seed 27 scene 37, upright: the scan chose the truth's turn
+/// the answer. Seed 27 scene 37, upright: the scan chose the truth's turn
 /// (0.007 rad from it) at the first stage's place, fitted to a turn a quarter off and 1.1 mm
 /// from the truth's; there the chains' model scores it 0.266 (the truth's place 0.186, the
 /// answer's quarter turn 0.212), and 30 steps of MALA did not carry it the millimetre.

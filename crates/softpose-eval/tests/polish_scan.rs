@@ -378,7 +378,6 @@ fn a_scanned_turn_apart_from_the_answer_starts_at_a_place_fitted_to_it() {
             steps: 100,
             warmup: 20,
             leapfrog: 4,
-            ..RefineSettings::default()
         },
         polish: 30,
         ..ExperimentConfig::default()

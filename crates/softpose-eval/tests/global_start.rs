@@ -225,13 +225,15 @@ fn the_polish_scan_brings_back_an_answer_half_a_turn_off() {
 
 /// Chains can carry a can millimetres from where its start stood while its turn is wrong; the
 /// polish scan at the start's place as well brings back the place and the turn, which a scan at
-/// the answer alone leaves.
+/// the answer alone leaves when the can moved farther than the place search reaches
+/// (`refine::PLACE_STEPS`, three moves a step: 5.25 mm along x).
 #[test]
 fn the_polish_scan_at_the_start_brings_back_an_answer_that_moved() {
     use nalgebra::Vector3;
     use softpose_core::metrics::PoseErrors;
     let (mut bench, observed, truth, half, s) = polish_case();
-    let moved = truth.translation() + Vector3::new(0.004, -0.003, 0.0);
+    let reach: f64 = 3.0 * softpose_eval::refine::PLACE_STEPS.iter().sum::<f64>();
+    let moved = truth.translation() + Vector3::new(reach + 0.003, -0.003, 0.0);
     let wrong = softpose_core::Pose::from_parts(moved, truth.rotation() * half).unwrap();
     // The start stood where the truth does, at the same wrong turn.
     let start =
@@ -248,8 +250,9 @@ fn the_polish_scan_at_the_start_brings_back_an_answer_that_moved() {
         with.position < 1e-3 && with.rotation < 0.2,
         "with the start's place: {with:?}"
     );
+    // Not brought back: off in place or in turn.
     assert!(
-        without.position > 3e-3,
+        without.position > 2e-3 || without.rotation > 0.5,
         "at the answer's place only: {without:?}"
     );
 }

@@ -662,9 +662,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// 4. `s.chains` chains of `steps` steps (at most `s.steps`, plus a third as many warm-up
 ///    steps, no data-driven proposals): the first from the scan's best (where it is turned
 ///    more than [`RIVAL_TURN`] from `answer`, at a place searched for its turn:
-///    [`PLACE_STEPS`]), the others from
-///    `answer`, so a scan misled by the answer's position error cannot take the stage away from
-///    it (all from `answer` without a scan).
+///    [`PLACE_STEPS`]), the others from `answer`, so a scan misled by the answer's position
+///    error cannot take the stage away from it (all from `answer` without a scan).
 ///
 /// The answer is the best state seen under the stage's likelihood, every chain's start
 /// included, so with two or more chains it never scores worse than `answer` there; except that

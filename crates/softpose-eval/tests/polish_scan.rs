@@ -197,16 +197,21 @@ fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
 /// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs
 /// gains of 1.3, no longer tests this: the first stage finds its end since the silhouette's mask
 /// is closed.
-#[test]
-fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
-    use softpose_eval::{InitMode, SamplerKind, Workbench};
+/// A workbench of full-orientation scenes of the default can with the shipped networks.
+fn full_bench() -> softpose_eval::Workbench {
     let mut cfg = SceneConfig::default();
     cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
     let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../assets/posenet/posenet.json");
     let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
     let gpu = std::sync::Arc::new(softpose_render::Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    softpose_eval::Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap()
+}
+
+#[test]
+fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
+    use softpose_eval::{InitMode, SamplerKind};
+    let mut bench = full_bench();
     let settings = RefineSettings {
         sampler: SamplerKind::Mala,
         coordinates: Coordinates::Auto,
@@ -354,14 +359,8 @@ fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
 #[test]
 fn a_scanned_turn_apart_from_the_answer_starts_at_a_place_fitted_to_it() {
     use softpose_eval::experiment::{self, ExperimentConfig};
-    use softpose_eval::{InitMode, SamplerKind, Workbench};
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let ck = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../assets/posenet/posenet.json");
-    let estimator = softpose_net::PoseEstimator::load(&ck).unwrap();
-    let gpu = std::sync::Arc::new(softpose_render::Gpu::new().expect("a wgpu adapter"));
-    let mut bench = Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap();
+    use softpose_eval::{InitMode, SamplerKind};
+    let mut bench = full_bench();
     let exp = ExperimentConfig {
         trials: 1,
         scenes: vec![37],

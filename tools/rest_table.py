@@ -12,7 +12,10 @@ error (rad), mean axis error (rad), mean position error (mm), mean ADD-S (mm), r
 per trial and median start-search seconds. Records with `truth_mean_l1` (softpose since
 session 14) add, for the trials over 0.5 rad, how many have a truth that scores lower than the
 answer under the answer's likelihood (the search and the chains missed it) against higher (the
-likelihood prefers the answer). Standard library only.
+likelihood prefers the answer). Records with `seen_rotation_error` (softpose since session 27)
+add the mean rotation error the image can tell and how many are under 0.5 rad by it: the error
+against the nearest of the truth and its twins, the turns about the can's axis whose image is
+the truth's pixel for pixel (`experiment::turn_visibility`). Standard library only.
 """
 
 import json
@@ -45,13 +48,21 @@ def misses(trials):
     return f"{lower} / {len(wrong) - lower}"
 
 
+def seen(trials):
+    if any(t.get("seen_rotation_error") is None for t in trials):
+        return "- | -"
+    v = [t["seen_rotation_error"] for t in trials]
+    return f"{sum(v) / len(v):.3f} | {sum(r < 0.5 for r in v)}/{len(v)}"
+
+
 def main():
     path, label = sys.argv[1], sys.argv[2]
     if "--header" in sys.argv:
         print("| run | rest | n | mean rotation (rad) | median rotation (rad) | mean axis (rad) "
               "| mean position (mm) | mean ADD-S (mm) | rotation < 0.5 rad | median s/trial "
-              "| median search (s) | over 0.5 rad: truth lower / higher |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+              "| median search (s) | over 0.5 rad: truth lower / higher "
+              "| mean rotation the image tells (rad) | under 0.5 rad by it |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     trials = json.load(open(path))["trials"]
     groups = {}
     kinds = ("side", "upright", "leaning", "not at rest")
@@ -73,7 +84,8 @@ def main():
         print(f"| {label} | {k} | {n} | {sum(rot) / n:.3f} | {median(rot):.3f} | "
               f"{sum(axis) / n:.3f} | {1e3 * sum(pos) / n:.1f} | {1e3 * sum(adds) / n:.1f} | "
               f"{sum(r < 0.5 for r in rot)}/{n} | {median([t['seconds'] for t in v]):.1f} | "
-              f"{median([t.get('search_seconds') or 0 for t in v]):.2f} | {misses(v)} |")
+              f"{median([t.get('search_seconds') or 0 for t in v]):.2f} | {misses(v)} | "
+              f"{seen(v)} |")
 
 
 if __name__ == "__main__":

@@ -70,6 +70,63 @@ pub fn at_rest(settled: &softpose_physics::Settled, physics: &softpose_physics::
         })
 }
 
+/// Turns of [`turn_visibility`]: 5 degrees apart, as the polish stage's scan.
+pub const VISIBILITY_TURNS: usize = 72;
+
+/// How much the camera's image tells a can's turn about its own axis (see [`turn_visibility`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TurnVisibility {
+    /// The meanL1 (0-255) between the image of the truth and of the truth turned to the most
+    /// alike of the turns more than [`crate::refine::RIVAL_TURN`] from it.
+    pub least: f64,
+    /// The turns (radians, in (0, 2 pi)) whose image is the truth's, pixel for pixel: the image
+    /// cannot tell them from the truth. A can on its end right under the camera shows only that
+    /// end, and the default can's bottom looks the same half a turn round.
+    pub twins: Vec<f64>,
+}
+
+impl TurnVisibility {
+    /// The geodesic rotation error of `answer` against the nearest of `truth` and its twins:
+    /// the error the image can tell.
+    pub fn rotation_error(&self, answer: &Pose, truth: &Pose) -> f64 {
+        use nalgebra::{UnitQuaternion, Vector3};
+        std::iter::once(0.0)
+            .chain(self.twins.iter().copied())
+            .map(|a| {
+                let twin =
+                    truth.rotation() * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
+                answer.rotation().angle_to(&twin)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// How much `observed`, `hard`'s image of a can at `truth`, tells the can's turn about its own
+/// axis: `truth` turned by each of [`VISIBILITY_TURNS`] turns (same end up; a body of
+/// revolution turned about its axis rests where it rested) and rendered again.
+pub fn turn_visibility(
+    hard: &mut softpose_render::HardRenderer,
+    truth: &Pose,
+    observed: &RgbaImage,
+) -> Result<TurnVisibility> {
+    let (mut least, mut twins) = (f64::INFINITY, vec![]);
+    for (k, p) in crate::refine::turned(truth, VISIBILITY_TURNS)
+        .into_iter()
+        .enumerate()
+        .take(VISIBILITY_TURNS)
+        .skip(1)
+    {
+        let d = observed.mean_l1(&hard.render(Some(&p))?)?;
+        if d == 0.0 {
+            twins.push(std::f64::consts::TAU * k as f64 / VISIBILITY_TURNS as f64);
+        }
+        if p.rotation().angle_to(&truth.rotation()) > crate::refine::RIVAL_TURN {
+            least = least.min(d);
+        }
+    }
+    Ok(TurnVisibility { least, twins })
+}
+
 /// Scenes looked at per trial asked for before a rest filter gives up.
 pub const REST_SCAN_PER_TRIAL: usize = 500;
 
@@ -197,6 +254,15 @@ pub struct TrialRecord {
     /// [`crate::refine::polish`]); `None` without a polish stage.
     #[serde(default)]
     pub polish_passes: Option<usize>,
+    /// How much the image tells the can's turn about its axis ([`turn_visibility`]); `None` in
+    /// records made before the field.
+    #[serde(default)]
+    pub turn_visibility: Option<TurnVisibility>,
+    /// The answer's rotation error against the nearest of the truth and its twins, the turns
+    /// whose image is the truth's ([`TurnVisibility::rotation_error`]); `None` in records made
+    /// before the field.
+    #[serde(default)]
+    pub seen_rotation_error: Option<f64>,
     /// Of `renders`, those that also computed the pose gradient.
     pub gradients: usize,
     /// Acceptance rate of the draws after warm-up, mean over chains.
@@ -297,6 +363,7 @@ pub fn run(
             &bench.physics.generate(cfg.seed, trial as u64)?.settled,
             &bench.physics,
         );
+        let visibility = turn_visibility(&mut bench.hard, &truth, &observed)?;
         let start_source = search.as_ref().map(|f| f.starts[0].describe());
         let search_seconds = search.as_ref().map(|f| f.seconds);
         let settled_start = bench
@@ -382,6 +449,8 @@ pub fn run(
                 polish_renders,
                 polish_passes,
                 at_rest: Some(resting),
+                seen_rotation_error: Some(visibility.rotation_error(&r.answer, &truth)),
+                turn_visibility: Some(visibility.clone()),
                 gradients: r.stats.gradients,
                 acceptance: stats::mean(
                     &r.chains

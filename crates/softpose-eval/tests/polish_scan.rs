@@ -190,13 +190,6 @@ fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
     );
 }
 
-/// A can upright on one end that the start search puts on the other, under a light that suits
-/// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
-/// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
-/// within bounds and scores better. The scan turns the can over (`refine::APPEARANCE_PRICE`;
-/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs
-/// gains of 1.3, no longer tests this: the first stage finds its end since the silhouette's mask
-/// is closed.
 /// A workbench of full-orientation scenes of the default can with the shipped networks.
 fn full_bench() -> softpose_eval::Workbench {
     let mut cfg = SceneConfig::default();
@@ -208,6 +201,13 @@ fn full_bench() -> softpose_eval::Workbench {
     softpose_eval::Workbench::new(&cfg, &default_can::mesh(), gpu, estimator).unwrap()
 }
 
+/// A can upright on one end that the start search puts on the other, under a light that suits
+/// that end (seed 16 scene 34). The polish scan's refit of the answer's end runs to its bounds,
+/// so its scores rest on the first stage's appearance, fitted at that end; the other end refits
+/// within bounds and scores better. The scan turns the can over (`refine::APPEARANCE_PRICE`;
+/// without the priced comparison it stays 3.14 rad off). Seed 15 scene 60, whose wrong end needs
+/// gains of 1.3, no longer tests this: the first stage finds its end since the silhouette's mask
+/// is closed.
 #[test]
 fn the_scan_turns_a_can_over_onto_the_end_that_needs_less_appearance() {
     use softpose_eval::{InitMode, SamplerKind};

@@ -2283,3 +2283,54 @@ fn a_rest_stratum_gets_its_figure_of_its_first_trials() {
     let fig = softpose_core::RgbaImage::load_png(&out.join("figure.png")).unwrap();
     assert!(fig.width > 0 && fig.height > 0);
 }
+
+/// The default can on its lid right under the camera shows only its bottom, whose print looks
+/// the same half a turn round: `refine` says the image cannot tell the answer from its half
+/// turn and lists it in `answer.twin_turns`; standing 12 cm away the can shows a band of label,
+/// and no turn is listed.
+#[test]
+fn refine_names_the_turns_the_image_cannot_tell_apart() {
+    let dir = tempfile::tempdir().unwrap();
+    let twins = |x: f64, y: f64, name: &str| -> (Vec<f64>, String) {
+        let pose = format!("{x},{y},0.06565,0,0.9393727128,0.3428978075,0");
+        let observed = dir.path().join(format!("{name}.png"));
+        let out = dir.path().join(name);
+        ok(&["render", "--pose", &pose, "--hard", "--out", s(&observed)]);
+        let text = ok(&[
+            "refine",
+            "--observed",
+            s(&observed),
+            "--init",
+            &pose,
+            "--coordinates",
+            "full",
+            "--steps",
+            "2",
+            "--warmup",
+            "0",
+            "--chains",
+            "1",
+            "--polish",
+            "0",
+            "--out",
+            s(&out),
+        ]);
+        let turns = json(&out.join("report.json"))["answer"]["twin_turns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a.as_f64().unwrap())
+            .collect();
+        (turns, text)
+    };
+    let (under, text) = twins(0.002, -0.003, "under");
+    assert_eq!(under.len(), 1, "{under:?}");
+    assert!((under[0] - std::f64::consts::PI).abs() < 1e-9, "{under:?}");
+    assert!(
+        text.contains("turned 3.142 rad about its axis renders the same image"),
+        "{text}"
+    );
+    let (away, text) = twins(0.04, -0.113, "away");
+    assert!(away.is_empty(), "{away:?}");
+    assert!(!text.contains("renders the same image"), "{text}");
+}

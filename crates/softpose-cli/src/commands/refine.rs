@@ -606,6 +606,22 @@ pub fn solve(
             f.min_explained,
         )?,
     };
+    // Turns the model's image of the answer cannot tell from it: which turn it is, the image
+    // cannot say.
+    let answer_image = hard.render(Some(&answer))?;
+    let twins =
+        softpose_eval::experiment::turn_visibility(&mut hard, &answer, &answer_image)?.twins;
+    if verbose && !twins.is_empty() {
+        say!(
+            "the answer turned {} rad about its axis renders the same image, pixel for pixel: \
+             the image cannot tell those turns from it (answer.twin_turns)",
+            twins
+                .iter()
+                .map(|a| format!("{a:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let names = coordinate_names(coords);
     let (ess, rhat) = diagnostics(&refined.chains, names.len());
     let mut report = json!({
@@ -625,6 +641,7 @@ pub fn solve(
             "mean_l1": refined.answer_mean_l1,
             "turn_margin": turn_margin,
             "polish_passes": polish_passes,
+            "twin_turns": twins,
         },
         "detection": detection,
         "start_mean_l1": refined.start_mean_l1,
@@ -640,11 +657,7 @@ pub fn solve(
             "answer": super::estimate::errors_json(&answer, t, &points),
         });
     }
-    let panel = RgbaImage::hstack(&[
-        observed,
-        &hard.render(Some(&start.pose))?,
-        &hard.render(Some(&answer))?,
-    ]);
+    let panel = RgbaImage::hstack(&[observed, &hard.render(Some(&start.pose))?, &answer_image]);
     Ok(Solved {
         refined,
         start: start.pose,

@@ -653,6 +653,9 @@ fn experiment_table_matches_its_records_and_repeats() {
             })
             .collect();
         assert!(!mine.is_empty());
+        let mean_of = |v: &[&serde_json::Value], k: &str| {
+            v.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / v.len() as f64
+        };
         let mean = |k: &str, f: &str| {
             mine.iter().map(|t| t[k][f].as_f64().unwrap()).sum::<f64>() / mine.len() as f64
         };
@@ -688,6 +691,16 @@ fn experiment_table_matches_its_records_and_repeats() {
             })
             .count();
         assert_eq!(cells[11], format!("{improved}/{}", mine.len()), "{row}");
+        // The error the image can tell is the error to the nearest of the truth and its twins.
+        for t in &mine {
+            let seen = t["seen_rotation_error"].as_f64().unwrap();
+            assert!(seen <= t["refined_errors"]["rotation"].as_f64().unwrap() + 1e-9);
+        }
+        assert_eq!(
+            cells[12],
+            format!("{:.3}", mean_of(&mine, "seen_rotation_error")),
+            "{row}"
+        );
         let srow = table
             .lines()
             .find(|l| l.starts_with(&format!("| {sampler} | start")))

@@ -491,6 +491,9 @@ pub struct SamplerSummary {
     pub refined: PoseErrors,
     /// Mean errors of the network's estimates, over all trials.
     pub network: PoseErrors,
+    /// Mean of the answers' rotation errors the image can tell (`seen_rotation_error`), over
+    /// `trials`; `None` where a record lacks it.
+    pub refined_seen_rotation: Option<f64>,
     /// Trials (of `trials`) whose refined rotation error is below the start's.
     pub rotation_improved: usize,
     /// Median wall time of refinement per trial (s), over all trials.
@@ -519,6 +522,11 @@ pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
                 start: PoseErrors::mean(near.iter().map(|r| &r.start_errors)),
                 refined: PoseErrors::mean(near.iter().map(|r| &r.refined_errors)),
                 network: PoseErrors::mean(all.iter().map(|r| &r.network_errors)),
+                refined_seen_rotation: near
+                    .iter()
+                    .map(|r| r.seen_rotation_error)
+                    .collect::<Option<Vec<f64>>>()
+                    .map(|v| stats::mean(&v)),
                 rotation_improved: near.iter().filter(|r| r.rotation_improved()).count(),
                 median_seconds: stats::median(&all.iter().map(|r| r.seconds).collect::<Vec<_>>()),
                 mean_acceptance: stats::mean(&all.iter().map(|r| r.acceptance).collect::<Vec<_>>()),
@@ -531,12 +539,12 @@ pub fn summarise(records: &[TrialRecord]) -> Vec<SamplerSummary> {
 /// geodesic rotation error and how many trials refinement turned closer to the truth.
 pub fn table(summaries: &[SamplerSummary]) -> String {
     let mut t = String::from(
-        "| sampler | | yaw error (rad) | yaw error mod pi (rad) | position error (m) | rotation error (rad) | trials (start within 0.1 m) | starts > 0.1 m | median s/trial | acceptance | rotation error below the start's |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sampler | | yaw error (rad) | yaw error mod pi (rad) | position error (m) | rotation error (rad) | trials (start within 0.1 m) | starts > 0.1 m | median s/trial | acceptance | rotation error below the start's | rotation error the image tells (rad) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for s in summaries {
         t += &format!(
-            "| {} | start | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | | | |\n",
+            "| {} | start | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | | | | |\n",
             s.sampler.name(),
             s.start.yaw,
             s.start.yaw_symmetric,
@@ -546,7 +554,7 @@ pub fn table(summaries: &[SamplerSummary]) -> String {
             s.far_starts
         );
         t += &format!(
-            "| {} | refined | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | {:.2} | {:.2} | {}/{} |\n",
+            "| {} | refined | {:.3} | {:.3} | {:.4} | {:.3} | {} | {} | {:.2} | {:.2} | {}/{} | {} |\n",
             s.sampler.name(),
             s.refined.yaw,
             s.refined.yaw_symmetric,
@@ -557,7 +565,9 @@ pub fn table(summaries: &[SamplerSummary]) -> String {
             s.median_seconds,
             s.mean_acceptance,
             s.rotation_improved,
-            s.trials
+            s.trials,
+            s.refined_seen_rotation
+                .map_or("-".to_string(), |r| format!("{r:.3}"))
         );
     }
     t

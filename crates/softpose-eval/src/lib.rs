@@ -11,6 +11,7 @@ pub mod plot;
 pub mod refine;
 pub mod rest;
 pub mod scene_target;
+pub mod silhouette;
 pub mod start;
 pub mod stats;
 pub mod target;

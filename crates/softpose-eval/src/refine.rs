@@ -638,7 +638,9 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 /// 1. a scan of `turns` turns at both ends from `answer` and from each pose of `also` more than
 ///    1 mm from it (none when `turns` is 0): the start search places a can from its silhouette
 ///    and the chains can carry it millimetres away while its turn is wrong, so the start's place
-///    is scanned too (docs/history/any-orientation.md);
+///    is scanned too (docs/history/any-orientation.md); with `refit.scanner`, also from those
+///    places fitted to the image's silhouette ([`crate::silhouette::fit`]) where that moves
+///    them more than 1 mm: a place fitted to a wrong turn's label hides the right turn;
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]), by `refit.scanner` (the
 ///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
@@ -769,17 +771,38 @@ fn polish_pass(
     // scene at the stage's size, the first stage's observation, and the stage's light.
     let mut judge = None;
     if turns > 0 {
-        let scanned: Vec<Pose> = std::iter::once(answer)
-            .chain(
-                also.iter()
-                    .filter(|p| (p.translation() - answer.translation()).norm() > ALSO_SCANNED),
-            )
-            .flat_map(|p| turned(p, turns))
-            .collect();
+        let mut places: Vec<Pose> = vec![*answer];
+        for p in also {
+            if (p.translation() - answer.translation()).norm() > ALSO_SCANNED {
+                places.push(*p);
+            }
+        }
         match refit {
             // The plain scan's scores would be thrown away: settle the turns and render them
             // once, each with its appearance fitted.
             Some(r) if matches!(target.likelihood_mut(), Likelihood::Soft(_)) => {
+                // Each place fitted to the silhouette as well: a turn's label fits only at its
+                // own place, so a place fitted to a wrong turn hides the right one.
+                if let (Some(sc), Likelihood::Soft(soft)) =
+                    (scanner.as_deref_mut(), target.likelihood_mut())
+                {
+                    let obs = soft.model().fit_observation(r.observed)?;
+                    let mask = crate::silhouette::mask(&obs, &soft.model().background);
+                    let light = soft.model().light;
+                    let fits = places
+                        .iter()
+                        .map(|p| crate::silhouette::fit(target, sc, p, &mask, light))
+                        .collect::<Result<Vec<Pose>>>()?;
+                    for f in fits {
+                        if places
+                            .iter()
+                            .all(|p| (p.translation() - f.translation()).norm() > ALSO_SCANNED)
+                        {
+                            places.push(f);
+                        }
+                    }
+                }
+                let scanned: Vec<Pose> = places.iter().flat_map(|p| turned(p, turns)).collect();
                 // Each settled pose with its index in `scanned`.
                 let (poses, origin): (Vec<Pose>, Vec<usize>) = scanned
                     .iter()
@@ -915,6 +938,7 @@ fn polish_pass(
                 }
             }
             _ => {
+                let scanned: Vec<Pose> = places.iter().flat_map(|p| turned(p, turns)).collect();
                 let (poses, scores): (Vec<Pose>, Vec<f64>) =
                     scored(target, &scanned).into_iter().unzip();
                 if let Some(p) = poses.first() {

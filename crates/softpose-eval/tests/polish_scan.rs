@@ -397,3 +397,90 @@ fn a_scanned_turn_apart_from_the_answer_starts_at_a_place_fitted_to_it() {
     assert!(e.rotation < 0.1, "{} rad", e.rotation);
     assert!(e.position < 0.5e-3, "{} m", e.position);
 }
+
+/// The silhouette places a can whatever its turn (`softpose_eval::silhouette`): its score does
+/// not change when the can turns about its axis, and a leaning can (seed 29 scene 266, nearly
+/// upright against a wall) started a quarter turn off and 4 mm towards the wall (settled 1.9 mm
+/// from the truth) is fitted back to within 1 mm and 0.1 rad of its axis, with its turn kept.
+#[test]
+fn the_silhouette_places_a_leaning_can_whatever_its_turn() {
+    use softpose_eval::silhouette;
+    let mut cfg = SceneConfig::default();
+    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+    let mut bin = Bin::new(cfg);
+    let truth = bin.physics.generate(29, 266).unwrap().settled.pose;
+    assert_eq!(
+        softpose_physics::scene::RestKind::of(&truth),
+        softpose_physics::scene::RestKind::Leaning
+    );
+    let observed = bin.hard.render(Some(&truth)).unwrap();
+    let (matched, _) = softpose_eval::appearance::match_background(&observed, &bin.bg).unwrap();
+    let fine_cfg = polish_config(&bin.cfg)
+        .unwrap()
+        .expect("a finer polish size");
+    let mut scanner =
+        SoftRenderer::new(bin.gpu.clone(), &scan_config(&fine_cfg), &bin.mesh, &bin.bg).unwrap();
+    let obs = scanner.model().fit_observation(&matched).unwrap();
+    let mask = silhouette::mask(&obs, &scanner.model().background);
+    let light = scanner.model().light;
+    let own_turn = |p: &Pose, a: f64| {
+        Pose::from_parts(
+            p.translation(),
+            p.rotation() * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a),
+        )
+        .unwrap()
+    };
+    let moved = Pose::from_parts(
+        truth.translation() + Vector3::new(0.004, 0.0, 0.0),
+        truth.rotation(),
+    )
+    .unwrap();
+    let l = silhouette::loss(
+        &mut scanner,
+        &[truth, own_turn(&truth, 1.0), own_turn(&truth, 2.5), moved],
+        &mask,
+        light,
+    )
+    .unwrap();
+    eprintln!("losses {l:?}");
+    for turned in &l[1..3] {
+        assert!(
+            (turned - l[0]).abs() < 0.1 * (l[3] - l[0]),
+            "a turn about the axis changed the silhouette's score: {l:?}"
+        );
+    }
+    let fine = SoftRenderer::new(bin.gpu.clone(), &fine_cfg, &bin.mesh, &bin.bg).unwrap();
+    let start = own_turn(&moved, std::f64::consts::FRAC_PI_2);
+    let mut target = PoseTarget::new(
+        bin.physics.clone(),
+        Likelihood::Soft(fine),
+        0.01,
+        Coordinates::Full,
+        start,
+    )
+    .unwrap();
+    let settled = bin.physics.settle(&start).unwrap().pose;
+    let fitted = silhouette::fit(&mut target, &mut scanner, &start, &mask, light).unwrap();
+    let off = |p: &Pose| (p.translation() - truth.translation()).norm();
+    eprintln!(
+        "settled start {:.1} mm, fitted {:.1} mm, axis {:.3} rad, rotation {:.3}",
+        off(&settled) * 1e3,
+        off(&fitted) * 1e3,
+        fitted.axis().angle(&truth.axis()),
+        fitted.rotation().angle_to(&truth.rotation())
+    );
+    assert!(
+        off(&settled) > 1.5e-3,
+        "the start should be off: {}",
+        off(&settled)
+    );
+    assert!(
+        off(&fitted) < 1.0e-3,
+        "fitted {:.1} mm from the truth",
+        off(&fitted) * 1e3
+    );
+    assert!(fitted.axis().angle(&truth.axis()) < 0.1);
+    let turn_kept =
+        (fitted.rotation().angle_to(&truth.rotation()) - std::f64::consts::FRAC_PI_2).abs();
+    assert!(turn_kept < 0.15, "the turn changed by {turn_kept} rad");
+}

@@ -605,9 +605,9 @@ pub struct Polished {
     /// barely tells the turn (a can's plain bottom seen from above); negative where the end
     /// check kept a turn that scored worse than one on the other end. `None` without a scan.
     pub turn_margin: Option<f64>,
-    /// Poses the scan rendered with their own appearance, outside the target's counters (a
-    /// plain scan renders through the target: its renders are in `refined.stats` with the
-    /// chains').
+    /// Poses the scan rendered with their own appearance, and those the silhouette fits
+    /// rendered, outside the target's counters (a plain scan renders through the target: its
+    /// renders are in `refined.stats` with the chains').
     pub scan_renders: usize,
     /// Passes of the stage: 2 where it ran again from its first answer (see [`polish`]); then
     /// `refined` (but its seconds) and `turn_margin` are the second pass's.
@@ -792,8 +792,9 @@ fn polish_pass(
                     let fits = places
                         .iter()
                         .map(|p| crate::silhouette::fit(target, sc, p, &mask, light))
-                        .collect::<Result<Vec<Pose>>>()?;
-                    for f in fits {
+                        .collect::<Result<Vec<(Pose, usize)>>>()?;
+                    for (f, n) in fits {
+                        scan_renders += n;
                         if places
                             .iter()
                             .all(|p| (p.translation() - f.translation()).norm() > ALSO_SCANNED)
@@ -829,7 +830,7 @@ fn polish_pass(
                         crate::candidates::fitted_renders(sc, poses, lights, &obs, &bg)
                     };
                     let fitted = render(sc, &poses, &[first_light])?;
-                    scan_renders = poses.len();
+                    scan_renders += poses.len();
                     let mut scan = ScanChoice::new(&fitted, &poses, answer, &first, &obs, &bg);
                     // The light the scan's turn was chosen under.
                     let mut light = first_light;

@@ -69,7 +69,8 @@ pub fn loss(
 /// its neighbours moved that far along x, y and the floor's diagonals, and turned
 /// [`TILT_PER_M`] times as far about the world's x, y and z through its centre, are settled and
 /// scored in one batch ([`loss`]), and the best is taken while it fits better (at most
-/// [`MOVES`] times per step). `pose` as it is where physics cannot settle it.
+/// [`MOVES`] times per step). With the number of poses it rendered; `pose` as it is (none
+/// rendered) where physics cannot settle it.
 ///
 /// Seed 29 scene 266 (leaning, nearly upright, lid up): the chains' answer a quarter turn off
 /// and 4.5 mm from the truth once settled fits 3.0 mm from it, the start (4.1 mm) 1.4 mm; the
@@ -80,15 +81,16 @@ pub fn fit(
     pose: &Pose,
     mask: &[f32],
     light: Light,
-) -> Result<Pose> {
+) -> Result<(Pose, usize)> {
     let mut settle = |p: &Pose| {
         let u = target.coordinates(p);
         target.settle(&u)
     };
     let Some(start) = settle(pose) else {
-        return Ok(*pose);
+        return Ok((*pose, 0));
     };
     let mut here = (start, loss(renderer, &[start], mask, light)?[0]);
+    let mut renders = 1;
     for &h in &STEPS {
         for _ in 0..MOVES {
             let (t, q) = (here.0.translation(), here.0.rotation());
@@ -117,6 +119,7 @@ pub fn fit(
                 break;
             }
             let l = loss(renderer, &around, mask, light)?;
+            renders += around.len();
             let best = (0..around.len())
                 .min_by(|&a, &b| l[a].total_cmp(&l[b]))
                 .unwrap_or(0);
@@ -127,5 +130,5 @@ pub fn fit(
             }
         }
     }
-    Ok(here.0)
+    Ok((here.0, renders))
 }

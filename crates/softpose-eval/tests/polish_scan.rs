@@ -460,10 +460,12 @@ fn the_silhouette_places_a_leaning_can_whatever_its_turn() {
     )
     .unwrap();
     let settled = bin.physics.settle(&start).unwrap().pose;
-    let fitted = silhouette::fit(&mut target, &mut scanner, &start, &mask, light).unwrap();
+    let (fitted, renders) =
+        silhouette::fit(&mut target, &mut scanner, &start, &mask, light).unwrap();
+    assert!(renders > 1, "the fit rendered {renders} poses");
     let off = |p: &Pose| (p.translation() - truth.translation()).norm();
     eprintln!(
-        "settled start {:.1} mm, fitted {:.1} mm, axis {:.3} rad, rotation {:.3}",
+        "settled start {:.1} mm, fitted {:.1} mm, axis {:.3} rad, rotation {:.3}, {renders} renders",
         off(&settled) * 1e3,
         off(&fitted) * 1e3,
         fitted.axis().angle(&truth.axis()),

@@ -8,7 +8,8 @@
 //! full-size profile (`profile_lights: 0`: the nuisance's cost), at full size only (`coarse: 1`,
 //! the baseline), with the config's light only, with every back face rendered (`cull_back_faces:
 //! false`), that and every roll in the first scoring (session 8's search), and its parts; and
-//! the polish stage's turn scan at the camera's size against the same scan at the soft size.
+//! the polish stage's turn scan at the camera's size against the same scan at the soft size, and
+//! its silhouette fit.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -286,6 +287,34 @@ fn starts(c: &mut Criterion) {
             })
         });
     }
+    // The polish stage's silhouette fit (`softpose_eval::silhouette::fit`) from the search's
+    // best moved 2 mm along x and y, by the scan's renderer at the camera's size, settling under
+    // the polish chains' target: its cost against the 144-turn scan above.
+    let mut scanner = SoftRenderer::new(gpu.clone(), &scan_cfg, &mesh, &background).unwrap();
+    let obs = scanner.model().fit_observation(&matched).unwrap();
+    let mask = softpose_eval::silhouette::mask(&obs, &scanner.model().background);
+    let light = scanner.model().light;
+    let mut fine = SoftRenderer::new(gpu.clone(), &fine_cfg, &mesh, &background).unwrap();
+    fine.set_observation(&matched).unwrap();
+    let mut target = softpose_eval::PoseTarget::new(
+        physics.clone(),
+        fine,
+        softpose_eval::refine::DEFAULT_TAU,
+        softpose_eval::Coordinates::Lying,
+        best,
+    )
+    .unwrap();
+    let off = softpose_core::Pose::from_parts(
+        best.translation() + nalgebra::Vector3::new(0.002, 0.002, 0.0),
+        best.rotation(),
+    )
+    .unwrap();
+    group.bench_function(
+        format!("silhouette_fit_from_2mm_at_{fw}x{fh}_view_mips"),
+        |b| {
+            b.iter(|| softpose_eval::silhouette::fit(&mut target, &mut scanner, &off, &mask, light))
+        },
+    );
     group.finish();
 }
 

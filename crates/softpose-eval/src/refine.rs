@@ -609,6 +609,8 @@ pub struct Polished {
     /// rendered, outside the target's counters (a plain scan renders through the target: its
     /// renders are in `refined.stats` with the chains').
     pub scan_renders: usize,
+    /// Of `scan_renders`, those of the silhouette fits ([`crate::silhouette::fit`]).
+    pub silhouette_renders: usize,
     /// Passes of the stage: 2 where it ran again from its first answer (see [`polish`]); then
     /// `refined` (but its seconds) and `turn_margin` are the second pass's.
     pub passes: usize,
@@ -639,8 +641,9 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///    1 mm from it (none when `turns` is 0): the start search places a can from its silhouette
 ///    and the chains can carry it millimetres away while its turn is wrong, so the start's place
 ///    is scanned too (docs/history/any-orientation.md); with `refit.scanner`, also from those
-///    places fitted to the image's silhouette ([`crate::silhouette::fit`]) where that moves
-///    them more than 1 mm: a place fitted to a wrong turn's label hides the right turn;
+///    places fitted to the image's silhouette ([`crate::silhouette::fit`]) that lie more than
+///    1 mm from every place listed before them: a place fitted to a wrong turn's label hides
+///    the right turn;
 /// 2. with `refit`, every scanned turn rendered again under the target's light with its own
 ///    appearance fitted (see [`crate::candidates::fitted_renders`]), by `refit.scanner` (the
 ///    camera's filtering and hard edges, [`scan_config`]) when given: the best turn by that
@@ -675,7 +678,7 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///
 /// Where the refit scan's margin is under [`WIDE_LIGHT_MARGIN`] and the answer stands more than
 /// [`SCAN_AGAIN_MOVE`] from the scanned place, steps 1-4 run once more from that answer (no
-/// other place scanned); there the light the first pass's chains ran under takes the first
+/// pose of `also` scanned; the answer's place fitted to the silhouette is); there the light the first pass's chains ran under takes the first
 /// stage's light's part. The stage's answer, chains, margin and `start_mean_l1` (the chains'
 /// score of the first chain's start) are the last pass's; its `seconds` and `scan_renders` are
 /// both passes'.
@@ -729,6 +732,7 @@ pub fn polish(
         seed ^ SCAN_AGAIN_SALT,
     )?;
     second.scan_renders += first.scan_renders;
+    second.silhouette_renders += first.silhouette_renders;
     second.passes = 2;
     second.corrected = second.corrected.or(first.corrected);
     second.refined.seconds = t0.elapsed().as_secs_f64();
@@ -767,6 +771,7 @@ fn polish_pass(
     let mut corrected = None;
     let mut margin = None;
     let mut scan_renders = 0;
+    let mut silhouette_renders = 0;
     // What the scan's model needs to judge the chains' bests: the observation and the empty
     // scene at the stage's size, the first stage's observation, and the stage's light.
     let mut judge = None;
@@ -786,15 +791,15 @@ fn polish_pass(
                 if let (Some(sc), Likelihood::Soft(soft)) =
                     (scanner.as_deref_mut(), target.likelihood_mut())
                 {
-                    let obs = soft.model().fit_observation(r.observed)?;
-                    let mask = crate::silhouette::mask(&obs, &soft.model().background);
+                    let obs = sc.model().fit_observation(r.observed)?;
+                    let mask = crate::silhouette::mask(&obs, &sc.model().background);
                     let light = soft.model().light;
                     let fits = places
                         .iter()
                         .map(|p| crate::silhouette::fit(target, sc, p, &mask, light))
                         .collect::<Result<Vec<(Pose, usize)>>>()?;
                     for (f, n) in fits {
-                        scan_renders += n;
+                        silhouette_renders += n;
                         if places
                             .iter()
                             .all(|p| (p.translation() - f.translation()).norm() > ALSO_SCANNED)
@@ -1004,7 +1009,8 @@ fn polish_pass(
             refined,
             corrected,
             turn_margin: margin,
-            scan_renders,
+            scan_renders: scan_renders + silhouette_renders,
+            silhouette_renders,
             passes: 1,
         },
         scanned_at,

@@ -15,8 +15,9 @@ use crate::target::PoseTarget;
 /// with each.
 pub const STEPS: [f64; 3] = [2.0e-3, 1.0e-3, 0.5e-3];
 
-/// Radians per metre of a [`fit`] step: a 1 mm step turns the pose 0.03 rad, which moves the
-/// default can's rim (33 mm from its axis) by about a millimetre.
+/// Radians per metre of a [`fit`] step: a 1 mm step turns the pose 0.03 rad, which moves a point
+/// 33 mm from the turning axis (the default can's radius) by a millimetre and the ends of its
+/// rims, about 60 mm from its centre, by about two.
 pub const TILT_PER_M: f64 = 30.0;
 
 /// Moves of [`fit`] at one step at most.
@@ -41,14 +42,23 @@ pub fn mask(observed: &RgbaImage, background: &RgbaImage) -> Vec<f32> {
         .collect()
 }
 
-/// Mean |coverage - mask| over the pixels of each pose's render by `renderer` (`mask` at its
-/// size; the light does not change the coverage, any will do).
+/// Mean |coverage - mask| over the pixels of each pose's render by `renderer` (the light does not
+/// change the coverage, any will do). An error unless `mask` has one entry per pixel of the
+/// renderer's size.
 pub fn loss(
     renderer: &mut SoftRenderer,
     poses: &[Pose],
     mask: &[f32],
     light: Light,
 ) -> Result<Vec<f64>> {
+    let (w, h) = (renderer.model().width, renderer.model().height);
+    if mask.len() != (w * h) as usize {
+        return Err(crate::Error::Usage(format!(
+            "a silhouette mask of {} pixels for a {w}x{h} renderer: make the mask at the \
+             renderer's size",
+            mask.len()
+        )));
+    }
     let lights = vec![light; poses.len()];
     Ok(renderer
         .render_lit(poses, &lights)?

@@ -127,7 +127,12 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
             5,
         );
         let err = out.refined.answer.rotation().angle_to(&truth.rotation());
-        (err, out.turn_margin.unwrap(), out.scan_renders, light)
+        (
+            err,
+            out.turn_margin.unwrap(),
+            out.scan_renders - out.silhouette_renders,
+            light,
+        )
     };
     let (err, margin, renders, light) = run(&lights);
     let (err_one, margin_one, renders_one, _) = run(&[]);
@@ -184,7 +189,7 @@ fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
     // among them or besides), not at four alone; the first stage's light there is the scan's.
     let wide = 144 / WIDE_LIGHT_STEP * (lights.len() - 1);
     assert!(
-        out.scan_renders >= 144 + wide,
+        out.scan_renders - out.silhouette_renders >= 144 + wide,
         "{} renders: the lights were not ranked all round ({wide})",
         out.scan_renders
     );
@@ -301,10 +306,12 @@ fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
     );
     // The lights are ranked at the four best turns, the first stage's (the config's, the first
     // hypothesis) from the scan's own renders; the turn is clear and the image's light is the
-    // first stage's, so nothing is scanned again.
+    // first stage's, so nothing is scanned again. The silhouette fit from the truth renders
+    // some poses and adds no place to the scan.
     let ranked = softpose_eval::refine::LIGHT_TURNS * (lights.len() - 1);
+    assert!(out.silhouette_renders >= 1, "no silhouette fit ran");
     assert_eq!(
-        out.scan_renders,
+        out.scan_renders - out.silhouette_renders,
         144 + ranked,
         "the lights were not ranked again, or the first stage's light was rendered twice"
     );
@@ -347,7 +354,11 @@ fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
     );
     assert!(err < 0.2, "{err} rad");
     assert_eq!(out.passes, 2, "the stage did not run again");
-    assert!(out.scan_renders >= 2 * 144, "{} renders", out.scan_renders);
+    assert!(
+        out.scan_renders - out.silhouette_renders >= 2 * 144,
+        "{} renders",
+        out.scan_renders
+    );
 }
 
 /// Seed 27 scene 37, `experiment --poses full --coordinates auto --sampler mala --polish 30

@@ -678,8 +678,8 @@ fn turn_margin(poses: &[Pose], scores: &[f64], chosen: usize) -> Option<f64> {
 ///
 /// Where the refit scan's margin is under [`WIDE_LIGHT_MARGIN`] and the answer stands more than
 /// [`SCAN_AGAIN_MOVE`] from the scanned place, steps 1-4 run once more from that answer (no
-/// pose of `also` scanned; the answer's place fitted to the silhouette is); there the light the first pass's chains ran under takes the first
-/// stage's light's part. The stage's answer, chains, margin and `start_mean_l1` (the chains'
+/// pose of `also` scanned; the answer's place fitted to the silhouette is); there the light the
+/// first pass's chains ran under takes the first stage's light's part. The stage's answer, chains, margin and `start_mean_l1` (the chains'
 /// score of the first chain's start) are the last pass's; its `seconds` and `scan_renders` are
 /// both passes'.
 #[allow(clippy::too_many_arguments)]
@@ -813,10 +813,7 @@ fn polish_pass(
                 let (poses, origin): (Vec<Pose>, Vec<usize>) = scanned
                     .iter()
                     .enumerate()
-                    .filter_map(|(i, p)| {
-                        let u = target.coordinates(p);
-                        target.settle(&u).map(|s| (s, i))
-                    })
+                    .filter_map(|(i, p)| target.settle_pose(p).map(|s| (s, i)))
                     .unzip();
                 if let (Likelihood::Soft(soft), false) = (target.likelihood_mut(), poses.is_empty())
                 {
@@ -1036,15 +1033,7 @@ fn fit_place(target: &mut PoseTarget, pose: &Pose, steps: &[f64]) -> Pose {
     };
     for &h in steps {
         for _ in 0..PLACE_MOVES {
-            let t = here.0.translation();
-            let around: Vec<Pose> = (-1..=1)
-                .flat_map(|i| (-1..=1).map(move |j| (i, j)))
-                .filter(|&ij| ij != (0, 0))
-                .filter_map(|(i, j)| {
-                    let d = nalgebra::Vector3::new(i as f64 * h, j as f64 * h, 0.0);
-                    Pose::from_parts(t + d, here.0.rotation()).ok()
-                })
-                .collect();
+            let around = crate::silhouette::floor_neighbours(&here.0, h);
             match scored(target, &around).into_iter().next() {
                 Some(b) if b.1 < here.1 => here = b,
                 _ => break,

@@ -92,11 +92,7 @@ pub fn fit(
     mask: &[f32],
     light: Light,
 ) -> Result<(Pose, usize)> {
-    let mut settle = |p: &Pose| {
-        let u = target.coordinates(p);
-        target.settle(&u)
-    };
-    let Some(start) = settle(pose) else {
+    let Some(start) = target.settle_pose(pose) else {
         return Ok((*pose, 0));
     };
     let mut here = (start, loss(renderer, &[start], mask, light)?[0]);
@@ -104,27 +100,17 @@ pub fn fit(
     for &h in &STEPS {
         for _ in 0..MOVES {
             let (t, q) = (here.0.translation(), here.0.rotation());
-            let mut around: Vec<Pose> = vec![];
-            for (i, j) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
-                let d = Vector3::new(f64::from(i) * h, f64::from(j) * h, 0.0);
-                around.extend(Pose::from_parts(t + d, q).ok());
-            }
+            let mut around = floor_neighbours(&here.0, h);
             for axis in [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()] {
                 for a in [h * TILT_PER_M, -h * TILT_PER_M] {
                     let r = UnitQuaternion::from_axis_angle(&axis, a) * q;
                     around.extend(Pose::from_parts(t, r).ok());
                 }
             }
-            let around: Vec<Pose> = around.iter().filter_map(&mut settle).collect();
+            let around: Vec<Pose> = around
+                .iter()
+                .filter_map(|p| target.settle_pose(p))
+                .collect();
             if around.is_empty() {
                 break;
             }
@@ -141,4 +127,19 @@ pub fn fit(
         }
     }
     Ok((here.0, renders))
+}
+
+/// `pose` moved `h` metres along x, y and the floor's two diagonals, both ways (eight poses, in
+/// raster order of the offsets), its rotation kept: the moves of a pattern search on the floor
+/// ([`fit`], and the polish stage's place search).
+pub(crate) fn floor_neighbours(pose: &Pose, h: f64) -> Vec<Pose> {
+    let (t, q) = (pose.translation(), pose.rotation());
+    (-1..=1)
+        .flat_map(|i| (-1..=1).map(move |j| (i, j)))
+        .filter(|&ij| ij != (0, 0))
+        .filter_map(|(i, j)| {
+            let d = Vector3::new(f64::from(i) * h, f64::from(j) * h, 0.0);
+            Pose::from_parts(t + d, q).ok()
+        })
+        .collect()
 }

@@ -199,6 +199,13 @@ impl PoseTarget {
         self.physics.settle(&p).ok().map(|s| s.pose)
     }
 
+    /// `pose` settled through this target's coordinates ([`PoseTarget::settle`] of
+    /// [`PoseTarget::coordinates`]): lying coordinates keep its place, yaw and roll only.
+    pub fn settle_pose(&mut self, pose: &Pose) -> Option<Pose> {
+        let u = self.coordinates(pose);
+        self.settle(&u)
+    }
+
     /// Moves the reference to `reference`: full coordinates are then the tangent at it (so a
     /// chain far from the old reference starts at zero). The cache is emptied, since every
     /// coordinate means another pose; `stats` are kept.

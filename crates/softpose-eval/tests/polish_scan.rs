@@ -96,9 +96,7 @@ impl Bin {
 
 #[test]
 fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let mut bin = Bin::new(cfg);
+    let mut bin = Bin::full();
     let z = bin.cfg.bin.floor_top + 0.5 * default_can::HEIGHT;
     let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
     let standing = |a: f64| {
@@ -161,9 +159,7 @@ fn the_scan_finds_the_heading_of_a_can_on_its_lid_under_a_wrong_light() {
 #[test]
 fn a_scan_that_cannot_tell_the_turn_ranks_the_lights_all_round() {
     use softpose_eval::refine::WIDE_LIGHT_STEP;
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let mut bin = Bin::new(cfg);
+    let mut bin = Bin::full();
     let truth = bin.physics.generate(19, 38).unwrap().settled.pose;
     assert!(
         truth.axis().z < -0.999,
@@ -327,9 +323,7 @@ fn the_scan_ranks_the_lights_again_where_it_tells_the_turn() {
 /// answer finds the truth's turn (1.72 rad off without the second pass).
 #[test]
 fn an_unclear_scan_runs_again_where_the_chains_moved_the_can() {
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let mut bin = Bin::new(cfg);
+    let mut bin = Bin::full();
     let truth = bin.physics.generate(20, 89).unwrap().settled.pose;
     assert!(
         truth.axis().z > 0.999,
@@ -416,9 +410,7 @@ fn a_scanned_turn_apart_from_the_answer_starts_at_a_place_fitted_to_it() {
 #[test]
 fn the_silhouette_places_a_leaning_can_whatever_its_turn() {
     use softpose_eval::silhouette;
-    let mut cfg = SceneConfig::default();
-    cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
-    let mut bin = Bin::new(cfg);
+    let mut bin = Bin::full();
     let truth = bin.physics.generate(29, 266).unwrap().settled.pose;
     assert_eq!(
         softpose_physics::scene::RestKind::of(&truth),

@@ -21,6 +21,13 @@ pub struct Bin {
 }
 
 impl Bin {
+    /// The default config with cans dropped at any orientation.
+    pub fn full() -> Bin {
+        let mut cfg = SceneConfig::default();
+        cfg.spawn.orientation = softpose_core::config::SpawnOrientation::Full;
+        Bin::new(cfg)
+    }
+
     pub fn new(cfg: SceneConfig) -> Bin {
         let gpu = Arc::new(Gpu::new().expect("a wgpu adapter"));
         let physics = Physics::new(&cfg).unwrap();
